@@ -1,0 +1,15 @@
+"""Bottom layer: airframe parameters, state record, rotations and the batched differentiable step."""
+
+from stabletracker.dynamics.params import Airframe, SimConfig, builtin_airframes
+from stabletracker.dynamics.quadrotor import Quadrotor, allocation_matrix, clamp_straight_through
+from stabletracker.dynamics.state import QuadState
+
+__all__ = [
+    "Airframe",
+    "QuadState",
+    "Quadrotor",
+    "SimConfig",
+    "allocation_matrix",
+    "builtin_airframes",
+    "clamp_straight_through",
+]

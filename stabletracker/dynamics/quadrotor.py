@@ -1,0 +1,316 @@
+"""The batched, differentiable quadrotor: rate controller, mixer, motor lag, rigid-body integrator.
+
+Physics (paper Eq. dynamics), per physics sub-step of ``dt = physics_dt_s``:
+
+    p' = v,   v' = R (f + d) / m + g,   q' = q ⊗ (0, w) / 2,   w' = J^-1 (tau - w x J w)
+
+with f = (0, 0, sum T_i) along body z, body-frame drag d = -(k_lin v_b + k_quad v_b |v_b|) per
+axis, and tau from the X-layout allocation of the rotor thrusts T_i. Integration is
+semi-implicit (symplectic) Euler: velocities first, then positions and attitude with the new
+velocities; the quaternion is renormalised after each sub-step. Rotor thrusts follow their
+commands through an exactly discretised first-order lag, alpha = 1 - exp(-dt / tau_m).
+
+Two public entry points, each one control step of ``ctrl_dt_s`` (= ``substeps`` sub-steps):
+
+* :meth:`Quadrotor.step_rotor` takes per-rotor thrust commands in newtons;
+* :meth:`Quadrotor.step_ctbr` takes CTBR actions in [-1, 1]^4 (collective thrust, body rates),
+  runs the PD body-rate controller and the mixer at every sub-step, as a flight controller would.
+
+An optional FIFO delays the command by ``command_delay_steps`` control steps. Saturations use a
+straight-through clamp by default (see :class:`~stabletracker.dynamics.params.SimConfig`).
+Everything is out-of-place, so mid-rollout resets (``QuadState.where``) and ``backward()`` work.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+from stabletracker.dynamics.params import Airframe, SimConfig
+from stabletracker.dynamics.rotations import (
+    Parts,
+    cross_parts,
+    quat_mul_parts,
+    rotate_inv_parts,
+    rotate_parts,
+    rotmat_parts,
+)
+from stabletracker.dynamics.state import QuadState
+
+
+def clamp_straight_through(x: Tensor, lo: Tensor | float, hi: Tensor | float) -> Tensor:
+    """Clamp in the forward pass, identity in the backward pass."""
+    return x + (torch.clamp(x, lo, hi) - x).detach()
+
+
+def const_matvec(matrix: list[list[float]], cols: Parts) -> Parts:
+    """``matrix @ vec`` for a small constant matrix (Python floats) and a vector given as parts.
+
+    Written as explicit weighted sums rather than a matmul so that torch.compile fuses the
+    whole control step into one loop (a matmul is an opaque library call that splits fusion).
+    """
+    out = []
+    for row in matrix:
+        acc = None
+        for w, c in zip(row, cols, strict=True):
+            if w != 0.0:
+                acc = c * w if acc is None else acc + c * w
+        out.append(acc if acc is not None else torch.zeros_like(cols[0]))
+    return tuple(out)
+
+
+def allocation_matrix(airframe: Airframe) -> Tensor:
+    """(4, 4) float64 map from rotor thrusts (N) to [collective thrust N, tau_x, tau_y, tau_z N m].
+
+    Rotor i at body (x_i, y_i, 0) pushing +z gives torque r x F = (y_i T_i, -x_i T_i, 0), plus the
+    reaction torque s_i k T_i about z with spin signs s = (+1, -1, +1, -1).
+    """
+    a = airframe.arm_length_m / math.sqrt(2.0)
+    x = torch.tensor([a, -a, -a, a], dtype=torch.float64)
+    y = torch.tensor([a, a, -a, -a], dtype=torch.float64)
+    s = torch.tensor([1.0, -1.0, 1.0, -1.0], dtype=torch.float64)
+    return torch.stack((torch.ones(4, dtype=torch.float64), y, -x, s * airframe.yaw_torque_coeff_m))
+
+
+class _Parts(NamedTuple):
+    """The evolving part of a QuadState as component columns, each (N,): what the step loops over."""
+
+    pos: Parts
+    quat: Parts
+    vel: Parts
+    omega: Parts
+    thrust: Parts
+    drag_lin: Parts
+    drag_quad: Parts
+
+    @staticmethod
+    def of(state: QuadState) -> _Parts:
+        return _Parts(
+            state.pos_w.unbind(-1), state.quat_wxyz.unbind(-1), state.vel_w.unbind(-1),
+            state.omega_b.unbind(-1), state.motor_thrust_n.unbind(-1),
+            state.drag_lin_nspm.unbind(-1), state.drag_quad_ns2pm2.unbind(-1),
+        )
+
+    def into(self, state: QuadState, cmd_queue: Tensor) -> QuadState:
+        return state._replace(
+            pos_w=columns(self.pos), quat_wxyz=columns(self.quat), vel_w=columns(self.vel),
+            omega_b=columns(self.omega), motor_thrust_n=columns(self.thrust), cmd_queue=cmd_queue,
+        )
+
+
+def columns(parts: Parts) -> Tensor:
+    """Stack (N,) parts into an (N, k) tensor stored column-major (strides (1, N)).
+
+    Why: the step reads each component as a contiguous (N,) column, which lets the compiled
+    kernel use SIMD loads; with row-major (N, 3) storage every load is strided and the loop
+    stays scalar (measured 2-3x slower). To callers it is an ordinary (N, k) tensor.
+    """
+    return torch.stack(parts, dim=0).transpose(0, 1)
+
+
+class Quadrotor:
+    """N quadrotors of one airframe. Holds constant tensors; the state lives in :class:`QuadState`."""
+
+    def __init__(
+        self,
+        airframe: Airframe | None = None,
+        sim: SimConfig | None = None,
+        device: torch.device | str | None = None,
+        dtype: torch.dtype = torch.float32,
+    ) -> None:
+        self.airframe = airframe or Airframe()
+        self.sim = sim or SimConfig()
+        self.airframe.validate_against(self.sim.gravity_mps2)
+        self.device = torch.device(device) if device is not None else torch.device("cpu")
+        self.dtype = dtype
+        af, sim = self.airframe, self.sim
+
+        def t(v: object) -> Tensor:
+            return torch.as_tensor(v, dtype=dtype, device=self.device)
+
+        # Constants are Python floats: they are baked into the compiled kernel and adopt the
+        # state's dtype and device, so one Quadrotor serves float32/float64 alike.
+        self.mass_kg = af.mass_kg
+        self.inertia_kgm2 = tuple(af.inertia_kgm2)
+        self.gravity_mps2 = sim.gravity_mps2
+        alloc = allocation_matrix(af)
+        self.alloc: list[list[float]] = alloc.tolist()
+        self.alloc_inv: list[list[float]] = torch.linalg.inv(alloc).tolist()
+        self.max_thrust_n = af.max_thrust_per_rotor_n
+        tau = af.motor_time_constant_s
+        self.motor_alpha = 1.0 if tau == 0 else 1.0 - math.exp(-sim.physics_dt_s / tau)
+        self.rate_kp = tuple(af.rate_kp_per_s)
+        self.rate_kd = tuple(af.rate_kd_s)
+        self.max_rate_radps = tuple(af.ctbr_max_rate_radps)
+        self.max_acc_mps2 = af.ctbr_max_acc_g * sim.gravity_mps2
+        self.dt_s = sim.physics_dt_s
+        self.substeps = sim.substeps
+        self._clamp: Callable[[Tensor, float, float], Tensor] = (
+            clamp_straight_through if sim.saturation == "straight_through" else torch.clamp
+        )
+        self._ctbr_impl = self._step_ctbr
+        self._rotor_impl = self._step_rotor
+        self.compiled = False
+
+    # ----------------------------------------------------------------- set-up helpers
+    @property
+    def hover_thrust_n(self) -> float:
+        """Total thrust that balances gravity (N)."""
+        return self.mass_kg * self.sim.gravity_mps2
+
+    @property
+    def hover_action(self) -> Tensor:
+        """(4,) CTBR action that hovers: u0 = 2 m g / (m a_max) - 1, zero rates."""
+        u0 = 2.0 * self.sim.gravity_mps2 / self.max_acc_mps2 - 1.0
+        return torch.tensor([u0, 0.0, 0.0, 0.0], dtype=self.dtype, device=self.device)
+
+    @property
+    def hover_rotor_thrust_n(self) -> Tensor:
+        """(4,) per-rotor thrusts that hover."""
+        return torch.full((4,), self.hover_thrust_n / 4, dtype=self.dtype, device=self.device)
+
+    def initial_state(
+        self,
+        num_agents: int,
+        pos_w: Tensor | None = None,
+        quat_wxyz: Tensor | None = None,
+        vel_w: Tensor | None = None,
+        omega_b: Tensor | None = None,
+        drag_scale: Tensor | None = None,
+        queue_fill: Tensor | None = None,
+    ) -> QuadState:
+        """A state record with rotors at hover thrust. ``drag_scale`` (N, 1) or (N, 3) multiplies
+        the airframe drag coefficients (domain randomisation); ``queue_fill`` (4,) is the command
+        the delay queue starts with (default: the hover CTBR action; use
+        :attr:`hover_rotor_thrust_n` with :meth:`step_rotor`)."""
+        n, kw = num_agents, {"dtype": self.dtype, "device": self.device}
+        def zeros3() -> Tensor:  # a fresh tensor per field: no aliasing between state entries
+            return torch.zeros(n, 3, **kw)
+
+        quat = quat_wxyz if quat_wxyz is not None else torch.tensor([1.0, 0, 0, 0], **kw).expand(n, 4)
+        scale = drag_scale if drag_scale is not None else torch.ones(n, 1, **kw)
+        fill = queue_fill if queue_fill is not None else self.hover_action
+        delay = self.sim.command_delay_steps
+        return QuadState(
+            pos_w=(pos_w if pos_w is not None else zeros3()).to(**kw),
+            quat_wxyz=quat.to(**kw).clone(),
+            vel_w=(vel_w if vel_w is not None else zeros3()).to(**kw),
+            omega_b=(omega_b if omega_b is not None else zeros3()).to(**kw),
+            motor_thrust_n=self.hover_rotor_thrust_n.expand(n, 4).clone(),
+            cmd_queue=fill.to(**kw).expand(n, delay, 4).clone(),
+            drag_lin_nspm=torch.as_tensor(self.airframe.drag_lin_nspm, **kw) * scale.to(**kw),
+            drag_quad_ns2pm2=torch.as_tensor(self.airframe.drag_quad_ns2pm2, **kw) * scale.to(**kw),
+        )
+
+    # ----------------------------------------------------------------- building blocks
+    def _ctbr_setpoint(self, action: Tensor) -> tuple[Tensor, Parts]:
+        """CTBR action (N, 4) in [-1, 1] -> (collective thrust (N,) N, body-rate setpoint parts rad/s)."""
+        u = self._clamp(action, -1.0, 1.0).unbind(-1)
+        thrust_n = (u[0] + 1.0) * (0.5 * self.mass_kg * self.max_acc_mps2)
+        return thrust_n, tuple(u[i + 1] * self.max_rate_radps[i] for i in range(3))
+
+    def _rate_controller(self, x: _Parts, thrust_n: Tensor, omega_des: Parts) -> Parts:
+        """PD body-rate loop + mixer -> rotor thrust command parts, clamped to [0, T_max].
+
+        tau = J Kp (w_d - w) + w x J w - J Kd dw/dt, where dw/dt is the angular acceleration the
+        current rotor thrusts produce (a model-based derivative: no extra filter state needed).
+        """
+        j = self.inertia_kgm2
+        gyro = cross_parts(x.omega, tuple(j[i] * x.omega[i] for i in range(3)))
+        tau_now = const_matvec(self.alloc[1:], x.thrust)
+        tau_des = tuple(
+            j[i] * (self.rate_kp[i] * (omega_des[i] - x.omega[i])
+                    - self.rate_kd[i] * (tau_now[i] - gyro[i]) / j[i]) + gyro[i]
+            for i in range(3)
+        )
+        cmd = const_matvec(self.alloc_inv, (thrust_n, *tau_des))
+        return tuple(self._clamp(c, 0.0, self.max_thrust_n) for c in cmd)
+
+    def _substep(self, x: _Parts, rotor_cmd_n: Parts) -> _Parts:
+        """Advance one physics sub-step of ``physics_dt_s`` under rotor thrust commands."""
+        dt, j, m = self.dt_s, self.inertia_kgm2, self.mass_kg
+        thrust = tuple(t + self.motor_alpha * (c - t) for t, c in zip(x.thrust, rotor_cmd_n, strict=True))
+        wrench = const_matvec(self.alloc, thrust)  # collective, tau_x, tau_y, tau_z
+        rows = rotmat_parts(x.quat)
+        vel_b = rotate_inv_parts(rows, x.vel)
+        force_b = tuple(
+            -(x.drag_lin[i] * vel_b[i] + x.drag_quad[i] * vel_b[i] * vel_b[i].abs())
+            + (wrench[0] if i == 2 else 0.0)
+            for i in range(3)
+        )
+        acc_w = rotate_parts(rows, force_b)
+        vel = tuple(x.vel[i] + (acc_w[i] / m - (self.gravity_mps2 if i == 2 else 0.0)) * dt
+                    for i in range(3))
+        gyro = cross_parts(x.omega, tuple(j[i] * x.omega[i] for i in range(3)))
+        omega = tuple(x.omega[i] + (wrench[i + 1] - gyro[i]) / j[i] * dt for i in range(3))
+        dq = quat_mul_parts(x.quat, (torch.zeros_like(omega[0]), *omega))
+        quat = tuple(q + (0.5 * dt) * d for q, d in zip(x.quat, dq, strict=True))
+        inv_norm = torch.rsqrt(sum(q * q for q in quat))
+        return x._replace(
+            pos=tuple(p + v * dt for p, v in zip(x.pos, vel, strict=True)),
+            quat=tuple(q * inv_norm for q in quat),
+            vel=vel,
+            omega=omega,
+            thrust=thrust,
+        )
+
+    def rate_controller(self, state: QuadState, thrust_n: Tensor, omega_des_b: Tensor) -> Tensor:
+        """Rotor thrust commands (N, 4) from collective thrust (N,) and body-rate setpoint (N, 3)."""
+        return torch.stack(self._rate_controller(_Parts.of(state), thrust_n, omega_des_b.unbind(-1)), -1)
+
+    def substep(self, state: QuadState, rotor_cmd_n: Tensor) -> QuadState:
+        """One physics sub-step under rotor thrust commands (N, 4); the delay queue is untouched."""
+        return self._substep(_Parts.of(state), rotor_cmd_n.unbind(-1)).into(state, state.cmd_queue)
+
+    def _delay(self, state: QuadState, command: Tensor) -> tuple[Tensor, Tensor]:
+        """Push ``command`` into the FIFO, pop the one due now. Returns (applied, new queue)."""
+        if state.cmd_queue.shape[1] == 0:
+            return command, state.cmd_queue
+        queue = torch.cat((state.cmd_queue, command.unsqueeze(1)), dim=1)
+        return queue[:, 0], queue[:, 1:]
+
+    def _step_ctbr(self, state: QuadState, action: Tensor) -> QuadState:
+        applied, queue = self._delay(state, action)
+        thrust_n, omega_des = self._ctbr_setpoint(applied)
+        x = _Parts.of(state)
+        for _ in range(self.substeps):
+            x = self._substep(x, self._rate_controller(x, thrust_n, omega_des))
+        return x.into(state, queue)
+
+    def _step_rotor(self, state: QuadState, rotor_cmd_n: Tensor) -> QuadState:
+        applied, queue = self._delay(state, rotor_cmd_n)
+        cmd = self._clamp(applied, 0.0, self.max_thrust_n).unbind(-1)
+        x = _Parts.of(state)
+        for _ in range(self.substeps):
+            x = self._substep(x, cmd)
+        return x.into(state, queue)
+
+    # ----------------------------------------------------------------- public steps
+    def step_ctbr(self, state: QuadState, action: Tensor) -> QuadState:
+        """One control step under CTBR actions (N, 4) in [-1, 1]."""
+        return self._ctbr_impl(state, columns(action.unbind(-1)))
+
+    def step_rotor(self, state: QuadState, rotor_cmd_n: Tensor) -> QuadState:
+        """One control step under per-rotor thrust commands (N, 4) in newtons."""
+        return self._rotor_impl(state, columns(rotor_cmd_n.unbind(-1)))
+
+    def compile(self, **compile_kwargs: object) -> Quadrotor:
+        """Use torch.compile for both steps (in place, returns self). If compilation is not
+        available (no compiler, unsupported platform), the eager functions stay in use and a
+        warning says why; results are identical either way."""
+        try:
+            import torch._dynamo  # noqa: F401
+
+            kwargs = {"dynamic": False, **compile_kwargs}
+            self._ctbr_impl = torch.compile(self._step_ctbr, **kwargs)
+            self._rotor_impl = torch.compile(self._step_rotor, **kwargs)
+            self.compiled = True
+        except Exception as exc:  # pragma: no cover - platform dependent
+            import warnings
+
+            warnings.warn(f"torch.compile unavailable, using eager dynamics: {exc}", stacklevel=2)
+        return self

@@ -1,0 +1,53 @@
+"""The quadrotor state record: a NamedTuple of batched tensors (leading dim N agents)."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+
+class QuadState(NamedTuple):
+    """State of N quadrotors. Functions return new records; nothing mutates one in place.
+
+    Quaternions are (w, x, y, z) and rotate body vectors into the world frame (ENU, z up).
+    The drag coefficients are per-agent constants carried here so that domain randomisation
+    and resets are plain masked selects over one record.
+    """
+
+    pos_w: Tensor  # (N, 3) m, world
+    quat_wxyz: Tensor  # (N, 4) body -> world
+    vel_w: Tensor  # (N, 3) m/s, world
+    omega_b: Tensor  # (N, 3) rad/s, body
+    motor_thrust_n: Tensor  # (N, 4) actual rotor thrusts (the motor-lag state)
+    cmd_queue: Tensor  # (N, D, 4) commands waiting out the delay, oldest first; D = delay steps
+    drag_lin_nspm: Tensor  # (N, 3) linear drag coefficients, body axes
+    drag_quad_ns2pm2: Tensor  # (N, 3) quadratic drag coefficients, body axes
+
+    @property
+    def num_agents(self) -> int:
+        return self.pos_w.shape[0]
+
+    def detach(self) -> QuadState:
+        """Cut the autograd graph (between BPTT windows); values are unchanged."""
+        return QuadState(*(t.detach() for t in self))
+
+    def where(self, mask: Tensor, other: QuadState) -> QuadState:
+        """Per agent: ``other`` where ``mask`` (N,) is true, else self. Differentiable, no in-place."""
+        out = []
+        for a, b in zip(self, other, strict=True):
+            m = mask.reshape(-1, *([1] * (a.dim() - 1)))
+            out.append(torch.where(m, b, a))
+        return QuadState(*out)
+
+    def index(self, idx: Tensor | slice) -> QuadState:
+        return QuadState(*(t[idx] for t in self))
+
+    def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> QuadState:
+        return QuadState(*(t.to(device=device, dtype=dtype) for t in self))
+
+    def is_finite(self) -> Tensor:
+        """(N,) bool: every entry of the agent's state is finite."""
+        flat = torch.cat([t.reshape(t.shape[0], -1) for t in self], dim=1)
+        return torch.isfinite(flat).all(dim=1)

@@ -1,0 +1,255 @@
+"""Random closed training paths (the paper's domain randomisation of target motion).
+
+Each scene is a periodic cubic spline through 4-6 control points placed at sorted, jittered
+angles around the origin with random radii, so the control polygon is star-shaped and the loop
+winds once around the origin: a simple loop, never a figure-eight. Loops whose spline still
+crosses itself, turns sharper than ``min_turn_radius_m`` or comes close to the held-out
+evaluation shapes B and D (``holdout_min_distance``) are redrawn. The speed is drawn per
+control point and interpolated periodically along the arc (monotone PCHIP, so it never leaves
+[speed_min, speed_max]); altitude is drawn per control point.
+
+The ranges deliberately include tight turns (radii from 1.5 m next to 6 m make dents of ~1 m
+turn radius) and fast speed changes: a prototype trained on gentle paths failed at 3 m/s
+(REFERENCE.md section 6).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import numpy as np
+import torch
+from scipy.interpolate import PchipInterpolator
+
+from stabletracker.errors import ConfigError
+from stabletracker.targets.sampled import SampledTrajectory
+from stabletracker.targets.shapes import (
+    SpeedProfile,
+    SplineLoop,
+    arc_length_table,
+    shape_curve,
+    tabulate_loop,
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class RandomPathConfig:
+    """Ranges of the random training loops (uniform draws)."""
+
+    n_points_min: int = 4
+    """fewest spline control points per loop"""
+    n_points_max: int = 6
+    """most spline control points per loop"""
+    radius_min_m: float = 1.5
+    """smallest control point distance from the loop centre, m"""
+    radius_max_m: float = 6.0
+    """largest control point distance from the loop centre, m"""
+    angle_jitter: float = 0.35
+    """control angles move by up to this fraction of the mean angular gap (< 0.5 keeps order)"""
+    speed_min_mps: float = 0.0
+    """slowest control point speed, m/s"""
+    speed_max_mps: float = 4.0
+    """fastest control point speed, m/s"""
+    speed_floor_mps: float = 0.2
+    """speed used for timing where the drawn speed is lower, so a zero speed stays finite, m/s"""
+    altitude_min_m: float = 1.0
+    """lowest control point height, m"""
+    altitude_max_m: float = 2.0
+    """highest control point height, m"""
+    min_turn_radius_m: float = 0.4
+    """loops turning sharper than this are redrawn (they would be near-cusps), m"""
+    holdout_min_distance: float = 0.15
+    """loops closer than this to an evaluation shape (B, D) are redrawn; normalised Hausdorff
+    distance (see holdout_distance), 0 disables the check"""
+    dt_s: float = 0.01
+    """time grid step of the tabulated paths, s"""
+    max_tries: int = 100
+    """redraws per scene before giving up"""
+
+    def __post_init__(self) -> None:
+        if self.n_points_min < 3:
+            raise ConfigError(f"n_points_min must be >= 3, got {self.n_points_min}")
+        nonneg = ("radius_min_m", "speed_min_mps", "speed_floor_mps", "altitude_min_m",
+                  "min_turn_radius_m", "holdout_min_distance")  # fmt: skip
+        for name in nonneg:
+            if getattr(self, name) < 0.0:
+                raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
+        ordered = (
+            ("n_points_min", "n_points_max"),
+            ("radius_min_m", "radius_max_m"),
+            ("speed_min_mps", "speed_max_mps"),
+            ("altitude_min_m", "altitude_max_m"),
+        )
+        for lo, hi in ordered:
+            if getattr(self, lo) > getattr(self, hi):
+                raise ConfigError(
+                    f"{lo} ({getattr(self, lo)}) must not exceed {hi} ({getattr(self, hi)})"
+                )
+        if not self.radius_min_m > 0.0 or not self.speed_max_mps > 0.0:
+            raise ConfigError("radius_min_m and speed_max_mps must be > 0")
+        if not self.speed_floor_mps > 0.0 or not self.dt_s > 0.0:
+            raise ConfigError("speed_floor_mps and dt_s must be > 0")
+        if not 0.0 <= self.angle_jitter < 0.5:
+            raise ConfigError(f"angle_jitter must lie in [0, 0.5), got {self.angle_jitter}")
+        if self.max_tries < 1:
+            raise ConfigError(f"max_tries must be >= 1, got {self.max_tries}")
+
+
+def polyline_self_intersects(xy: np.ndarray) -> bool:
+    """Whether the closed polyline through points (M, 2) crosses itself (non-adjacent edges)."""
+    a, b = xy, np.roll(xy, -1, axis=0)  # edge i runs a[i] -> b[i]
+
+    def orient(p: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+        # sign of the cross product (q - p) x (r - p) for every edge pair (broadcast (M, M))
+        return np.sign((q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1])
+                       - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0]))  # fmt: skip
+
+    ai, bi, aj, bj = a[:, None], b[:, None], a[None, :], b[None, :]
+    cross = (orient(ai, bi, aj) * orient(ai, bi, bj) < 0) & (
+        orient(aj, bj, ai) * orient(aj, bj, bi) < 0
+    )
+    m = len(xy)
+    i, j = np.triu_indices(m, k=2)
+    keep = ~((i == 0) & (j == m - 1))  # first and last edges share a vertex
+    return bool(cross[i[keep], j[keep]].any())
+
+
+HOLDOUT_SHAPES = ("B", "D")  # the 8 needs no check: a simple loop never crosses itself
+_OUTLINE_POINTS = 64
+_BOUND_SKIP = 0.3  # above this lower bound the exact distance is not needed by any check
+
+
+def normalised_outline(xy: np.ndarray, n: int = _OUTLINE_POINTS) -> np.ndarray:
+    """Closed outline (M, 2) resampled to ``n`` points evenly by arc length, centred on its
+    centroid and scaled to unit RMS radius, so shapes compare independent of size and place."""
+    loop = np.vstack([xy, xy[:1]])
+    s_m = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(loop, axis=0), axis=1))])
+    s_new = np.arange(n) * s_m[-1] / n
+    even = np.column_stack([np.interp(s_new, s_m, loop[:, i]) for i in (0, 1)])
+    even = even - even.mean(axis=0)
+    return even / np.sqrt((even**2).sum(axis=1).mean())
+
+
+@functools.lru_cache(maxsize=1)
+def _holdout_variants() -> np.ndarray:
+    """(V, n, 2) normalised B and D outlines, mirrored and rotated in 5 deg steps."""
+    out = []
+    for name in HOLDOUT_SHAPES:
+        curve = shape_curve(name)
+        ref = normalised_outline(curve(np.linspace(0.0, curve.period, 1025)[:-1])[:, :2])
+        for mirror in (1.0, -1.0):
+            for angle in np.radians(np.arange(0.0, 360.0, 5.0)):
+                c, s = np.cos(angle), np.sin(angle)
+                out.append((ref * [mirror, 1.0]) @ np.array([[c, s], [-s, c]]))
+    return np.array(out, dtype=np.float32)  # float32 halves the cost of the comparison
+
+
+def holdout_distance(xy: np.ndarray) -> float:
+    """Smallest symmetric Hausdorff distance between the normalised outline of ``xy`` (M, 2)
+    and the normalised B / D outlines over mirror images and rotations (5 deg steps).
+
+    Values above 0.3 may be returned as a lower bound instead of the exact distance."""
+    refs = _holdout_variants()
+    cand = normalised_outline(xy).astype(np.float32)
+    # Both outlines are centred, so the Hausdorff distance is at least the difference of their
+    # largest (and of their smallest) radii: a cheap bound that spares most full comparisons.
+    r_cand, r_refs = np.linalg.norm(cand, axis=1), np.linalg.norm(refs[:: len(refs) // 2], axis=2)
+    bound = np.maximum(
+        np.abs(r_refs.max(axis=1) - r_cand.max()), np.abs(r_refs.min(axis=1) - r_cand.min())
+    )
+    if bound.min() > _BOUND_SKIP:
+        return float(bound.min())
+    # squared distances (V, n, n) via |a|^2 + |b|^2 - 2 a.b: one matmul instead of a cdist
+    d2 = (
+        (cand**2).sum(axis=1)[None, :, None]
+        + (refs**2).sum(axis=2)[:, None, :]
+        - 2.0
+        * (refs.reshape(-1, 2) @ cand.T).reshape(refs.shape[0], -1, len(cand)).transpose(0, 2, 1)
+    )
+    both = np.maximum(d2.min(axis=2).max(axis=1), d2.min(axis=1).max(axis=1))
+    return float(np.sqrt(max(both.min(), 0.0)))
+
+
+def _draw(rand: torch.Generator, cfg: RandomPathConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Control points (n, 3) m and control speeds (n,) m/s of one candidate loop."""
+
+    def u(*shape: int) -> np.ndarray:
+        return torch.rand(shape, generator=rand, dtype=torch.float64).numpy()
+
+    span = cfg.n_points_max - cfg.n_points_min + 1
+    n = cfg.n_points_min + min(int(u(1)[0] * span), span - 1)
+    angle = 2.0 * np.pi * (np.arange(n) + cfg.angle_jitter * (2.0 * u(n) - 1.0)) / n
+    angle = angle + 2.0 * np.pi * u(1)[0]
+    radius_m = cfg.radius_min_m + (cfg.radius_max_m - cfg.radius_min_m) * u(n)
+    alt_m = cfg.altitude_min_m + (cfg.altitude_max_m - cfg.altitude_min_m) * u(n)
+    speed = cfg.speed_min_mps + (cfg.speed_max_mps - cfg.speed_min_mps) * u(n)
+    points = np.column_stack([radius_m * np.cos(angle), radius_m * np.sin(angle), alt_m])
+    return points, speed
+
+
+def _speed_profile(loop: SplineLoop, speed_mps: np.ndarray) -> SpeedProfile:
+    """v(s), dv/ds along the arc through the control speeds, periodic monotone (PCHIP)."""
+    u_tab, s_tab = arc_length_table(loop)
+    length_m = float(s_tab[-1])
+    knots_u = loop.knots[:-1]
+    s_knot = np.interp(knots_u, u_tab, s_tab)
+    # Two wrapped knots on each side make the PCHIP slopes at s = 0 and s = L identical.
+    s_ext = np.concatenate([s_knot[-2:] - length_m, s_knot, s_knot[:2] + length_m])
+    v_ext = np.concatenate([speed_mps[-2:], speed_mps, speed_mps[:2]])
+    pchip = PchipInterpolator(s_ext, v_ext)
+    dpchip = pchip.derivative()
+    return lambda s: (pchip(s), dpchip(s))
+
+
+def _acceptable(loop: SplineLoop, cfg: RandomPathConfig) -> bool:
+    u = np.linspace(0.0, loop.period, 513)[:-1]
+    c1, c2 = loop(u, 1), loop(u, 2)
+    kappa = np.linalg.norm(np.cross(c1, c2), axis=1) / np.linalg.norm(c1, axis=1) ** 3
+    if cfg.min_turn_radius_m > 0.0 and kappa.max() * cfg.min_turn_radius_m > 1.0:
+        return False
+    if polyline_self_intersects(loop(u[::2])[:, :2]):
+        return False
+    return (
+        cfg.holdout_min_distance <= 0.0
+        or holdout_distance(loop(u)[:, :2]) >= cfg.holdout_min_distance
+    )
+
+
+def random_closed_splines(
+    num_scenes: int,
+    generator: torch.Generator,
+    cfg: RandomPathConfig = RandomPathConfig(),  # noqa: B008 (frozen, safe as a default)
+    *,
+    dtype: torch.dtype = torch.float32,
+) -> SampledTrajectory:
+    """``num_scenes`` random closed loops, periodic, names "random0", "random1", ...
+
+    Deterministic given the state of ``generator`` (all draws go through it, in scene order).
+    Raises ConfigError if a scene needs more than ``cfg.max_tries`` draws.
+    """
+    if num_scenes < 1:
+        raise ConfigError(f"num_scenes must be >= 1, got {num_scenes}")
+    scenes = []
+    for index in range(num_scenes):
+        for _ in range(cfg.max_tries):
+            points, speed = _draw(generator, cfg)
+            loop = SplineLoop(points)
+            if _acceptable(loop, cfg):
+                break
+        else:
+            raise ConfigError(
+                f"no acceptable random loop in {cfg.max_tries} draws: widen the radius range "
+                "or lower min_turn_radius_m"
+            )
+        scenes.append(
+            tabulate_loop(
+                loop,
+                _speed_profile(loop, speed),
+                dt_s=cfg.dt_s,
+                name=f"random{index}",
+                speed_floor_mps=cfg.speed_floor_mps,
+                dtype=dtype,
+            )  # fmt: skip
+        )
+    return SampledTrajectory.stack(scenes)

@@ -1,0 +1,76 @@
+"""Recorded CSV paths: a good circle file and each malformed case."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from stabletracker.errors import DataError
+from stabletracker.targets import load_csv_path
+
+
+def _write(path, lines):
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_circle_at_20_hz_gives_velocity_within_2_percent(tmp_path):
+    radius, omega = 3.0, 0.5  # 1.5 m/s
+    t = np.arange(0.0, 12.0 + 1e-9, 0.05)  # 20 Hz
+    # extra column and shuffled order: only the names matter
+    lines = ["quality, z, y, t, x"] + [
+        f"1,1.5,{radius * math.sin(omega * s)},{s + 100.0},{radius * math.cos(omega * s)}"
+        for s in t
+    ]
+    tr = load_csv_path(_write(tmp_path / "loop_run.csv", lines), dtype=torch.float64)
+    assert tr.names == ("loop_run",) and not bool(tr.periodic[0])
+    assert abs(float(tr.duration_s[0]) - 12.0) < 1e-9  # time zero = first row (t = 100 s)
+    n = int(tr.n_samples[0])
+    ts = np.arange(n) * tr.dt_s
+    vel_true = radius * omega * np.column_stack([-np.sin(omega * ts), np.cos(omega * ts), 0 * ts])
+    err = np.linalg.norm(tr.vel_w[0].numpy() - vel_true, axis=1) / (radius * omega)
+    assert err.max() < 0.02
+    acc_true = -(omega**2) * tr.pos_w[0].numpy()[:, :2]
+    interior = slice(100, n - 100)  # spline end conditions: judge acc 1 s away from the ends
+    assert np.abs(tr.acc_w[0].numpy()[interior, :2] - acc_true[interior]).max() < 0.02 * 0.75
+    assert np.abs(tr.curvature_inv_m[0].numpy()[interior] - 1 / radius).max() < 0.01
+
+
+def test_smoothing_spline_tolerates_noise(tmp_path):
+    rng = np.random.default_rng(0)
+    t = np.arange(0.0, 10.0, 0.05)
+    x = 1.5 * t + rng.normal(0.0, 0.01, t.size)  # straight line at 1.5 m/s, 1 cm noise
+    lines = ["t,x,y,z"] + [f"{a},{b},0,1" for a, b in zip(t, x, strict=True)]
+    tr = load_csv_path(_write(tmp_path / "noisy.csv", lines), smooth=True, dtype=torch.float64)
+    vx = tr.vel_w[0, 50:-50, 0].numpy()
+    assert np.abs(vx - 1.5).max() < 0.1
+
+
+GOOD = ["0,0,0,0", "1,1,1,1", "2,2,2,2", "3,3,3,3"]
+BAD = {  # case: (file lines, expected message); line numbers count the header as line 1
+    "missing_column": (["t,x,y", "0,0,0", "1,1,1", "2,2,2", "3,3,3"], "line 1: header lacks"),
+    "non_numeric": (["t,x,y,z", *GOOD[:1], "1,1,abc,1", *GOOD[2:]], "line 3: column y: not a"),
+    "nan": (["t,x,y,z", *GOOD[:2], "2,nan,2,2", *GOOD[3:]], "line 4: column x: non-finite"),
+    "inf": (["t,x,y,z", *GOOD[:1], "1,1,1,inf", *GOOD[2:]], "line 3: column z: non-finite"),
+    "not_increasing": (["t,x,y,z", *GOOD[:2], "1,2,2,2", *GOOD[3:]], "line 4: time 1.0 s is not"),
+    "too_few": (["t,x,y,z", *GOOD[:3]], "3 data row\\(s\\), need at least 4"),
+    "short_row": (["t,x,y,z", *GOOD[:1], "1,1,1", *GOOD[2:]], "line 3: column z: not a number"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_malformed_file_gives_one_line_data_error(tmp_path, case):
+    lines, message = BAD[case]
+    path = _write(tmp_path / f"{case}.csv", lines)
+    with pytest.raises(DataError, match=message) as info:
+        load_csv_path(path)
+    text = str(info.value)
+    assert str(path) in text and "\n" not in text
+
+
+def test_missing_file(tmp_path):
+    path = tmp_path / "nope.csv"
+    with pytest.raises(DataError, match="not found") as info:
+        load_csv_path(path)
+    assert str(path) in str(info.value)
