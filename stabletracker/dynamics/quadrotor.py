@@ -43,8 +43,12 @@ from stabletracker.dynamics.state import QuadState
 
 
 def clamp_straight_through(x: Tensor, lo: Tensor | float, hi: Tensor | float) -> Tensor:
-    """Clamp in the forward pass, identity in the backward pass."""
-    return x + (torch.clamp(x, lo, hi) - x).detach()
+    """Clamp in the forward pass, identity in the backward pass.
+
+    Written as clamp + (x - x.detach()) rather than x + (clamp - x).detach(): the latter rounds
+    for large |x| (float32 1e9 clamped to [0, 5] gave 0.0); here the forward value is exact.
+    """
+    return torch.clamp(x.detach(), lo, hi) + (x - x.detach())
 
 
 def const_matvec(matrix: list[list[float]], cols: Parts) -> Parts:

@@ -1,0 +1,70 @@
+"""Simulator throughput benchmark (printed numbers; speed claims live here, never in tests).
+
+Measures agent-steps/s of the CTBR control step (``substeps`` physics sub-steps each, motor lag
+on) without gradient, eager and torch.compile'd, at several batch sizes, and with gradient
+(forward + backward of a 32-step rollout).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable
+
+import torch
+
+from stabletracker.dynamics import Quadrotor, SimConfig
+
+
+def _steps_per_s(quad: Quadrotor, n: int, steps: int, grad: bool, horizon: int = 32) -> float:
+    state = quad.initial_state(n)
+    hover = quad.hover_action.expand(n, 4)
+    gen = torch.Generator().manual_seed(0)
+    noise = 0.01 * torch.randn(n, 4, generator=gen)
+    if not grad:
+        with torch.no_grad():
+            for _ in range(3):  # warm-up (and compilation)
+                state = quad.step_ctbr(state, hover + noise)
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                state = quad.step_ctbr(state, hover + noise)
+            return n * steps / (time.perf_counter() - t0)
+    actions = (hover + noise).unsqueeze(0).repeat(horizon, 1, 1).requires_grad_(True)
+
+    def window() -> None:
+        s = state
+        loss = 0.0
+        for k in range(horizon):
+            s = quad.step_ctbr(s, actions[k])
+            loss = loss + (s.pos_w * s.pos_w).sum()
+        loss.backward()
+
+    window()  # warm-up
+    reps = max(1, steps // horizon)
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        window()
+    return n * horizon * reps / (time.perf_counter() - t0)
+
+
+def run_benchmark(sizes: Iterable[int] = (256, 4096), substeps: int = 6, steps: int = 200,
+                  compile_modes: Iterable[bool] = (False, True)) -> list[dict]:
+    """Print and return one row per (batch size, mode)."""
+    sim = SimConfig(ctrl_dt_s=0.005 * substeps, physics_dt_s=0.005)
+    rows = []
+    print(f"simulator benchmark: CTBR step, {substeps} sub-steps of 5 ms, motor lag on, "
+          f"float32, torch {torch.__version__}, {torch.get_num_threads()} threads")
+    print(f"{'agents':>7} {'mode':>9} {'no-grad steps/s':>16} {'grad (32-step fwd+bwd)':>23}")
+    for compiled in compile_modes:
+        for n in sizes:
+            quad = Quadrotor(sim=sim)
+            if compiled:
+                quad.compile()
+            t0 = time.perf_counter()
+            nograd = _steps_per_s(quad, n, steps if n <= 1024 else max(50, steps // 4), grad=False)
+            warm = time.perf_counter() - t0
+            withgrad = _steps_per_s(quad, n, 64, grad=True)
+            mode = "compiled" if compiled else "eager"
+            rows.append({"agents": n, "mode": mode, "nograd_agent_steps_per_s": nograd,
+                         "grad_agent_steps_per_s": withgrad, "first_call_s": warm})
+            print(f"{n:>7} {mode:>9} {nograd:>16.3g} {withgrad:>23.3g}", flush=True)
+    return rows

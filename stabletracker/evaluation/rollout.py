@@ -1,0 +1,139 @@
+"""Batched closed-loop evaluation: every run is one agent in its own scene, all in one batch.
+
+A run is (trajectory, speed, distance, start perspective, duration). Runs go through the
+simulator together; given the seed, results are deterministic. A run whose drone terminates
+(crash, too far, non-finite) counts as lost from then on, with the worst image errors.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from stabletracker.errors import ConfigError
+from stabletracker.evaluation.metrics import summarize
+from stabletracker.targets import SHAPE_NAMES, SampledTrajectory, builtin_shape, load_csv_path
+from stabletracker.task import TaskConfig, TaskState, TrackingTask
+
+
+class Policy(Protocol):
+    """What the evaluator drives: the learned policies and the classical baselines alike."""
+
+    name: str
+
+    def reset(self, task: TrackingTask, state: TaskState) -> None: ...
+
+    def act(self, task: TrackingTask, state: TaskState, obs: Tensor) -> Tensor: ...
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    trajectory: str  # "8", "B", "D", "circle" or a CSV path
+    speed_mps: float
+    distance_m: float = 3.0
+    perspective_deg: float = 0.0
+    duration_s: float = 30.0
+
+    def __post_init__(self) -> None:
+        if not self.speed_mps > 0:
+            raise ConfigError(f"speed must be > 0 m/s, got {self.speed_mps}")
+        if not self.distance_m > 0:
+            raise ConfigError(f"distance must be > 0 m, got {self.distance_m}")
+        if not self.duration_s > 0:
+            raise ConfigError(f"duration must be > 0 s, got {self.duration_s}")
+
+
+def build_target(spec: RunSpec) -> SampledTrajectory:
+    """One-scene target of a run: a built-in shape at the run's speed, or a recorded CSV path
+    (flown as recorded; its speed comes from the file)."""
+    if spec.trajectory in SHAPE_NAMES:
+        return builtin_shape(spec.trajectory, spec.speed_mps)
+    if spec.trajectory.lower().endswith(".csv") or Path(spec.trajectory).exists():
+        return load_csv_path(spec.trajectory)
+    raise ConfigError(
+        f"unknown trajectory '{spec.trajectory}' (built-in: {', '.join(SHAPE_NAMES)}, or a .csv path)"
+    )
+
+
+@dataclass
+class EvalResult:
+    """Time series of B runs over T steps (numpy, float64) and the run specs."""
+
+    specs: list[RunSpec]
+    dt_s: float
+    e_h: np.ndarray  # (B, T)
+    e_v: np.ndarray
+    e_d: np.ndarray  # m
+    lost: np.ndarray  # bool
+    drone_pos_w: np.ndarray  # (B, T, 3)
+    target_pos_w: np.ndarray  # (B, T, 3)
+    actions: np.ndarray  # (B, T, 4)
+    curvature_inv_m: np.ndarray  # (B, T)
+
+    def summary(self, window_s: float = 0.5) -> list[dict]:
+        t = lambda x: torch.as_tensor(x)  # noqa: E731
+        s = summarize(t(self.e_h), t(self.e_v), t(self.e_d), t(self.lost), self.dt_s, window_s)
+        runs = []
+        for i, spec in enumerate(self.specs):
+            runs.append({
+                "trajectory": spec.trajectory,
+                "speed": spec.speed_mps,
+                "distance": spec.distance_m,
+                "perspective_deg": spec.perspective_deg,
+                "duration_s": spec.duration_s,
+                "mae": {"e_H": float(s.mae_e_h[i]), "e_V": float(s.mae_e_v[i]), "e_d": float(s.mae_e_d[i])},
+                "std": {"e_H": float(s.std_e_h[i]), "e_V": float(s.std_e_v[i]), "e_d": float(s.std_e_d[i])},
+                "lost_fraction": float(s.lost_fraction[i]),
+            })
+        return runs
+
+
+def evaluate(policy: Policy, specs: list[RunSpec], task_cfg: TaskConfig | None = None,
+             seed: int = 0, device: str = "cpu") -> EvalResult:
+    """Run ``policy`` on every spec in one batch and return the time series."""
+    if not specs:
+        raise ConfigError("no evaluation runs given")
+    base = task_cfg or TaskConfig()
+    durations = {s.duration_s for s in specs}
+    if len(durations) != 1:
+        raise ConfigError("all runs of one evaluation batch need the same duration")
+    steps = round(specs[0].duration_s / base.sim.ctrl_dt_s)
+    cfg = dataclasses.replace(base, num_scenes=len(specs), agents_per_scene=1,
+                              episode_steps=steps + 1, redraw_every_steps=0)
+    target = SampledTrajectory.stack([build_target(s) for s in specs])
+    gen = torch.Generator(device=device).manual_seed(seed)
+    task = TrackingTask(cfg, target=target, generator=gen, device=device)
+    dist = torch.tensor([s.distance_m for s in specs], dtype=task.dtype)
+    persp = torch.tensor([s.perspective_deg for s in specs], dtype=task.dtype)
+    task.distance_m = dist.to(task.device)
+    state, obs = task.reset_at(persp, dist)
+    policy.reset(task, state)
+    n = len(specs)
+    dead = torch.zeros(n, dtype=torch.bool)
+    rec: dict[str, list[Tensor]] = {k: [] for k in ("e_h", "e_v", "e_d", "lost", "pos", "tpos", "act", "curv")}
+    with torch.no_grad():
+        for _ in range(steps):
+            action = policy.act(task, state, obs)
+            res = task.step(state, action, auto_reset=False)
+            state, obs = res.state, res.obs
+            dead = dead | res.terminated
+            e_h, e_v, e_d, lost = task.metrics(state)
+            worst = torch.ones_like(e_h)
+            rec["e_h"].append(torch.where(dead, worst * e_h.sign().where(e_h != 0, worst), e_h))
+            rec["e_v"].append(torch.where(dead, worst * e_v.sign().where(e_v != 0, worst), e_v))
+            rec["e_d"].append(e_d)
+            rec["lost"].append(lost | dead)
+            rec["pos"].append(state.quad.pos_w)
+            rec["tpos"].append(task.target_state(state.time_s).pos_w)
+            rec["act"].append(action)
+            rec["curv"].append(task.target.curvature(state.time_s))
+    stack = {k: torch.stack(v, dim=1).double().numpy() if k != "lost" else torch.stack(v, 1).numpy()
+             for k, v in rec.items()}
+    return EvalResult(specs, task.dt_s, stack["e_h"], stack["e_v"], stack["e_d"], stack["lost"],
+                      stack["pos"], stack["tpos"], stack["act"], stack["curv"])

@@ -1,0 +1,17 @@
+"""The tracking task: camera, reward, batched environment."""
+
+from stabletracker.task.camera import CameraConfig, Projection, project
+from stabletracker.task.reward import RewardTerms, RewardWeights, reward_terms
+from stabletracker.task.tracking import (
+    ACT_DIM,
+    OBS_DIM,
+    StepResult,
+    TaskConfig,
+    TaskState,
+    TrackingTask,
+)
+
+__all__ = [
+    "ACT_DIM", "OBS_DIM", "CameraConfig", "Projection", "RewardTerms", "RewardWeights",
+    "StepResult", "TaskConfig", "TaskState", "TrackingTask", "project", "reward_terms",
+]

@@ -1,0 +1,84 @@
+"""The paper's reward (Eq. reward_func), term by term, differentiable.
+
+R = c0 R_per + c1 R_dis + R_sta + c with
+R_per = x_B . (p_t - p) / |p_t - p|,  R_dis = -| |p_t - p| - d |,
+R_sta = -c2 |v_W| - c3 |Omega| - c4 |a_k - a_{k-1}|.
+Default weights are the VisFly tracking set-up's (REFERENCE.md §2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+from stabletracker.dynamics.rotations import quat_to_rotmat
+
+# Norms of exactly-zero vectors (a drone at rest, an unchanged action) have an undefined
+# gradient (0/0 -> NaN in autograd); adding this inside the square root changes the value by
+# at most 1e-6 and keeps every gradient finite.
+_NORM_EPS_SQ = 1e-12
+
+
+def safe_norm(x: Tensor) -> Tensor:
+    """Euclidean norm over the last dim with a finite gradient at 0; (..., k) -> (...,)."""
+    return torch.sqrt((x * x).sum(-1) + _NORM_EPS_SQ)
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the paper's reward; defaults from REFERENCE.md §2."""
+
+    alive: float = 0.1  # c
+    perception: float = 0.05  # c0
+    distance: float = 0.02  # c1, per metre of distance error
+    velocity: float = 0.002  # c2, per m/s
+    body_rate: float = 0.004  # c3, per rad/s
+    action_change: float = 0.001  # c4, per unit change of the normalised action
+
+
+class RewardTerms(NamedTuple):
+    """Each (N,): the weighted terms summed into the reward (for logging)."""
+
+    perception: Tensor
+    distance: Tensor
+    velocity: Tensor
+    body_rate: Tensor
+    action_change: Tensor
+    alive: Tensor
+
+    def total(self) -> Tensor:
+        return (self.perception + self.distance + self.velocity + self.body_rate
+                + self.action_change + self.alive)
+
+
+def reward_terms(
+    w: RewardWeights,
+    distance_m: Tensor | float,
+    pos_w: Tensor,
+    quat_wxyz: Tensor,
+    vel_w: Tensor,
+    omega_b: Tensor,
+    target_pos_w: Tensor,
+    action: Tensor,
+    prev_action: Tensor,
+) -> RewardTerms:
+    """Weighted reward terms for N agents. Shapes: (N, 3)/(N, 4), ``distance_m`` scalar or (N,);
+    returns (N,) each.
+
+    ``|Omega|`` is the same in body and world frame, so the body rates are used directly.
+    """
+    rel_w = target_pos_w - pos_w
+    dist_m = safe_norm(rel_w)
+    x_body_w = quat_to_rotmat(quat_wxyz)[..., :, 0]
+    r_per = (x_body_w * rel_w).sum(-1) / dist_m
+    return RewardTerms(
+        perception=w.perception * r_per,
+        distance=-w.distance * (dist_m - distance_m).abs(),
+        velocity=-w.velocity * safe_norm(vel_w),
+        body_rate=-w.body_rate * safe_norm(omega_b),
+        action_change=-w.action_change * safe_norm(action - prev_action),
+        alive=torch.full_like(dist_m, w.alive),
+    )

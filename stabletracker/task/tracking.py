@@ -1,0 +1,280 @@
+"""The batched tracking task: S scenes (one target each) x A agents, on the differentiable dynamics.
+
+Agent ``i`` belongs to scene ``i // A``. The step is pure over a :class:`TaskState` record; the
+task object holds constants, the target tables and the random-path generator used to re-draw
+them. Observation and reward carry the autograd graph (for BPTT); :meth:`TrackingTask.cut`
+detaches a state between windows. Terminated agents (crash below ground, too far from the
+target, non-finite state) and truncated ones (time limit, target re-draw) are reset in place of
+the old ones by masked selects; the observation before the reset is returned as ``final_obs``.
+
+Observation (16 numbers, paper Sec. III-A, heading frame H = world rotated by the drone's yaw):
+``[v_H (3), q_W (4), Omega_B (3), p^t_H (3), v^t_H (3)]`` with Gaussian noise on the relative
+target position and velocity.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+from stabletracker.dynamics import Airframe, QuadState, Quadrotor, SimConfig
+from stabletracker.dynamics.rotations import heading_rotation, quat_from_yaw, rotate, yaw_of
+from stabletracker.errors import ConfigError
+from stabletracker.targets import RandomPathConfig, SampledTrajectory, TargetState
+from stabletracker.targets.random_paths import random_closed_splines
+from stabletracker.task.camera import CameraConfig, project
+from stabletracker.task.reward import RewardTerms, RewardWeights, reward_terms, safe_norm
+
+OBS_DIM = 16
+ACT_DIM = 4
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """Everything that defines the tracking task (shared by every algorithm and baseline)."""
+
+    num_scenes: int = 32
+    agents_per_scene: int = 8
+    distance_m: float = 3.0  # desired distance d to the target
+    episode_steps: int = 1000  # time limit (30 s at 33 Hz), then truncation
+    start_distance_min_m: float = 1.0
+    start_distance_max_m: float = 5.0
+    start_height_offset_min_m: float = -0.5  # start height relative to the target
+    start_height_offset_max_m: float = 1.0
+    min_start_height_m: float = 0.3
+    obs_noise_pos_m: float = 0.02  # std of noise on the relative target position
+    obs_noise_vel_mps: float = 0.05  # std of noise on the relative target velocity
+    drag_scale_min: float = 0.5  # per-agent multiplier on the airframe's drag coefficients
+    drag_scale_max: float = 1.5
+    max_distance_m: float = 12.0  # farther than this from the target terminates
+    min_height_m: float = 0.0  # below this is a crash
+    redraw_every_steps: int = 0  # re-draw random targets every K control steps (0: never)
+    airframe: str = "visfly"  # built-in name or YAML path
+    sim: SimConfig = field(default_factory=SimConfig)
+    reward: RewardWeights = field(default_factory=RewardWeights)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    paths: RandomPathConfig = field(default_factory=RandomPathConfig)
+
+    def __post_init__(self) -> None:
+        if self.num_scenes < 1 or self.agents_per_scene < 1:
+            raise ConfigError("num_scenes and agents_per_scene must be >= 1")
+        if not 0 < self.start_distance_min_m <= self.start_distance_max_m:
+            raise ConfigError("need 0 < start_distance_min_m <= start_distance_max_m")
+        if not 0 <= self.drag_scale_min <= self.drag_scale_max:
+            raise ConfigError("need 0 <= drag_scale_min <= drag_scale_max")
+        if self.distance_m <= 0 or self.max_distance_m <= self.start_distance_max_m:
+            raise ConfigError("need distance_m > 0 and max_distance_m > start_distance_max_m")
+        if self.episode_steps < 1 or self.redraw_every_steps < 0:
+            raise ConfigError("episode_steps must be >= 1 and redraw_every_steps >= 0")
+
+    @property
+    def num_agents(self) -> int:
+        return self.num_scenes * self.agents_per_scene
+
+
+class TaskState(NamedTuple):
+    quad: QuadState  # N agents
+    time_s: Tensor  # (S,) scene clocks, s
+    prev_action: Tensor  # (N, 4) last action (for the action-change penalty)
+    episode_step: Tensor  # (N,) long, control steps since the agent's reset
+
+
+class StepResult(NamedTuple):
+    state: TaskState
+    obs: Tensor  # (N, 16) observation of the (possibly reset) next state
+    reward: Tensor  # (N,)
+    terms: RewardTerms
+    terminated: Tensor  # (N,) bool
+    truncated: Tensor  # (N,) bool
+    final_obs: Tensor  # (N, 16) observation before the reset (== obs where not done)
+
+
+class TrackingTask:
+    """Batched tracking environment. See the module docstring."""
+
+    def __init__(
+        self,
+        cfg: TaskConfig | None = None,
+        target: SampledTrajectory | None = None,
+        generator: torch.Generator | None = None,
+        device: torch.device | str | None = None,
+        dtype: torch.dtype = torch.float32,
+        compile_dynamics: bool = False,
+    ) -> None:
+        self.cfg = cfg = cfg or TaskConfig()
+        self.device = torch.device(device or "cpu")
+        self.dtype = dtype
+        self.generator = generator or torch.Generator(device=self.device).manual_seed(0)
+        self.quad = Quadrotor(Airframe.builtin(cfg.airframe), cfg.sim, self.device, dtype)
+        if compile_dynamics:
+            self.quad.compile()
+        self.dt_s = cfg.sim.ctrl_dt_s
+        self._random_targets = target is None
+        self.target = target if target is not None else self._draw_targets()
+        if self.target.num_scenes != cfg.num_scenes:
+            raise ConfigError(
+                f"target has {self.target.num_scenes} scenes, task expects {cfg.num_scenes}"
+            )
+        self.target = self.target.to(self.device, dtype)
+        self.scene_of_agent = torch.arange(cfg.num_agents, device=self.device) // cfg.agents_per_scene
+        # Desired distance per agent: cfg.distance_m everywhere unless an evaluation sets it.
+        self.distance_m = torch.full((cfg.num_agents,), cfg.distance_m, device=self.device, dtype=dtype)
+        self._steps_since_redraw = 0
+
+    @property
+    def num_agents(self) -> int:
+        return self.cfg.num_agents
+
+    # ----------------------------------------------------------------- targets
+    def _draw_targets(self) -> SampledTrajectory:
+        cpu_gen = torch.Generator().manual_seed(int(torch.randint(
+            0, 2**62, (1,), generator=self.generator, device=self.generator.device).item()))
+        return random_closed_splines(self.cfg.num_scenes, cpu_gen, self.cfg.paths).to(
+            self.device, self.dtype)
+
+    def set_target(self, target: SampledTrajectory) -> None:
+        if target.num_scenes != self.cfg.num_scenes:
+            raise ConfigError(f"target has {target.num_scenes} scenes, task expects {self.cfg.num_scenes}")
+        self.target = target.to(self.device, self.dtype)
+
+    def target_state(self, time_s: Tensor) -> TargetState:
+        """Per-agent target state (N, 3) at scene clocks ``time_s`` (S,)."""
+        ts = self.target.state(time_s)
+        idx = self.scene_of_agent
+        return TargetState(ts.pos_w[idx], ts.vel_w[idx], ts.acc_w[idx])
+
+    # ----------------------------------------------------------------- resets
+    def _start_state(self, tgt: TargetState, bearing_rad: Tensor, dist_m: Tensor,
+                     dz_m: Tensor, drag_scale: Tensor) -> QuadState:
+        """Drones at ``dist_m`` from the target at world bearing ``bearing_rad``, with the
+        target's velocity, yawed to face it (paper Sec. III-D)."""
+        offset = torch.stack((torch.cos(bearing_rad), torch.sin(bearing_rad), torch.zeros_like(dist_m)), -1)
+        pos = tgt.pos_w + dist_m.unsqueeze(-1) * offset
+        z = (pos[:, 2] + dz_m).clamp(min=self.cfg.min_start_height_m)
+        pos = torch.stack((pos[:, 0], pos[:, 1], z), -1)
+        yaw = bearing_rad + math.pi  # look back at the target
+        return self.quad.initial_state(
+            pos.shape[0], pos_w=pos, quat_wxyz=quat_from_yaw(yaw), vel_w=tgt.vel_w,
+            drag_scale=drag_scale.unsqueeze(-1),
+        )
+
+    def _uniform(self, n: int, lo: float, hi: float) -> Tensor:
+        u = torch.rand(n, generator=self.generator, device=self.device, dtype=self.dtype)
+        return lo + (hi - lo) * u
+
+    def _random_quad(self, time_s: Tensor) -> QuadState:
+        c, n = self.cfg, self.num_agents
+        return self._start_state(
+            self.target_state(time_s),
+            bearing_rad=self._uniform(n, 0.0, 2 * math.pi),
+            dist_m=self._uniform(n, c.start_distance_min_m, c.start_distance_max_m),
+            dz_m=self._uniform(n, c.start_height_offset_min_m, c.start_height_offset_max_m),
+            drag_scale=self._uniform(n, c.drag_scale_min, c.drag_scale_max),
+        )
+
+    def _fresh(self, quad: QuadState, time_s: Tensor) -> TaskState:
+        n = self.num_agents
+        return TaskState(
+            quad=quad, time_s=time_s,
+            prev_action=self.quad.hover_action.expand(n, ACT_DIM).clone(),
+            episode_step=torch.zeros(n, dtype=torch.long, device=self.device),
+        )
+
+    def reset(self) -> tuple[TaskState, Tensor]:
+        """Random starts for every agent (1-5 m away at any bearing); scene clocks at 0."""
+        time_s = torch.zeros(self.cfg.num_scenes, device=self.device, dtype=self.dtype)
+        state = self._fresh(self._random_quad(time_s), time_s)
+        return state, self.observe(state)
+
+    def reset_at(self, perspective_deg: Tensor, distance_m: Tensor,
+                 drag_scale: Tensor | None = None) -> tuple[TaskState, Tensor]:
+        """Evaluation starts: each agent at ``distance_m`` (N,) from its target at clock angle
+        ``perspective_deg`` (N,) relative to the target's heading (0 in front, 90 its left,
+        180 behind, 270 its right), level with it, nominal drag unless ``drag_scale`` (N,)."""
+        time_s = torch.zeros(self.cfg.num_scenes, device=self.device, dtype=self.dtype)
+        tgt = self.target_state(time_s)
+        heading = torch.atan2(tgt.vel_w[:, 1], tgt.vel_w[:, 0])  # 0 for a target at rest
+        bearing = heading + torch.deg2rad(perspective_deg.to(self.device, self.dtype))
+        n = self.num_agents
+        scale = drag_scale if drag_scale is not None else torch.ones(n, device=self.device, dtype=self.dtype)
+        quad = self._start_state(tgt, bearing, distance_m.to(self.device, self.dtype),
+                                 torch.zeros(n, device=self.device, dtype=self.dtype), scale)
+        state = self._fresh(quad, time_s)
+        return state, self.observe(state)
+
+    # ----------------------------------------------------------------- observation, metrics
+    def observe(self, state: TaskState, noise: bool = True) -> Tensor:
+        """(N, 16) observation; differentiable w.r.t. the state."""
+        q = state.quad
+        tgt = self.target_state(state.time_s)
+        r_wh = heading_rotation(yaw_of(q.quat_wxyz))
+        rel_p, rel_v = tgt.pos_w - q.pos_w, tgt.vel_w - q.vel_w
+        if noise and (self.cfg.obs_noise_pos_m > 0 or self.cfg.obs_noise_vel_mps > 0):
+            g = self.generator
+            rel_p = rel_p + self.cfg.obs_noise_pos_m * torch.randn(
+                rel_p.shape, generator=g, device=self.device, dtype=self.dtype)
+            rel_v = rel_v + self.cfg.obs_noise_vel_mps * torch.randn(
+                rel_v.shape, generator=g, device=self.device, dtype=self.dtype)
+        return torch.cat(
+            (rotate(r_wh, q.vel_w), q.quat_wxyz, q.omega_b, rotate(r_wh, rel_p), rotate(r_wh, rel_v)),
+            dim=-1,
+        )
+
+    def metrics(self, state: TaskState) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Image-plane metrics of the paper's Eq. (metric): (e_h, e_v, e_d m, lost), each (N,)."""
+        q = state.quad
+        tgt = self.target_state(state.time_s)
+        proj = project(self.cfg.camera, q.pos_w, q.quat_wxyz, tgt.pos_w)
+        e_d = safe_norm(tgt.pos_w - q.pos_w) - self.distance_m
+        return proj.e_h, proj.e_v, e_d, proj.lost
+
+    # ----------------------------------------------------------------- step
+    def step(self, state: TaskState, action: Tensor, auto_reset: bool = True) -> StepResult:
+        """Advance every agent by one control step under CTBR ``action`` (N, 4) in [-1, 1]."""
+        c = self.cfg
+        quad = self.quad.step_ctbr(state.quad, action)
+        time_s = state.time_s + self.dt_s
+        tgt = self.target_state(time_s)
+        terms = reward_terms(c.reward, self.distance_m, quad.pos_w, quad.quat_wxyz, quad.vel_w,
+                             quad.omega_b, tgt.pos_w, action, state.prev_action)
+        finite = quad.is_finite() & torch.isfinite(action).all(-1)
+        dist = (tgt.pos_w - quad.pos_w).detach().norm(dim=-1)
+        terminated = (~finite) | (quad.pos_w[:, 2].detach() < c.min_height_m) | (dist > c.max_distance_m)
+        episode_step = state.episode_step + 1
+        truncated = (episode_step >= c.episode_steps) & ~terminated
+        # A non-finite agent contributes nothing; its next state is a reset (NaNs never propagate).
+        reward = torch.where(finite, terms.total(), torch.zeros_like(dist))
+        nxt = TaskState(quad, time_s, action, episode_step)
+        obs = self.observe(nxt)
+
+        if c.redraw_every_steps and self._random_targets:
+            self._steps_since_redraw += 1
+            if self._steps_since_redraw >= c.redraw_every_steps:
+                self._steps_since_redraw = 0
+                self.target = self._draw_targets()
+                truncated = ~terminated  # every agent starts over on its new path
+                if auto_reset:
+                    tgt = self.target_state(time_s)
+
+        if not auto_reset:
+            return StepResult(nxt, obs, reward, terms, terminated, truncated, obs)
+        done = terminated | truncated
+        fresh = self._fresh(self._random_quad(time_s), time_s)
+        reset_state = TaskState(
+            quad=nxt.quad.where(done, fresh.quad),
+            time_s=time_s,
+            prev_action=torch.where(done.unsqueeze(-1), fresh.prev_action, action),
+            episode_step=torch.where(done, fresh.episode_step, episode_step),
+        )
+        new_obs = torch.where(done.unsqueeze(-1), self.observe(reset_state), obs)
+        return StepResult(reset_state, new_obs, reward, terms, terminated, truncated, obs)
+
+    @staticmethod
+    def cut(state: TaskState) -> TaskState:
+        """Detach the state from the autograd graph (between BPTT windows)."""
+        return TaskState(state.quad.detach(), state.time_s.detach(), state.prev_action.detach(),
+                         state.episode_step)
