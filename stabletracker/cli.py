@@ -23,11 +23,22 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _load_policy(name: str):
+    """A built-in baseline by name, or a trained checkpoint (policy.pt, checkpoint.pt, run folder)."""
+    from pathlib import Path
+
     from stabletracker.baselines.follower import FollowerPolicy
 
     if name == "follower":
         return FollowerPolicy()
-    raise StableTrackerError(f"unknown policy '{name}' (built-in: {', '.join(BUILTIN_POLICIES)})")
+    if Path(name).exists() or name.endswith(".pt"):
+        from stabletracker.algorithms.common.policy import LearnedPolicy
+
+        path = Path(name)
+        if path.is_dir():
+            path = path / "policy.pt"
+        return LearnedPolicy.load(path)
+    raise StableTrackerError(
+        f"unknown policy '{name}' (built-in: {', '.join(BUILTIN_POLICIES)}, or a checkpoint path)")
 
 
 def _print_table(doc: dict) -> None:
@@ -50,11 +61,52 @@ def cmd_eval(args: argparse.Namespace) -> int:
     specs = [RunSpec(t, args.speed, args.distance, args.perspective, args.duration)
              for t in args.trajectory]
     result = evaluate(policy, specs, seed=args.seed)
-    doc = {"policy": args.policy, "runs": result.summary()}
+    doc = {"policy": getattr(policy, "name", args.policy), "runs": result.summary()}
     if args.json:
         print(json.dumps(doc, indent=2))
     else:
         _print_table(doc)
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    import shlex
+    from pathlib import Path
+
+    import torch
+
+    from stabletracker.algorithms.runner import check_run_dir, train
+    from stabletracker.algorithms.shac import SHAC, preset, replace_nested
+    from stabletracker.config import apply_overrides, from_dict, load_yaml
+
+    if args.algo != "shac":
+        raise StableTrackerError(f"unknown algorithm '{args.algo}' (available: shac)")
+    run_dir = Path(args.resume or args.out or f"runs/{args.algo}_{args.preset}_s{args.seed}")
+    check_run_dir(run_dir, resume=bool(args.resume))
+    if args.resume:
+        saved = load_yaml(run_dir / "config.yaml")
+        seed = int(saved.pop("seed"))
+        saved.pop("command", None)
+        from stabletracker.algorithms.shac import SHACConfig
+
+        cfg = from_dict(SHACConfig, saved)
+    else:
+        seed = args.seed
+        cfg = preset(args.preset)
+        overrides = load_yaml(args.config) if args.config else {}
+        overrides = apply_overrides(overrides, args.overrides)
+        if overrides:
+            cfg = replace_nested(cfg, overrides)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    command = "stabletracker " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    print(f"training {args.algo} ({args.preset if not args.resume else 'resumed'}) -> {run_dir}: "
+          f"{cfg.total_steps:,} agent-steps, {cfg.task.num_agents} agents in "
+          f"{cfg.task.num_scenes} scenes, seed {seed}", file=sys.stderr)
+    algo = SHAC(cfg, seed=seed, device=args.device)
+    summary = train(algo, cfg, run_dir, seed, command, resume=bool(args.resume),
+                    progress=not args.quiet)
+    print(json.dumps({k: summary[k] for k in summary if not k.startswith("losses/")}, indent=2))
     return 0
 
 
@@ -81,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     e = sub.add_parser("eval", help="closed-loop evaluation with image-plane metrics")
-    e.add_argument("--policy", default="follower", help="follower (more in later releases)")
+    e.add_argument("--policy", default="follower", help="follower, or a trained policy file / run folder")
     e.add_argument("--trajectory", nargs="+", default=["8"],
                    help="one or more of 8, B, D, circle, or a CSV path with columns t,x,y,z")
     e.add_argument("--speed", type=float, default=1.5, help="target speed, m/s")
@@ -92,6 +144,19 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--json", action="store_true", help="print one JSON document")
     e.set_defaults(func=cmd_eval)
+
+    t = sub.add_parser("train", help="train a tracking policy")
+    t.add_argument("--algo", default="shac", help="shac")
+    t.add_argument("--preset", default="quick", help="quick (this CPU, minutes) | paper (GPU scale) | tiny")
+    t.add_argument("--out", help="run folder (default runs/ALGO_PRESET_sSEED)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--config", help="YAML file of config overrides (strict keys)")
+    t.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR")
+    t.add_argument("--device", default="cpu")
+    t.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.add_argument("overrides", nargs="*", help="key=value overrides, e.g. total_steps=1000000 task.num_scenes=8")
+    t.set_defaults(func=cmd_train)
 
     b = sub.add_parser("bench", help="simulator throughput (agent-steps/s)")
     b.add_argument("--agents", type=int, nargs="+", default=[256, 4096])

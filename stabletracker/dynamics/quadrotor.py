@@ -158,6 +158,7 @@ class Quadrotor:
         )
         self._ctbr_impl = self._step_ctbr
         self._rotor_impl = self._step_rotor
+        self._controlled_substep = self._controlled_substep_eager
         self.compiled = False
 
     # ----------------------------------------------------------------- set-up helpers
@@ -199,15 +200,18 @@ class Quadrotor:
         scale = drag_scale if drag_scale is not None else torch.ones(n, 1, **kw)
         fill = queue_fill if queue_fill is not None else self.hover_action
         delay = self.sim.command_delay_steps
+        def col(x: Tensor) -> Tensor:  # the step's storage layout, so compiled code never re-specialises
+            return columns(x.to(**kw).expand(n, x.shape[-1]).unbind(-1))
+
         return QuadState(
-            pos_w=(pos_w if pos_w is not None else zeros3()).to(**kw),
-            quat_wxyz=quat.to(**kw).clone(),
-            vel_w=(vel_w if vel_w is not None else zeros3()).to(**kw),
-            omega_b=(omega_b if omega_b is not None else zeros3()).to(**kw),
-            motor_thrust_n=self.hover_rotor_thrust_n.expand(n, 4).clone(),
+            pos_w=col(pos_w if pos_w is not None else zeros3()),
+            quat_wxyz=col(quat),
+            vel_w=col(vel_w if vel_w is not None else zeros3()),
+            omega_b=col(omega_b if omega_b is not None else zeros3()),
+            motor_thrust_n=col(self.hover_rotor_thrust_n),
             cmd_queue=fill.to(**kw).expand(n, delay, 4).clone(),
-            drag_lin_nspm=torch.as_tensor(self.airframe.drag_lin_nspm, **kw) * scale.to(**kw),
-            drag_quad_ns2pm2=torch.as_tensor(self.airframe.drag_quad_ns2pm2, **kw) * scale.to(**kw),
+            drag_lin_nspm=col(torch.as_tensor(self.airframe.drag_lin_nspm, **kw) * scale.to(**kw)),
+            drag_quad_ns2pm2=col(torch.as_tensor(self.airframe.drag_quad_ns2pm2, **kw) * scale.to(**kw)),
         )
 
     # ----------------------------------------------------------------- building blocks
@@ -277,12 +281,15 @@ class Quadrotor:
         queue = torch.cat((state.cmd_queue, command.unsqueeze(1)), dim=1)
         return queue[:, 0], queue[:, 1:]
 
+    def _controlled_substep_eager(self, x: _Parts, thrust_n: Tensor, omega_des: Parts) -> _Parts:
+        return self._substep(x, self._rate_controller(x, thrust_n, omega_des))
+
     def _step_ctbr(self, state: QuadState, action: Tensor) -> QuadState:
         applied, queue = self._delay(state, action)
         thrust_n, omega_des = self._ctbr_setpoint(applied)
         x = _Parts.of(state)
         for _ in range(self.substeps):
-            x = self._substep(x, self._rate_controller(x, thrust_n, omega_des))
+            x = self._controlled_substep(x, thrust_n, omega_des)
         return x.into(state, queue)
 
     def _step_rotor(self, state: QuadState, rotor_cmd_n: Tensor) -> QuadState:
@@ -302,16 +309,26 @@ class Quadrotor:
         """One control step under per-rotor thrust commands (N, 4) in newtons."""
         return self._rotor_impl(state, columns(rotor_cmd_n.unbind(-1)))
 
-    def compile(self, **compile_kwargs: object) -> Quadrotor:
-        """Use torch.compile for both steps (in place, returns self). If compilation is not
-        available (no compiler, unsupported platform), the eager functions stay in use and a
-        warning says why; results are identical either way."""
+    def compile(self, granularity: str = "step", **compile_kwargs: object) -> Quadrotor:
+        """Use torch.compile (in place, returns self); results equal the eager ones.
+
+        ``granularity="step"`` fuses a whole control step (all sub-steps) into one kernel: the
+        fastest without gradient, but compiling its backward takes minutes on a small CPU.
+        ``"substep"`` compiles one controller + physics sub-step and loops over it: compiles in
+        tens of seconds with autograd and runs ~8x faster than eager, so training uses it.
+        If compilation is unavailable the eager functions stay and a warning says why.
+        """
+        if granularity not in ("step", "substep"):
+            raise ValueError(f"granularity must be 'step' or 'substep', got {granularity!r}")
         try:
             import torch._dynamo  # noqa: F401
 
             kwargs = {"dynamic": False, **compile_kwargs}
-            self._ctbr_impl = torch.compile(self._step_ctbr, **kwargs)
-            self._rotor_impl = torch.compile(self._step_rotor, **kwargs)
+            if granularity == "step":
+                self._ctbr_impl = torch.compile(self._step_ctbr, **kwargs)
+                self._rotor_impl = torch.compile(self._step_rotor, **kwargs)
+            else:
+                self._controlled_substep = torch.compile(self._controlled_substep_eager, **kwargs)
             self.compiled = True
         except Exception as exc:  # pragma: no cover - platform dependent
             import warnings

@@ -8,6 +8,7 @@ simulator together; given the seed, results are deterministic. A run whose drone
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -41,12 +42,16 @@ class RunSpec:
     duration_s: float = 30.0
 
     def __post_init__(self) -> None:
-        if not self.speed_mps > 0:
-            raise ConfigError(f"speed must be > 0 m/s, got {self.speed_mps}")
-        if not self.distance_m > 0:
-            raise ConfigError(f"distance must be > 0 m, got {self.distance_m}")
-        if not self.duration_s > 0:
-            raise ConfigError(f"duration must be > 0 s, got {self.duration_s}")
+        # Finite as well as positive: inf/nan would give NaN metrics (invalid JSON) or a crash.
+        if not 0 < self.speed_mps < math.inf:
+            raise ConfigError(f"speed must be > 0 m/s and finite, got {self.speed_mps}")
+        if not 0 < self.distance_m < math.inf:
+            raise ConfigError(f"distance must be > 0 m and finite, got {self.distance_m}")
+        if not 0 < self.duration_s < math.inf:
+            raise ConfigError(f"duration must be > 0 s and finite, got {self.duration_s}")
+        if not math.isfinite(self.perspective_deg):
+            raise ConfigError(
+                f"perspective must be a finite angle in deg, got {self.perspective_deg}")
 
 
 def build_target(spec: RunSpec) -> SampledTrajectory:
@@ -82,11 +87,12 @@ class EvalResult:
         runs = []
         for i, spec in enumerate(self.specs):
             runs.append({
+                # float(): the JSON schema promises numbers of type float, also for int specs.
                 "trajectory": spec.trajectory,
-                "speed": spec.speed_mps,
-                "distance": spec.distance_m,
-                "perspective_deg": spec.perspective_deg,
-                "duration_s": spec.duration_s,
+                "speed": float(spec.speed_mps),
+                "distance": float(spec.distance_m),
+                "perspective_deg": float(spec.perspective_deg),
+                "duration_s": float(spec.duration_s),
                 "mae": {"e_H": float(s.mae_e_h[i]), "e_V": float(s.mae_e_v[i]), "e_d": float(s.mae_e_d[i])},
                 "std": {"e_H": float(s.std_e_h[i]), "e_V": float(s.std_e_v[i]), "e_d": float(s.std_e_d[i])},
                 "lost_fraction": float(s.lost_fraction[i]),

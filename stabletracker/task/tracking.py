@@ -110,8 +110,8 @@ class TrackingTask:
         self.dtype = dtype
         self.generator = generator or torch.Generator(device=self.device).manual_seed(0)
         self.quad = Quadrotor(Airframe.builtin(cfg.airframe), cfg.sim, self.device, dtype)
-        if compile_dynamics:
-            self.quad.compile()
+        if compile_dynamics:  # sub-step granularity: quick to compile with autograd (training)
+            self.quad.compile(granularity="substep")
         self.dt_s = cfg.sim.ctrl_dt_s
         self._random_targets = target is None
         self.target = target if target is not None else self._draw_targets()

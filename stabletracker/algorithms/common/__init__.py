@@ -1,0 +1,1 @@
+"""Pieces every algorithm shares: networks, observation normalisation, checkpoints, logging."""

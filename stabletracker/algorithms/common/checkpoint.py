@@ -1,0 +1,49 @@
+"""Atomic checkpoint writes and safe loads (``weights_only=True``: tensors and plain data only)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from stabletracker.errors import StableTrackerError
+
+FORMAT_VERSION = 1
+
+
+def save_atomic(obj: dict[str, Any], path: str | Path) -> None:
+    """Write to a temporary file in the same folder, fsync, then rename over ``path``: a crash
+    mid-write leaves the old checkpoint intact, never a truncated one."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save({"format_version": FORMAT_VERSION, **obj}, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_checkpoint(path: str | Path, expect_kind: str | None = None) -> dict[str, Any]:
+    """Load a checkpoint safely; any problem is one StableTrackerError line naming the file."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "checkpoint.pt"
+    if not path.is_file():
+        raise StableTrackerError(f"checkpoint not found: {path}")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # corrupt, truncated, or not a torch file
+        raise StableTrackerError(f"{path}: not a readable checkpoint ({type(exc).__name__})") from None
+    if not isinstance(data, dict) or data.get("format_version") != FORMAT_VERSION:
+        raise StableTrackerError(f"{path}: unknown checkpoint format")
+    if expect_kind is not None and data.get("kind") != expect_kind:
+        raise StableTrackerError(f"{path}: is a '{data.get('kind')}' checkpoint, expected '{expect_kind}'")
+    return data

@@ -1,0 +1,65 @@
+"""A trained actor as an evaluation policy, and its small shippable file (actor + normaliser)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from stabletracker.algorithms.common.checkpoint import load_checkpoint, save_atomic
+from stabletracker.algorithms.common.networks import GaussianActor
+from stabletracker.config import to_dict
+from stabletracker.errors import StableTrackerError
+from stabletracker.task import ACT_DIM, OBS_DIM, TaskConfig, TaskState, TrackingTask
+
+
+def save_policy(path: str | Path, actor: GaussianActor, algo: str, hidden: tuple[int, ...],
+                layer_norm: bool, task_cfg: TaskConfig, meta: dict[str, Any] | None = None) -> None:
+    """Write the deterministic policy: actor weights, normaliser, and what it was trained on."""
+    save_atomic({
+        "kind": "policy", "algo": algo, "hidden": list(hidden), "layer_norm": layer_norm,
+        "obs_dim": OBS_DIM, "act_dim": ACT_DIM,
+        "state_dict": {k: v.detach().cpu() for k, v in actor.state_dict().items()},
+        "task": to_dict(task_cfg), "meta": meta or {},
+    }, path)
+
+
+def actor_from_policy_file(data: dict[str, Any]) -> GaussianActor:
+    actor = GaussianActor(data["obs_dim"], data["act_dim"], tuple(data["hidden"]),
+                          layer_norm=data["layer_norm"])
+    try:
+        actor.load_state_dict(data["state_dict"])
+    except (RuntimeError, KeyError) as exc:
+        raise StableTrackerError(f"policy weights do not match the network: {str(exc).splitlines()[0]}") from None
+    actor.eval()
+    return actor
+
+
+class LearnedPolicy:
+    """Evaluation wrapper: the deterministic (mean) action of a trained actor."""
+
+    def __init__(self, actor: GaussianActor, name: str, task: dict[str, Any] | None = None) -> None:
+        self.actor = actor
+        self.name = name
+        self.task = task or {}
+
+    @classmethod
+    def load(cls, path: str | Path) -> LearnedPolicy:
+        data = load_checkpoint(path)
+        if data.get("kind") == "training":  # a run folder's full checkpoint: use its policy part
+            data = data["policy"]
+        if data.get("kind") != "policy":
+            raise StableTrackerError(f"{path}: not a policy checkpoint")
+        if data.get("obs_dim") != OBS_DIM or data.get("act_dim") != ACT_DIM:
+            raise StableTrackerError(f"{path}: trained for obs/act dims {data.get('obs_dim')}/"
+                                     f"{data.get('act_dim')}, this task has {OBS_DIM}/{ACT_DIM}")
+        return cls(actor_from_policy_file(data), f"{data['algo']}:{Path(path).stem}", data.get("task"))
+
+    def reset(self, task: TrackingTask, state: TaskState) -> None:  # noqa: ARG002 - stateless
+        return None
+
+    @torch.no_grad()
+    def act(self, task: TrackingTask, state: TaskState, obs: Tensor) -> Tensor:  # noqa: ARG002
+        return self.actor(obs.to(torch.float32)).to(obs.dtype)

@@ -1,0 +1,114 @@
+"""The training loop around an algorithm: run folder, logging, test-mode evaluation, checkpoints,
+resume, progress output. Algorithm-agnostic: an algorithm provides ``window() -> scalars``,
+``global_steps``, ``actor``, ``save(run_dir, meta)``, ``state_dict()``/``load_state_dict()``."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+import yaml
+
+from stabletracker.algorithms.common.checkpoint import load_checkpoint
+from stabletracker.algorithms.common.logger import ScalarLogger
+from stabletracker.config import to_dict
+from stabletracker.errors import StableTrackerError
+from stabletracker.task import TaskConfig, TrackingTask
+
+HELDOUT_SEED = 987_654_321  # test-mode paths: random loops never used for training
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                             cwd=Path(__file__).resolve().parent, timeout=5)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+@torch.no_grad()
+def test_mode(actor: torch.nn.Module, task_cfg: TaskConfig, steps: int, device: torch.device) -> dict[str, float]:
+    """Deterministic policy on held-out random loops (same loops and starts every time)."""
+    cfg = dataclasses.replace(task_cfg, num_scenes=8, agents_per_scene=2, redraw_every_steps=0,
+                              episode_steps=steps + 1)
+    task = TrackingTask(cfg, generator=torch.Generator(device=device).manual_seed(HELDOUT_SEED),
+                        device=device)
+    state, obs = task.reset()
+    rew, eh, ev, ed, lost = [], [], [], [], []
+    for _ in range(steps):
+        res = task.step(state, actor(obs))
+        state, obs = res.state, res.obs
+        e_h, e_v, e_d, lo = task.metrics(state)
+        rew.append(res.reward), eh.append(e_h.abs()), ev.append(e_v.abs()), ed.append(e_d.abs())
+        lost.append(lo.float())
+    mean = lambda xs: float(torch.stack(xs).mean())  # noqa: E731
+    return {"eval/reward_per_step": mean(rew), "eval/abs_e_h": mean(eh), "eval/abs_e_v": mean(ev),
+            "eval/abs_e_d": mean(ed), "eval/lost_fraction": mean(lost)}
+
+
+def train(algo: Any, cfg: Any, run_dir: Path, seed: int, command: str, resume: bool = False,
+          progress: bool = True, stop_at_steps: int | None = None) -> dict[str, Any]:
+    """Run ``algo`` to ``cfg.total_steps`` agent-steps (or stop early, checkpointed, at
+    ``stop_at_steps``: what an interruption leaves); returns the final scalars."""
+    end_steps = min(cfg.total_steps, stop_at_steps or cfg.total_steps)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if resume:
+        algo.load_state_dict(load_checkpoint(run_dir / "checkpoint.pt", expect_kind="training"))
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(
+        {"seed": seed, "command": command, **to_dict(cfg)}, sort_keys=False))
+    logger = ScalarLogger(run_dir)
+    meta = {"command": command, "seed": seed, "git_commit": git_commit(), "machine": platform.node(),
+            "cpu": platform.processor() or platform.machine(), "torch": torch.__version__,
+            "threads": torch.get_num_threads(), "python": sys.version.split()[0]}
+    t_start, steps_start = time.perf_counter(), algo.global_steps
+    next_test = (algo.global_steps // cfg.test_every_steps + 1) * cfg.test_every_steps
+    next_ckpt = (algo.global_steps // cfg.checkpoint_every_steps + 1) * cfg.checkpoint_every_steps
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.total_steps, initial=algo.global_steps, unit="step", unit_scale=True,
+                   dynamic_ncols=True, file=sys.stderr, mininterval=2.0)
+    scalars: dict[str, float] = {}
+    try:
+        while algo.global_steps < end_steps:
+            before = algo.global_steps
+            scalars = algo.window()
+            sps = (algo.global_steps - steps_start) / max(time.perf_counter() - t_start, 1e-9)
+            scalars["charts/agent_steps_per_s"] = sps
+            if algo.global_steps >= next_test or algo.global_steps >= cfg.total_steps:
+                scalars.update(test_mode(algo.actor, cfg.task, cfg.test_steps, algo.device))
+                next_test += cfg.test_every_steps
+            logger.log(algo.global_steps, scalars)
+            if bar is not None:
+                bar.update(algo.global_steps - before)
+                bar.set_postfix(reward=f"{scalars['reward/mean_per_step']:.4f}",
+                                test=f"{scalars.get('eval/reward_per_step', float('nan')):.4f}")
+            if algo.global_steps >= next_ckpt:
+                algo.save(run_dir, {**meta, "wall_time_s": time.perf_counter() - t_start})
+                next_ckpt += cfg.checkpoint_every_steps
+    finally:
+        if bar is not None:
+            bar.close()
+        logger.close()
+    wall = time.perf_counter() - t_start
+    algo.save(run_dir, {**meta, "wall_time_s": wall})
+    summary = {"global_steps": algo.global_steps, "wall_time_s": wall,
+               "agent_steps_per_s": (algo.global_steps - steps_start) / max(wall, 1e-9), **scalars}
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def check_run_dir(run_dir: Path, resume: bool) -> None:
+    if resume and not (run_dir / "checkpoint.pt").is_file():
+        raise StableTrackerError(f"--resume: no checkpoint in {run_dir}")
+    if not resume and (run_dir / "checkpoint.pt").exists():
+        raise StableTrackerError(f"{run_dir} already holds a run; use --resume or another --out")

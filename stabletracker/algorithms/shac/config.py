@@ -1,0 +1,111 @@
+"""SHAC hyperparameters in one dataclass; presets for this CPU (quick) and for a GPU (paper)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from stabletracker.errors import ConfigError
+from stabletracker.targets import RandomPathConfig
+from stabletracker.task import TaskConfig
+
+
+@dataclass(frozen=True)
+class SHACConfig:
+    """Short-Horizon Actor-Critic (Xu et al. 2022) as used for StableTracker (REFERENCE.md §3)."""
+
+    task: TaskConfig = field(default_factory=TaskConfig)
+    total_steps: int = 100_000_000  # agent-steps (env steps x agents)
+    horizon: int = 32  # BPTT window, control steps
+    gamma: float = 0.99
+    td_lambda: float = 0.95
+    actor_hidden: tuple[int, ...] = (512, 512, 512)
+    critic_hidden: tuple[int, ...] = (512, 512, 512)
+    layer_norm: bool = True
+    init_std: float = 0.2  # initial policy std (pre-tanh)
+    actor_lr: float = 5e-4
+    critic_lr: float = 5e-4
+    lr_final_fraction: float = 0.2  # cosine decay to this fraction of the initial rates
+    weight_decay: float = 1e-4  # AdamW
+    betas: tuple[float, float] = (0.7, 0.95)
+    actor_grad_clip: float = 1.0
+    critic_grad_clip: float = 1.0
+    critic_iterations: int = 16  # passes over the window's data
+    critic_minibatches: int = 4
+    target_polyak: float = 0.2  # target <- (1 - polyak) target + polyak critic, once per window
+    use_critic: bool = True  # False: plain BPTT over the window (ablation)
+    gradient_decay: float = 1.0  # per-step state-gradient factor (DiffPhysDrone); 1 = off
+    max_bad_updates: int = 20  # consecutive non-finite updates before stopping
+    test_every_steps: int = 500_000  # test-mode reward on held-out random paths
+    test_steps: int = 300
+    checkpoint_every_steps: int = 1_000_000
+    compile_dynamics: bool = True
+
+    def __post_init__(self) -> None:
+        if self.horizon < 1 or self.total_steps < 1:
+            raise ConfigError("horizon and total_steps must be >= 1")
+        if not (0 < self.gamma <= 1 and 0 <= self.td_lambda <= 1):
+            raise ConfigError("need 0 < gamma <= 1 and 0 <= td_lambda <= 1")
+        if not 0 < self.gradient_decay <= 1:
+            raise ConfigError("gradient_decay must lie in (0, 1]")
+        if self.critic_minibatches < 1 or self.critic_iterations < 0:
+            raise ConfigError("critic_minibatches must be >= 1 and critic_iterations >= 0")
+
+    @property
+    def steps_per_window(self) -> int:
+        return self.horizon * self.task.num_agents
+
+
+def _quick() -> SHACConfig:
+    # Designed for a 2-core CPU (~9e3 agent-steps/s measured): the paper's 3 x 512 actor and
+    # 256 agents in 32 scenes, a smaller critic with fewer passes (the critic regression, not the
+    # actor, dominated the window time), and targets re-drawn every 1000 control steps (one
+    # 30 s episode) so that ~6 M steps still see hundreds of different paths.
+    task = TaskConfig(num_scenes=32, agents_per_scene=8, redraw_every_steps=1000)
+    return SHACConfig(task=task, total_steps=6_000_000, critic_hidden=(256, 256),
+                      critic_iterations=4, actor_lr=1e-3, critic_lr=1e-3,
+                      test_every_steps=500_000, checkpoint_every_steps=500_000)
+
+
+def _paper() -> SHACConfig:
+    # The paper's scale: 256 agents in 32 scenes, 3 x 512, re-draw every 3 M agent-steps.
+    task = TaskConfig(num_scenes=32, agents_per_scene=8, redraw_every_steps=3_000_000 // 256)
+    return SHACConfig(task=task, total_steps=100_000_000)
+
+
+def _tiny() -> SHACConfig:
+    # For tests and smoke runs: seconds, not minutes.
+    task = TaskConfig(num_scenes=2, agents_per_scene=2, episode_steps=100)
+    return SHACConfig(task=task, total_steps=2 * 4 * 8, horizon=8, actor_hidden=(32, 32),
+                      critic_hidden=(32, 32), critic_iterations=2, critic_minibatches=2,
+                      test_every_steps=32, test_steps=10, checkpoint_every_steps=32,
+                      compile_dynamics=False)
+
+
+PRESETS = {"quick": _quick, "paper": _paper, "tiny": _tiny}
+
+
+def preset(name: str) -> SHACConfig:
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset '{name}' (choose from {', '.join(PRESETS)})")
+    return PRESETS[name]()
+
+
+def replace_nested(cfg: SHACConfig, data: dict) -> SHACConfig:
+    """Apply a nested dict of overrides (from YAML / key=value) with strict keys."""
+    from stabletracker.config import from_dict, to_dict
+
+    base = to_dict(cfg)
+
+    def merge(a: dict, b: dict, prefix: str = "") -> dict:
+        out = dict(a)
+        for k, v in b.items():
+            if k not in a:
+                raise ConfigError(f"unknown config key '{prefix}{k}'")
+            out[k] = merge(a[k], v, f"{prefix}{k}.") if isinstance(a[k], dict) and isinstance(v, dict) else v
+        return out
+
+    return from_dict(SHACConfig, merge(base, data))
+
+
+__all__ = ["PRESETS", "SHACConfig", "dataclasses", "preset", "replace_nested"]

@@ -1,0 +1,228 @@
+"""SHAC for the tracking task: BPTT windows through the differentiable simulator + a TD(lambda) critic.
+
+Reads top to bottom: :meth:`SHAC.window` is one update (roll out ``horizon`` steps with the graph
+live, actor loss = discounted rewards + discounted terminal value of the target critic on the
+live final observation, backward, clipped AdamW step; then critic regression on TD(lambda)
+targets; then Polyak target update and normaliser update). :meth:`SHAC.train` is the loop
+(logging, test-mode evaluation, checkpoints, resume).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from stabletracker.algorithms.common.checkpoint import save_atomic
+from stabletracker.algorithms.common.networks import Critic, GaussianActor
+from stabletracker.algorithms.common.policy import save_policy
+from stabletracker.algorithms.shac.config import SHACConfig
+from stabletracker.algorithms.shac.returns import td_lambda_targets
+from stabletracker.config import to_dict
+from stabletracker.dynamics import QuadState
+from stabletracker.errors import NonFiniteError
+from stabletracker.task import ACT_DIM, OBS_DIM, TaskState, TrackingTask
+from stabletracker.task.reward import RewardTerms
+
+
+def _decay_gradient(state: TaskState, factor: float) -> TaskState:
+    """x = a x + (1 - a) x.detach(): same value, state gradient scaled by a per step."""
+    if factor >= 1.0:
+        return state
+    q = QuadState(*(factor * t + (1.0 - factor) * t.detach() for t in state.quad))
+    return state._replace(quad=q)
+
+
+class SHAC:
+    def __init__(self, cfg: SHACConfig, seed: int = 0, device: str = "cpu") -> None:
+        self.cfg = cfg
+        self.device = torch.device(device)
+        # BPTT gradients decay through many steps into subnormal floats, which x86 CPUs process
+        # 10-100x slower: windows took 10-15 s instead of 0.6 s until we flushed them to zero.
+        torch.set_flush_denormal(True)
+        torch.manual_seed(seed)  # network initialisation
+        env_gen = torch.Generator(device=self.device).manual_seed(seed)
+        self.task = TrackingTask(cfg.task, generator=env_gen, device=self.device,
+                                 compile_dynamics=cfg.compile_dynamics)
+        hover = self.task.quad.hover_action.cpu()
+        self.actor = GaussianActor(OBS_DIM, ACT_DIM, cfg.actor_hidden, cfg.init_std, hover,
+                                   cfg.layer_norm).to(self.device)
+        self.critic = Critic(OBS_DIM, cfg.critic_hidden, cfg.layer_norm).to(self.device)
+        self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_opt = torch.optim.AdamW(self.actor.parameters(), cfg.actor_lr, betas=cfg.betas,
+                                           weight_decay=cfg.weight_decay)
+        self.critic_opt = torch.optim.AdamW(self.critic.parameters(), cfg.critic_lr, betas=cfg.betas,
+                                            weight_decay=cfg.weight_decay)
+        self.policy_gen = torch.Generator(device=self.device).manual_seed(seed + 1)
+        self.shuffle_gen = torch.Generator(device=self.device).manual_seed(seed + 2)
+        self.state, self.obs = self.task.reset()
+        self.actor.norm.update(self.obs)
+        self.global_steps = 0
+        self.bad_updates = 0
+
+    # ------------------------------------------------------------------ schedule
+    def _set_lr(self) -> float:
+        """Cosine decay from the initial rates to ``lr_final_fraction`` of them."""
+        frac = min(1.0, self.global_steps / self.cfg.total_steps)
+        scale = self.cfg.lr_final_fraction + (1 - self.cfg.lr_final_fraction) * 0.5 * (1 + math.cos(math.pi * frac))
+        for opt, lr in ((self.actor_opt, self.cfg.actor_lr), (self.critic_opt, self.cfg.critic_lr)):
+            for group in opt.param_groups:
+                group["lr"] = lr * scale
+        return self.cfg.actor_lr * scale
+
+    # ------------------------------------------------------------------ one update
+    def rollout_loss(self) -> tuple[Tensor, dict[str, Any]]:
+        """Roll out one window from the current (detached) state with the graph live.
+
+        Returns the actor loss -(sum_t gamma^t r_t + gamma^h V'(s_h)) / (h N), with episodes that
+        end inside the window closed at their end (0 after termination, V' after truncation), and
+        the detached buffers for the critic. Does not change parameters.
+        """
+        cfg, task, n = self.cfg, self.task, self.task.num_agents
+        gamma = cfg.gamma
+        state, obs = task.cut(self.state), self.obs.detach()
+        rew_acc = torch.zeros(n, device=self.device)
+        discount = torch.ones(n, device=self.device)
+        loss = torch.zeros((), device=self.device)
+        buf: dict[str, Any] = {"obs": [], "rew": [], "val": [], "cut": [], "terms": None, "done": 0}
+        for t in range(cfg.horizon):
+            action = self.actor.sample(obs, self.policy_gen)
+            res = task.step(state, action)
+            next_v = self.target_critic(self.actor.norm(res.final_obs)) if cfg.use_critic \
+                else torch.zeros(n, device=self.device)
+            next_v = torch.where(res.terminated, torch.zeros_like(next_v), next_v)
+            rew_acc = rew_acc + discount * res.reward
+            done = res.terminated | res.truncated
+            cut = done | torch.full_like(done, t == cfg.horizon - 1)
+            loss = loss - torch.where(cut, rew_acc + gamma * discount * next_v, torch.zeros_like(rew_acc)).sum()
+            rew_acc = torch.where(cut, torch.zeros_like(rew_acc), rew_acc)
+            discount = torch.where(cut, torch.ones_like(discount), discount * gamma)
+            buf["obs"].append(obs.detach())
+            buf["rew"].append(res.reward.detach())
+            buf["val"].append(next_v.detach())
+            buf["cut"].append(cut)
+            term_means = torch.stack([x.detach().mean() for x in res.terms])
+            buf["terms"] = term_means if buf["terms"] is None else buf["terms"] + term_means
+            buf["done"] += int(done.sum())
+            state, obs = _decay_gradient(res.state, cfg.gradient_decay), res.obs
+        buf["state"], buf["last_obs"] = state, obs
+        return loss / (cfg.horizon * n), buf
+
+    def window(self) -> dict[str, float]:
+        """One SHAC update: actor step on the window loss, critic regression, target/normaliser update."""
+        cfg, task, n = self.cfg, self.task, self.task.num_agents
+        lr = self._set_lr()
+        loss, buf = self.rollout_loss()
+        state, obs = buf["state"], buf["last_obs"]
+        obs_buf, rew_buf, val_buf, cut_buf = buf["obs"], buf["rew"], buf["val"], buf["cut"]
+        terms_sum, done_count = buf["terms"], buf["done"]
+
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.actor_grad_clip)
+        finite = bool(torch.isfinite(loss)) and bool(torch.isfinite(grad_norm))
+        if finite:
+            self.actor_opt.step()
+            self.bad_updates = 0
+        else:  # skip the update, keep going from a detached, re-validated state
+            self.bad_updates += 1
+            if self.bad_updates >= cfg.max_bad_updates:
+                raise NonFiniteError(f"{self.bad_updates} consecutive non-finite actor updates; "
+                                     "lower the learning rates or the horizon")
+        self.state, self.obs = task.cut(state), obs.detach()
+
+        obs_all = torch.stack(obs_buf)
+        critic_loss = self._update_critic(obs_all, torch.stack(rew_buf), torch.stack(val_buf),
+                                          torch.stack(cut_buf)) if cfg.use_critic else 0.0
+        self.actor.norm.update(obs_all)
+        self.global_steps += cfg.horizon * n
+        mean_terms = (terms_sum / cfg.horizon).tolist()
+        out = {
+            "losses/actor": float(loss.detach()), "losses/critic": critic_loss,
+            "losses/actor_grad_norm": float(grad_norm), "charts/lr": lr,
+            "charts/skipped_update": 0.0 if finite else 1.0,
+            "reward/mean_per_step": float(torch.stack(rew_buf).mean()),
+            "charts/episode_ends_per_window": float(done_count),
+            "charts/policy_std": float(self.actor.log_std.detach().exp().mean()),
+        }
+        out.update({f"reward/{k}": v for k, v in zip(RewardTerms._fields, mean_terms, strict=True)})
+        return out
+
+    def _update_critic(self, obs: Tensor, rew: Tensor, next_v: Tensor, cut: Tensor) -> float:
+        cfg = self.cfg
+        with torch.no_grad():
+            targets = td_lambda_targets(rew, next_v, cut, cfg.gamma, cfg.td_lambda).reshape(-1)
+            x = self.actor.norm(obs).reshape(-1, obs.shape[-1])
+        total, count = 0.0, 0
+        batch = max(1, x.shape[0] // cfg.critic_minibatches)
+        for _ in range(cfg.critic_iterations):
+            perm = torch.randperm(x.shape[0], generator=self.shuffle_gen, device=self.device)
+            for i in range(cfg.critic_minibatches):
+                idx = perm[i * batch:(i + 1) * batch]
+                mse = (self.critic(x[idx]) - targets[idx]).pow(2).mean()
+                self.critic_opt.zero_grad(set_to_none=True)
+                mse.backward()
+                torch.nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.critic_grad_clip)
+                self.critic_opt.step()
+                total, count = total + float(mse.detach()), count + 1
+        with torch.no_grad():
+            for p_t, p in zip(self.target_critic.parameters(), self.critic.parameters(), strict=True):
+                p_t.copy_((1 - cfg.target_polyak) * p_t + cfg.target_polyak * p)
+        return total / max(count, 1)
+
+    # ------------------------------------------------------------------ checkpoint state
+    def state_dict(self) -> dict[str, Any]:
+        tgt = self.task.target
+        return {
+            "kind": "training", "algo": "shac", "config": to_dict(self.cfg),
+            "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+            "target_critic": self.target_critic.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
+            "generators": {"env": self.task.generator.get_state(), "policy": self.policy_gen.get_state(),
+                           "shuffle": self.shuffle_gen.get_state(), "torch": torch.get_rng_state()},
+            "task_state": {"quad": list(self.state.quad), "time_s": self.state.time_s,
+                           "prev_action": self.state.prev_action, "episode_step": self.state.episode_step},
+            "obs": self.obs,
+            "target": {"pos_w": tgt.pos_w, "vel_w": tgt.vel_w, "acc_w": tgt.acc_w,
+                       "curvature_inv_m": tgt.curvature_inv_m, "n_samples": tgt.n_samples,
+                       "periodic": tgt.periodic, "names": list(tgt.names), "dt_s": tgt.dt_s},
+            "counters": {"global_steps": self.global_steps, "bad_updates": self.bad_updates,
+                         "steps_since_redraw": self.task._steps_since_redraw},
+        }
+
+    def load_state_dict(self, data: dict[str, Any]) -> None:
+        from stabletracker.targets import SampledTrajectory
+
+        self.actor.load_state_dict(data["actor"])
+        self.critic.load_state_dict(data["critic"])
+        self.target_critic.load_state_dict(data["target_critic"])
+        self.actor_opt.load_state_dict(data["actor_opt"])
+        self.critic_opt.load_state_dict(data["critic_opt"])
+        g = data["generators"]
+        self.task.generator.set_state(g["env"])
+        self.policy_gen.set_state(g["policy"])
+        self.shuffle_gen.set_state(g["shuffle"])
+        torch.set_rng_state(g["torch"])
+        ts = data["task_state"]
+        self.state = TaskState(QuadState(*ts["quad"]), ts["time_s"], ts["prev_action"], ts["episode_step"])
+        self.obs = data["obs"]
+        t = dict(data["target"])
+        t["names"] = tuple(t["names"])
+        self.task.target = SampledTrajectory(**t)
+        c = data["counters"]
+        self.global_steps, self.bad_updates = c["global_steps"], c["bad_updates"]
+        self.task._steps_since_redraw = c["steps_since_redraw"]
+
+    def save(self, run_dir: Path, meta: dict[str, Any]) -> None:
+        save_atomic(self.state_dict(), run_dir / "checkpoint.pt")
+        save_policy(run_dir / "policy.pt", self.actor, "shac", self.cfg.actor_hidden,
+                    self.cfg.layer_norm, self.cfg.task, {**meta, "global_steps": self.global_steps})
+
+
+def steps_per_second(t0: float, steps: int) -> float:
+    return steps / max(time.perf_counter() - t0, 1e-9)

@@ -1,0 +1,150 @@
+"""SHAC: TD(lambda) by hand, gradients through the simulator, learning, resume, checkpoints, CLI."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from stabletracker.algorithms.common.checkpoint import load_checkpoint, save_atomic
+from stabletracker.algorithms.common.policy import LearnedPolicy
+from stabletracker.algorithms.runner import train
+from stabletracker.algorithms.shac import SHAC, preset, td_lambda_targets
+from stabletracker.errors import StableTrackerError
+
+
+def test_td_lambda_hand_example_with_termination_and_truncation() -> None:
+    # One agent, 4 steps, gamma 0.5, lambda 0.5. Step 1 terminates (next value already 0),
+    # step 3 is the window end (cut). Step 2's next value 4 continues into step 3.
+    r = torch.tensor([[1.0], [2.0], [3.0], [4.0]])
+    v = torch.tensor([[10.0], [0.0], [4.0], [8.0]])
+    cut = torch.tensor([[False], [True], [False], [True]])
+    g = td_lambda_targets(r, v, cut, gamma=0.5, lam=0.5)
+    # G3 = 4 + 0.5*8 = 8 (cut: bootstrap only)
+    # G2 = 3 + 0.5*((1-0.5)*4 + 0.5*G3) = 3 + 0.5*(2 + 4) = 6
+    # G1 = 2 + 0.5*0 = 2 (terminated: no bootstrap, no continuation)
+    # G0 = 1 + 0.5*(0.5*10 + 0.5*G1) = 1 + 0.5*(5 + 1) = 4
+    assert g.squeeze(-1).tolist() == pytest.approx([4.0, 2.0, 6.0, 8.0])
+    # A truncation inside the window: cut but with its bootstrap value kept.
+    cut_tr = torch.tensor([[True], [False], [False], [True]])
+    g_tr = td_lambda_targets(r, v, cut_tr, gamma=0.5, lam=0.5)
+    # G0 = 1 + 0.5*10 = 6 (truncated: bootstrap V'=10, no continuation into the next episode)
+    assert float(g_tr[0, 0]) == pytest.approx(6.0)
+    # lambda = 1 gives discounted Monte Carlo returns with bootstrap at cuts.
+    g1 = td_lambda_targets(r, v, cut, gamma=0.5, lam=1.0)
+    assert g1.squeeze(-1).tolist() == pytest.approx([1 + 0.5 * 2, 2.0, 3 + 0.5 * 8, 8.0])
+
+
+def _tiny(**kw) -> SHAC:
+    cfg = dataclasses.replace(preset("tiny"), **kw)
+    return SHAC(cfg, seed=0)
+
+
+def test_gradients_reach_every_actor_parameter_through_the_dynamics() -> None:
+    algo = _tiny()
+    loss, _ = algo.rollout_loss()
+    loss.backward()
+    for name, p in algo.actor.named_parameters():
+        assert p.grad is not None, name
+        assert torch.isfinite(p.grad).all(), name
+        assert p.grad.abs().sum() > 0, name
+
+
+def test_plain_bptt_ablation_has_no_critic_bootstrap() -> None:
+    algo = _tiny(use_critic=False)
+    _, buf = algo.rollout_loss()
+    assert all(float(v.abs().sum()) == 0.0 for v in buf["val"])
+
+
+def test_one_update_lowers_the_actor_loss_on_the_same_rollout() -> None:
+    # The same objective before and after: same start state, noise, targets, target critic and
+    # observation normaliser; only the actor's weights differ by one update.
+    algo = _tiny()
+    snapshot = copy.deepcopy(algo.state_dict())  # state_dict() holds live references
+    loss_before, _ = algo.rollout_loss()
+    algo.load_state_dict(copy.deepcopy(snapshot))
+    algo.window()  # one actor + critic update on this very rollout
+    new_weights = {k: v.clone() for k, v in algo.actor.state_dict().items() if not k.startswith("norm.")}
+    algo.load_state_dict(copy.deepcopy(snapshot))
+    algo.actor.load_state_dict({**algo.actor.state_dict(), **new_weights})
+    loss_after, _ = algo.rollout_loss()
+    assert float(loss_after.detach()) < float(loss_before.detach())
+
+
+def _params(algo: SHAC) -> torch.Tensor:
+    return torch.cat([p.detach().flatten() for p in algo.actor.parameters()]
+                     + [p.detach().flatten() for p in algo.critic.parameters()])
+
+
+def test_resume_halfway_ends_with_the_same_parameters(tmp_path: Path) -> None:
+    cfg = dataclasses.replace(preset("tiny"), total_steps=4 * 32)  # 4 windows of 8 steps x 4 agents
+    straight = SHAC(cfg, seed=3)
+    train(straight, cfg, tmp_path / "a", 3, "test", progress=False)
+
+    first = SHAC(cfg, seed=3)  # interrupted after 2 of the 4 windows (checkpoint written)
+    train(first, cfg, tmp_path / "b", 3, "test", progress=False, stop_at_steps=2 * 32)
+    assert first.global_steps == 64
+    resumed = SHAC(cfg, seed=3)
+    train(resumed, cfg, tmp_path / "b", 3, "test", resume=True, progress=False)
+    assert resumed.global_steps == straight.global_steps == 128
+    assert torch.equal(_params(resumed), _params(straight))
+
+
+def test_corrupt_and_mismatched_checkpoints_give_one_line_errors(tmp_path: Path) -> None:
+    bad = tmp_path / "checkpoint.pt"
+    bad.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(StableTrackerError, match="not a readable checkpoint") as e:
+        load_checkpoint(bad)
+    assert "\n" not in str(e.value)
+    with pytest.raises(StableTrackerError, match="not found"):
+        load_checkpoint(tmp_path / "missing.pt")
+    # A policy whose weights do not fit the network it declares.
+    algo = _tiny()
+    algo.save(tmp_path, {})
+    data = torch.load(tmp_path / "policy.pt", weights_only=True)
+    data["hidden"] = [64, 64]
+    save_atomic({k: v for k, v in data.items() if k != "format_version"}, tmp_path / "wrong.pt")
+    with pytest.raises(StableTrackerError, match="do not match"):
+        LearnedPolicy.load(tmp_path / "wrong.pt")
+    # A truncated file (as after a crash mid-write without the atomic rename).
+    raw = (tmp_path / "policy.pt").read_bytes()
+    (tmp_path / "cut.pt").write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(StableTrackerError):
+        LearnedPolicy.load(tmp_path / "cut.pt")
+
+
+def test_nonfinite_update_is_skipped_not_applied() -> None:
+    algo = _tiny()
+    before = _params(algo)[: sum(p.numel() for p in algo.actor.parameters())].clone()
+    with torch.no_grad():  # poison the observation normaliser: every action becomes NaN
+        algo.actor.norm.mean.fill_(float("nan"))
+    out = algo.window()
+    assert out["charts/skipped_update"] == 1.0
+    after = _params(algo)[: before.numel()]
+    assert torch.equal(before, after)
+
+
+def test_cli_tiny_preset_end_to_end(tmp_path: Path) -> None:
+    exe = Path(sys.executable).parent / "stabletracker"
+    run = tmp_path / "run"
+    out = subprocess.run([str(exe), "train", "--preset", "tiny", "--out", str(run), "--quiet"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    for name in ("checkpoint.pt", "policy.pt", "config.yaml", "metrics.csv", "summary.json"):
+        assert (run / name).is_file(), name
+    tags = {line.split(",")[1] for line in (run / "metrics.csv").read_text().splitlines()[1:]}
+    assert {"reward/mean_per_step", "eval/reward_per_step", "losses/actor", "charts/lr"} <= tags
+    ev = subprocess.run([str(exe), "eval", "--policy", str(run / "policy.pt"), "--trajectory", "circle",
+                         "--duration", "2", "--json"], capture_output=True, text=True, timeout=60)
+    assert ev.returncode == 0, ev.stderr
+    doc = json.loads(ev.stdout)
+    assert doc["policy"].startswith("shac") and len(doc["runs"]) == 1
+    again = subprocess.run([str(exe), "train", "--preset", "tiny", "--out", str(run), "--quiet"],
+                           capture_output=True, text=True, timeout=60)
+    assert again.returncode == 2 and again.stderr.startswith("error:")

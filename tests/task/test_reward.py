@@ -1,0 +1,157 @@
+"""The paper's reward, term by term, on hand-computed examples (float64).
+
+R = c0 R_per + c1 R_dis + R_sta + c, R_per = x_B . (p_t - p)/|p_t - p|, R_dis = -||p_t - p| - d|,
+R_sta = -c2 |v_W| - c3 |Omega| - c4 |a_k - a_{k-1}|; default weights (REFERENCE.md §2):
+c = 0.1, c0 = 0.05, c1 = 0.02, c2 = 0.002, c3 = 0.004, c4 = 0.001.
+"""
+
+import math
+
+import pytest
+import torch
+
+from stabletracker.task.reward import RewardWeights, reward_terms, safe_norm
+
+W = RewardWeights()
+F64 = torch.float64
+IDENTITY = torch.tensor([[1.0, 0.0, 0.0, 0.0]], dtype=F64)  # body x = world +x
+ZERO3 = torch.zeros(1, 3, dtype=F64)
+ZERO4 = torch.zeros(1, 4, dtype=F64)
+
+
+def _v(*xs: float) -> torch.Tensor:
+    return torch.tensor([xs], dtype=F64)
+
+
+def _terms(target=(3.0, 0.0, 0.0), quat=IDENTITY, vel=ZERO3, omega=ZERO3, action=ZERO4,
+           prev=ZERO4, distance_m=3.0, pos=ZERO3):
+    return reward_terms(W, distance_m, pos, quat, vel, omega, _v(*target), action, prev)
+
+
+def _close(actual: torch.Tensor, expected: float, tol: float = 1e-9) -> None:
+    assert actual.shape == (1,)
+    assert abs(actual.item() - expected) < tol, (actual.item(), expected)
+
+
+def test_default_weights_are_the_reference_set() -> None:
+    assert (W.alive, W.perception, W.distance) == (0.1, 0.05, 0.02)
+    assert (W.velocity, W.body_rate, W.action_change) == (0.002, 0.004, 0.001)
+
+
+def test_target_straight_ahead_at_the_desired_distance() -> None:
+    # Drone at the origin facing +x, target at (3, 0, 0), d = 3: R_per = x_B . e = 1, R_dis = 0.
+    t = _terms()
+    _close(t.perception, 0.05 * 1.0)
+    _close(t.distance, 0.0, tol=1e-9)  # safe_norm: sqrt(9 + 1e-12) - 3 ~ 1.7e-13
+    _close(t.velocity, 0.0, tol=1e-8)  # at rest: -0.002 * sqrt(1e-12) = -2e-9
+    _close(t.body_rate, 0.0, tol=1e-8)
+    _close(t.action_change, 0.0, tol=1e-8)
+    _close(t.alive, 0.1)
+    _close(t.total(), 0.1 + 0.05, tol=1e-8)
+
+
+def test_target_to_the_side_one_metre_too_far() -> None:
+    # Target at (0, 4, 0): x_B = (1, 0, 0) is perpendicular -> R_per = 0;
+    # |p_t - p| = 4, d = 3 -> R_dis = -|4 - 3| = -1 -> c1 R_dis = -0.02.
+    t = _terms(target=(0.0, 4.0, 0.0))
+    _close(t.perception, 0.0)
+    _close(t.distance, -0.02)
+
+
+def test_target_behind_and_too_close() -> None:
+    # Target at (-2, 0, 0): R_per = -1 -> -0.05; R_dis = -|2 - 3| = -1 -> -0.02.
+    t = _terms(target=(-2.0, 0.0, 0.0))
+    _close(t.perception, -0.05)
+    _close(t.distance, -0.02)
+
+
+def test_perception_uses_the_body_x_axis_of_the_quaternion() -> None:
+    # Yaw +90 deg: q = (cos 45, 0, 0, sin 45), x_B = world +y.
+    # Target at (3, 3, 0), |rel| = 3 sqrt 2:
+    # R_per = (0, 1, 0) . (3, 3, 0) / (3 sqrt 2) = 1/sqrt 2; R_dis = -(3 sqrt 2 - 3).
+    h = math.sqrt(0.5)
+    t = _terms(target=(3.0, 3.0, 0.0), quat=_v(h, 0.0, 0.0, h))
+    _close(t.perception, 0.05 / math.sqrt(2.0))
+    _close(t.distance, -0.02 * (3.0 * math.sqrt(2.0) - 3.0))
+
+
+def test_stability_terms() -> None:
+    # |v_W| = |(3, 4, 0)| = 5 -> -0.002 * 5 = -0.010
+    # |Omega| = |(2, 3, 6)| = 7 -> -0.004 * 7 = -0.028
+    # |a_k - a_{k-1}| = |(0.5, 2, -1, 4) - (-0.5, 0, 1, 0)| = |(1, 2, -2, 4)| = 5
+    #   -> -0.001 * 5 = -0.005
+    t = _terms(vel=_v(3.0, 4.0, 0.0), omega=_v(2.0, 3.0, 6.0),
+               action=_v(0.5, 2.0, -1.0, 4.0), prev=_v(-0.5, 0.0, 1.0, 0.0))
+    _close(t.velocity, -0.010)
+    _close(t.body_rate, -0.028)
+    _close(t.action_change, -0.005)
+    # total = 0.05 (facing, R_per = 1) + 0 (d = 3) - 0.010 - 0.028 - 0.005 + 0.1 = 0.107
+    _close(t.total(), 0.107)
+
+
+def test_velocity_penalty_uses_the_world_norm_at_any_attitude() -> None:
+    # |v| does not depend on the frame: same -0.01 with the drone yawed by 90 deg.
+    h = math.sqrt(0.5)
+    t = _terms(vel=_v(3.0, 4.0, 0.0), quat=_v(h, 0.0, 0.0, h))
+    _close(t.velocity, -0.010)
+
+
+def test_per_agent_distance_tensor() -> None:
+    # Both agents 4 m from their targets; d = (3, 4.5): R_dis = (-1, -0.5) -> (-0.02, -0.01).
+    pos = torch.zeros(2, 3, dtype=F64)
+    target = torch.tensor([[4.0, 0.0, 0.0], [0.0, 0.0, 4.0]], dtype=F64)
+    quat = IDENTITY.expand(2, 4)
+    z3, z4 = torch.zeros(2, 3, dtype=F64), torch.zeros(2, 4, dtype=F64)
+    t = reward_terms(W, torch.tensor([3.0, 4.5], dtype=F64), pos, quat, z3, z3, target, z4, z4)
+    assert t.distance.shape == (2,)
+    assert torch.allclose(t.distance, torch.tensor([-0.02, -0.01], dtype=F64), atol=1e-9)
+    # Second target straight up: x_B . (0, 0, 1) = 0.
+    assert torch.allclose(t.perception, torch.tensor([0.05, 0.0], dtype=F64), atol=1e-12)
+
+
+def test_custom_weights_scale_each_term() -> None:
+    w = RewardWeights(alive=1.0, perception=2.0, distance=3.0, velocity=4.0, body_rate=5.0,
+                      action_change=6.0)
+    t = reward_terms(w, 3.0, ZERO3, IDENTITY, _v(3.0, 4.0, 0.0), _v(2.0, 3.0, 6.0),
+                     _v(0.0, 4.0, 0.0), _v(1.0, 2.0, 2.0, 4.0), ZERO4)
+    # R_per 0 (target to the side), R_dis -1, |v| 5, |Omega| 7, |da| 5.
+    vals = [t.alive, t.perception, t.distance, t.velocity, t.body_rate, t.action_change]
+    for got, want in zip(vals, [1.0, 0.0, -3.0, -20.0, -35.0, -30.0], strict=True):
+        _close(got, want, tol=1e-8)
+
+
+@pytest.mark.parametrize("n", [1, 5])
+def test_gradient_is_finite_at_rest(n: int) -> None:
+    # Zero velocity, zero rates, unchanged action: |x| has no gradient at 0, safe_norm gives 0.
+    vel = torch.zeros(n, 3, dtype=F64, requires_grad=True)
+    omega = torch.zeros(n, 3, dtype=F64, requires_grad=True)
+    action = torch.zeros(n, 4, dtype=F64, requires_grad=True)
+    pos = torch.zeros(n, 3, dtype=F64, requires_grad=True)
+    target = torch.tensor([[3.0, 0.0, 0.0]], dtype=F64).expand(n, 3)
+    t = reward_terms(W, 3.0, pos, IDENTITY.expand(n, 4), vel, omega, target, action,
+                     torch.zeros(n, 4, dtype=F64))
+    t.total().sum().backward()
+    for g in (vel.grad, omega.grad, action.grad, pos.grad):
+        assert g is not None and torch.isfinite(g).all()
+    # d/dv of -c2 sqrt(|v|^2 + eps) at v = 0 is exactly 0 (no direction is preferred).
+    assert torch.equal(vel.grad, torch.zeros_like(vel))
+    # R_per = 1 is at its maximum, so it adds no lateral gradient: dR/dp_y = dR/dp_z = 0.
+    assert pos.grad[:, 1:].abs().max() < 1e-12
+
+
+def test_gradient_of_distance_term_points_toward_the_desired_distance() -> None:
+    # Target 5 m ahead with d = 3: R_dis = -(|p_t - p| - 3), dR/dp_x = +c1 (flying closer helps).
+    pos = torch.zeros(1, 3, dtype=F64, requires_grad=True)
+    t = reward_terms(W, 3.0, pos, IDENTITY, ZERO3, ZERO3, _v(5.0, 0.0, 0.0), ZERO4, ZERO4)
+    t.distance.sum().backward()
+    assert abs(pos.grad[0, 0].item() - 0.02) < 1e-9
+
+
+def test_safe_norm_value_and_gradient() -> None:
+    x = torch.tensor([[3.0, 4.0], [0.0, 0.0]], dtype=F64, requires_grad=True)
+    n = safe_norm(x)
+    # sqrt(25 + 1e-12) = 5 + 1e-13; sqrt(1e-12) = 1e-6.
+    assert torch.allclose(n, torch.tensor([5.0, 1e-6], dtype=F64), atol=1e-12)
+    n.sum().backward()
+    # d|x|/dx = x/|x|: (0.6, 0.8) and 0 at the origin.
+    assert torch.allclose(x.grad, torch.tensor([[0.6, 0.8], [0.0, 0.0]], dtype=F64), atol=1e-12)

@@ -1,0 +1,140 @@
+"""The command line, in-process (``main([...])`` with captured output) and once as the installed
+console script. Evaluations use ``--duration 2`` (67 control steps) to stay fast."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from stabletracker.cli import main
+
+RUN_KEYS = {"trajectory", "speed", "distance", "perspective_deg", "duration_s", "mae", "std",
+            "lost_fraction"}
+
+
+def _run(argv: list[str], capsys) -> tuple[int, str, str]:
+    """Exit code, stdout, stderr of ``stabletracker ARGV`` (argparse errors raise SystemExit)."""
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def _line_csv(path: Path) -> Path:
+    # Straight line along +x at 1 m/s, t = 0..5 s.
+    path.write_text("t,x,y,z\n" + "".join(f"{t},{float(t)},0.0,1.5\n" for t in range(6)))
+    return path
+
+
+def _check_doc(doc: dict, trajectories: list[str]) -> None:
+    assert set(doc) == {"policy", "runs"} and doc["policy"] == "follower"
+    assert [r["trajectory"] for r in doc["runs"]] == trajectories
+    for run in doc["runs"]:
+        assert set(run) == RUN_KEYS
+        assert set(run["mae"]) == set(run["std"]) == {"e_H", "e_V", "e_d"}
+        assert run["speed"] == 1.5 and run["distance"] == 3.0 and run["duration_s"] == 2.0
+        assert all(isinstance(run[k], float) for k in RUN_KEYS - {"trajectory", "mae", "std"})
+        assert 0.0 <= run["lost_fraction"] <= 1.0
+
+
+def test_eval_json_for_every_builtin_and_a_csv(tmp_path, capsys) -> None:
+    csv = str(_line_csv(tmp_path / "line.csv"))
+    names = ["8", "B", "D", "circle", csv]
+    code, out, err = _run(["eval", "--trajectory", *names, "--duration", "2", "--json"], capsys)
+    assert code == 0, err
+    doc = json.loads(out)  # the whole of stdout is one JSON document
+    _check_doc(doc, names)
+    # The follower keeps every target in view over these 2 s.
+    assert all(r["lost_fraction"] == 0.0 for r in doc["runs"])
+
+
+def test_eval_table_without_json(capsys) -> None:
+    code, out, err = _run(["eval", "--trajectory", "circle", "--duration", "2",
+                           "--perspective", "90", "--distance", "2.5"], capsys)
+    assert code == 0, err
+    lines = out.splitlines()
+    assert lines[0] == "policy: follower"
+    assert "trajectory" in lines[1] and "|e_d|" in lines[1] and "lost" in lines[1]
+    assert set(lines[2]) == {"-"}
+    (row,) = lines[3:]
+    cells = row.split()
+    # trajectory, speed, dist, persp | three MAEs | three stds | lost %
+    assert cells[:4] == ["circle", "1.50", "2.50", "90"] and cells[-1] == "0.0%"
+    with pytest.raises(json.JSONDecodeError):
+        json.loads(out)
+
+
+def test_installed_console_script() -> None:
+    script = Path(sys.executable).with_name("stabletracker")
+    proc = subprocess.run([str(script), "eval", "--trajectory", "circle", "--duration", "2",
+                           "--json"], capture_output=True, text=True, timeout=60, check=False)
+    assert proc.returncode == 0, proc.stderr
+    _check_doc(json.loads(proc.stdout), ["circle"])
+
+
+def _bad_csv(tmp_path: Path, kind: str) -> str:
+    rows = {
+        "missing_column": "t,x,y\n0,0,0\n1,1,0\n2,2,0\n3,3,0\n",
+        "nan": "t,x,y,z\n0,0,0,1\n1,nan,0,1\n2,2,0,1\n3,3,0,1\n",
+        "non_increasing_t": "t,x,y,z\n0,0,0,1\n1,1,0,1\n1,2,0,1\n3,3,0,1\n",
+        "three_rows": "t,x,y,z\n0,0,0,1\n1,1,0,1\n2,2,0,1\n",
+        "not_a_number": "t,x,y,z\n0,0,0,1\n1,one,0,1\n2,2,0,1\n3,3,0,1\n",
+    }[kind]
+    path = tmp_path / f"{kind}.csv"
+    path.write_text(rows)
+    return str(path)
+
+
+USER_ERRORS = {
+    "unknown_trajectory": (["--trajectory", "spiral"], "unknown trajectory 'spiral'"),
+    "unknown_policy": (["--policy", "hoverbot"], "unknown policy 'hoverbot'"),
+    "negative_speed": (["--speed", "-1"], "speed"),
+    "zero_speed": (["--speed", "0"], "speed"),
+    "nan_speed": (["--speed", "nan"], "speed"),
+    "non_numeric_speed": (["--speed", "fast"], "--speed"),
+    "negative_distance": (["--distance", "-3"], "distance"),
+    "infinite_distance": (["--distance", "inf"], "distance"),
+    "nan_perspective": (["--perspective", "nan"], "perspective"),  # would print NaN "JSON"
+    "infinite_duration": (["--duration", "inf"], "duration"),  # was an OverflowError traceback
+    "too_short_duration": (["--duration", "0.1"], "window"),  # 3 steps < the 0.5 s window
+    "non_numeric_duration": (["--duration", "long"], "--duration"),
+    "missing_csv": (["--trajectory", "no/such/path.csv"], "not found"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(USER_ERRORS))
+def test_user_errors_print_one_line(case: str, capsys) -> None:
+    extra, fragment = USER_ERRORS[case]
+    code, out, err = _run(["eval", "--trajectory", "circle", "--duration", "2", *extra], capsys)
+    _assert_one_error_line(code, out, err, fragment)
+
+
+@pytest.mark.parametrize("kind", ["missing_column", "nan", "non_increasing_t", "three_rows",
+                                  "not_a_number"])
+def test_malformed_csv_prints_one_line(kind: str, tmp_path, capsys) -> None:
+    path = _bad_csv(tmp_path, kind)
+    code, out, err = _run(["eval", "--duration", "2", "--trajectory", path], capsys)
+    # The message names the file (and the line, where one is at fault).
+    _assert_one_error_line(code, out, err, path)
+    # Header = line 1, so the bad second data row is line 3; the repeated t = 1 is line 4.
+    line = {"nan": "line 3", "not_a_number": "line 3", "non_increasing_t": "line 4"}.get(kind, "")
+    assert line in err
+
+
+def test_bad_command_and_missing_command(capsys) -> None:
+    for argv in (["evaluate"], [], ["eval", "--no-such-flag"]):
+        code, out, err = _run(argv, capsys)
+        _assert_one_error_line(code, out, err, "")
+
+
+def _assert_one_error_line(code: int, out: str, err: str, fragment: str) -> None:
+    assert code == 2, (code, err)
+    assert out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:"), err
+    assert "Traceback" not in err
+    assert fragment in lines[0], (fragment, lines[0])
