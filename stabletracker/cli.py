@@ -79,6 +79,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     from stabletracker.algorithms.shac import SHAC, preset, replace_nested
     from stabletracker.config import apply_overrides, from_dict, load_yaml
 
+    from stabletracker.algorithms.common.distributed import init_from_env
+
+    init_from_env(args.device)  # under torchrun: join the process group (gloo on CPU, nccl on GPU)
     if args.algo != "shac":
         raise StableTrackerError(f"unknown algorithm '{args.algo}' (available: shac)")
     run_dir = Path(args.resume or args.out or f"runs/{args.algo}_{args.preset}_s{args.seed}")
@@ -107,6 +110,17 @@ def cmd_train(args: argparse.Namespace) -> int:
     summary = train(algo, cfg, run_dir, seed, command, resume=bool(args.resume),
                     progress=not args.quiet)
     print(json.dumps({k: summary[k] for k in summary if not k.startswith("losses/")}, indent=2))
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from stabletracker.export import export_onnx, inference_latency
+
+    err = export_onnx(args.checkpoint, args.onnx)
+    print(f"wrote {args.onnx} (onnxruntime vs torch max |diff| {err:.1e})")
+    if args.latency:
+        for name, r in inference_latency(args.checkpoint, args.onnx).items():
+            print(f"{name:>12}: median {r['median_us']:.1f} us, p99 {r['p99_us']:.1f} us per observation")
     return 0
 
 
@@ -163,6 +177,12 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--substeps", type=int, default=6)
     b.add_argument("--no-compile", action="store_true", help="eager only")
     b.set_defaults(func=cmd_bench)
+
+    x = sub.add_parser("export", help="export a trained policy to ONNX (normaliser inside)")
+    x.add_argument("--checkpoint", required=True, help="policy.pt, checkpoint.pt or a run folder")
+    x.add_argument("--onnx", required=True, help="output .onnx path")
+    x.add_argument("--latency", action="store_true", help="also print single-observation latency")
+    x.set_defaults(func=cmd_export)
 
     d = sub.add_parser("demo", help="the README's main job on built-in defaults")
     d.add_argument("--seed", type=int, default=0)

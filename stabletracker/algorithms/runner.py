@@ -59,14 +59,19 @@ def train(algo: Any, cfg: Any, run_dir: Path, seed: int, command: str, resume: b
     """Run ``algo`` to ``cfg.total_steps`` agent-steps (or stop early, checkpointed, at
     ``stop_at_steps``: what an interruption leaves); returns the final scalars."""
     end_steps = min(cfg.total_steps, stop_at_steps or cfg.total_steps)
+    from stabletracker.algorithms.common.distributed import rank
+
+    lead = rank() == 0  # logs, progress, config and summary from rank 0 only
+    progress = progress and lead
     run_dir.mkdir(parents=True, exist_ok=True)
     if resume:
         algo.load_state_dict(load_checkpoint(run_dir / "checkpoint.pt", expect_kind="training"))
-    (run_dir / "config.yaml").write_text(yaml.safe_dump(
-        {"seed": seed, "command": command, **to_dict(cfg)}, sort_keys=False))
-    logger = ScalarLogger(run_dir)
+    if lead:
+        (run_dir / "config.yaml").write_text(yaml.safe_dump(
+            {"seed": seed, "command": command, **to_dict(cfg)}, sort_keys=False))
+    logger = ScalarLogger(run_dir) if lead else None
     meta = {"command": command, "seed": seed, "git_commit": git_commit(), "machine": platform.node(),
-            "cpu": platform.processor() or platform.machine(), "torch": torch.__version__,
+            "cpu": platform.processor() or platform.machine(), "torch": str(torch.__version__),
             "threads": torch.get_num_threads(), "python": sys.version.split()[0]}
     t_start, steps_start = time.perf_counter(), algo.global_steps
     next_test = (algo.global_steps // cfg.test_every_steps + 1) * cfg.test_every_steps
@@ -84,10 +89,11 @@ def train(algo: Any, cfg: Any, run_dir: Path, seed: int, command: str, resume: b
             scalars = algo.window()
             sps = (algo.global_steps - steps_start) / max(time.perf_counter() - t_start, 1e-9)
             scalars["charts/agent_steps_per_s"] = sps
-            if algo.global_steps >= next_test or algo.global_steps >= cfg.total_steps:
+            if lead and (algo.global_steps >= next_test or algo.global_steps >= end_steps):
                 scalars.update(test_mode(algo.actor, cfg.task, cfg.test_steps, algo.device))
                 next_test += cfg.test_every_steps
-            logger.log(algo.global_steps, scalars)
+            if logger is not None:
+                logger.log(algo.global_steps, scalars)
             if bar is not None:
                 bar.update(algo.global_steps - before)
                 bar.set_postfix(reward=f"{scalars['reward/mean_per_step']:.4f}",
@@ -98,12 +104,14 @@ def train(algo: Any, cfg: Any, run_dir: Path, seed: int, command: str, resume: b
     finally:
         if bar is not None:
             bar.close()
-        logger.close()
+        if logger is not None:
+            logger.close()
     wall = time.perf_counter() - t_start
     algo.save(run_dir, {**meta, "wall_time_s": wall})
     summary = {"global_steps": algo.global_steps, "wall_time_s": wall,
                "agent_steps_per_s": (algo.global_steps - steps_start) / max(wall, 1e-9), **scalars}
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    if lead:
+        (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 
 

@@ -35,8 +35,16 @@ class RunningNorm(nn.Module):
 
     @torch.no_grad()
     def update(self, x: Tensor) -> None:
+        """Merge a batch (..., dim) into the running statistics; under torch.distributed the
+        batch is the union of every rank's batch, so all ranks keep identical statistics."""
+        from stabletracker.algorithms.common.distributed import sum_across_ranks
+
         x = x.reshape(-1, x.shape[-1]).double()
-        b_mean, b_var, b_n = x.mean(0), x.var(0, unbiased=False), x.shape[0]
+        sums = sum_across_ranks(torch.cat((x.sum(0), (x * x).sum(0), x.new_tensor([x.shape[0]]))))
+        dim = x.shape[-1]
+        b_n = float(sums[-1])
+        b_mean = sums[:dim] / b_n
+        b_var = (sums[dim:2 * dim] / b_n - b_mean * b_mean).clamp(min=0.0)
         delta = b_mean - self.mean
         tot = self.count + b_n
         m2 = self.var * self.count + b_var * b_n + delta * delta * self.count * b_n / tot

@@ -18,6 +18,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from stabletracker.algorithms.common import distributed as ddp
 from stabletracker.algorithms.common.checkpoint import save_atomic
 from stabletracker.algorithms.common.networks import Critic, GaussianActor
 from stabletracker.algorithms.common.policy import save_policy
@@ -45,8 +46,11 @@ class SHAC:
         # BPTT gradients decay through many steps into subnormal floats, which x86 CPUs process
         # 10-100x slower: windows took 10-15 s instead of 0.6 s until we flushed them to zero.
         torch.set_flush_denormal(True)
-        torch.manual_seed(seed)  # network initialisation
-        env_gen = torch.Generator(device=self.device).manual_seed(seed)
+        torch.manual_seed(seed)  # network initialisation: the same on every rank
+        # Under torch.distributed each rank simulates its own agents and scenes.
+        self.rank = ddp.rank()
+        seed_r = seed + 1000 * self.rank
+        env_gen = torch.Generator(device=self.device).manual_seed(seed_r)
         self.task = TrackingTask(cfg.task, generator=env_gen, device=self.device,
                                  compile_dynamics=cfg.compile_dynamics)
         hover = self.task.quad.hover_action.cpu()
@@ -58,8 +62,11 @@ class SHAC:
                                            weight_decay=cfg.weight_decay)
         self.critic_opt = torch.optim.AdamW(self.critic.parameters(), cfg.critic_lr, betas=cfg.betas,
                                             weight_decay=cfg.weight_decay)
-        self.policy_gen = torch.Generator(device=self.device).manual_seed(seed + 1)
-        self.shuffle_gen = torch.Generator(device=self.device).manual_seed(seed + 2)
+        ddp.broadcast_parameters(self.actor)
+        ddp.broadcast_parameters(self.critic)
+        self.target_critic.load_state_dict(self.critic.state_dict())
+        self.policy_gen = torch.Generator(device=self.device).manual_seed(seed_r + 1)
+        self.shuffle_gen = torch.Generator(device=self.device).manual_seed(seed_r + 2)
         self.state, self.obs = self.task.reset()
         self.actor.norm.update(self.obs)
         self.global_steps = 0
@@ -124,8 +131,9 @@ class SHAC:
 
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
+        ddp.average_gradients(self.actor.parameters())
         grad_norm = torch.nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.actor_grad_clip)
-        finite = bool(torch.isfinite(loss)) and bool(torch.isfinite(grad_norm))
+        finite = ddp.all_ranks_true(bool(torch.isfinite(loss)) and bool(torch.isfinite(grad_norm)))
         if finite:
             self.actor_opt.step()
             self.bad_updates = 0
@@ -140,7 +148,7 @@ class SHAC:
         critic_loss = self._update_critic(obs_all, torch.stack(rew_buf), torch.stack(val_buf),
                                           torch.stack(cut_buf)) if cfg.use_critic else 0.0
         self.actor.norm.update(obs_all)
-        self.global_steps += cfg.horizon * n
+        self.global_steps += cfg.horizon * n * ddp.world_size()
         mean_terms = (terms_sum / cfg.horizon).tolist()
         out = {
             "losses/actor": float(loss.detach()), "losses/critic": critic_loss,
@@ -167,6 +175,7 @@ class SHAC:
                 mse = (self.critic(x[idx]) - targets[idx]).pow(2).mean()
                 self.critic_opt.zero_grad(set_to_none=True)
                 mse.backward()
+                ddp.average_gradients(self.critic.parameters())
                 torch.nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.critic_grad_clip)
                 self.critic_opt.step()
                 total, count = total + float(mse.detach()), count + 1
@@ -219,6 +228,8 @@ class SHAC:
         self.task._steps_since_redraw = c["steps_since_redraw"]
 
     def save(self, run_dir: Path, meta: dict[str, Any]) -> None:
+        if self.rank != 0:  # rank 0 writes; the others hold identical parameters
+            return
         save_atomic(self.state_dict(), run_dir / "checkpoint.pt")
         save_policy(run_dir / "policy.pt", self.actor, "shac", self.cfg.actor_hidden,
                     self.cfg.layer_norm, self.cfg.task, {**meta, "global_steps": self.global_steps})

@@ -1,0 +1,89 @@
+"""Export a trained policy for onboard use: ONNX with the observation normaliser inside.
+
+The exported graph maps the raw 16-number observation (paper order, SI units) to the
+deterministic CTBR action in [-1, 1]^4, batch dimension dynamic. ``export_onnx`` checks the
+onnxruntime output against torch before it returns.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from stabletracker.algorithms.common.policy import LearnedPolicy
+from stabletracker.errors import StableTrackerError
+from stabletracker.task import OBS_DIM
+
+ONNX_OPSET = 17
+
+
+def export_onnx(checkpoint: str | Path, onnx_path: str | Path, check_atol: float = 1e-5) -> float:
+    """Write ``onnx_path``; returns the max |onnxruntime - torch| on random observations."""
+    actor = LearnedPolicy.load(checkpoint).actor.eval()
+    onnx_path = Path(onnx_path)
+    onnx_path.parent.mkdir(parents=True, exist_ok=True)
+    example = torch.zeros(1, OBS_DIM)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the TorchScript exporter's deprecation notice
+        torch.onnx.export(actor, (example,), str(onnx_path), dynamo=False, opset_version=ONNX_OPSET,
+                          input_names=["obs"], output_names=["action"],
+                          dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}})
+    err = max_abs_difference(actor, onnx_path)
+    if not err <= check_atol:
+        raise StableTrackerError(f"ONNX output differs from torch by {err:.2e} (> {check_atol:.0e})")
+    return err
+
+
+def _random_obs(n: int, seed: int = 0) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    # Spread like real observations: m/s, unit quaternion, rad/s, m, m/s.
+    obs = torch.randn(n, OBS_DIM, generator=g) * 2.0
+    q = torch.randn(n, 4, generator=g)
+    obs[:, 3:7] = q / q.norm(dim=-1, keepdim=True)
+    return obs
+
+
+def max_abs_difference(actor: torch.nn.Module, onnx_path: Path, n: int = 256) -> float:
+    import onnxruntime as ort
+
+    sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    obs = _random_obs(n)
+    with torch.no_grad():
+        ref = actor(obs).numpy()
+    out = sess.run(None, {"obs": obs.numpy()})[0]
+    return float(np.abs(out - ref).max())
+
+
+def inference_latency(checkpoint: str | Path, onnx_path: str | Path | None = None,
+                      reps: int = 2000) -> dict[str, dict[str, float]]:
+    """Single-observation latency (median, p99, microseconds) in torch and onnxruntime."""
+    actor = LearnedPolicy.load(checkpoint).actor.eval()
+    obs = _random_obs(1)
+    results: dict[str, dict[str, float]] = {}
+
+    def measure(fn) -> dict[str, float]:
+        for _ in range(50):
+            fn()
+        times = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+        arr = np.array(times) * 1e6
+        return {"median_us": float(np.median(arr)), "p99_us": float(np.percentile(arr, 99))}
+
+    with torch.inference_mode():
+        results["torch"] = measure(lambda: actor(obs))
+    if onnx_path is not None:
+        import onnxruntime as ort
+
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = 1
+        sess = ort.InferenceSession(str(onnx_path), opts, providers=["CPUExecutionProvider"])
+        feed = {"obs": obs.numpy()}
+        results["onnxruntime"] = measure(lambda: sess.run(None, feed))
+    return results
