@@ -46,25 +46,87 @@ def _steps_per_s(quad: Quadrotor, n: int, steps: int, grad: bool, horizon: int =
     return n * horizon * reps / (time.perf_counter() - t0)
 
 
-def run_benchmark(sizes: Iterable[int] = (256, 4096), substeps: int = 6, steps: int = 200,
-                  compile_modes: Iterable[bool] = (False, True)) -> list[dict]:
+def run_benchmark(
+    sizes: Iterable[int] = (256, 4096),
+    substeps: int = 6,
+    steps: int = 200,
+    compile_modes: Iterable[bool] = (False, True),
+) -> list[dict]:
     """Print and return one row per (batch size, mode)."""
     sim = SimConfig(ctrl_dt_s=0.005 * substeps, physics_dt_s=0.005)
     rows = []
-    print(f"simulator benchmark: CTBR step, {substeps} sub-steps of 5 ms, motor lag on, "
-          f"float32, torch {torch.__version__}, {torch.get_num_threads()} threads")
+    print(
+        f"simulator benchmark: CTBR step, {substeps} sub-steps of 5 ms, motor lag on, "
+        f"float32, torch {torch.__version__}, {torch.get_num_threads()} threads"
+    )
     print(f"{'agents':>7} {'mode':>9} {'no-grad steps/s':>16} {'grad (32-step fwd+bwd)':>23}")
     for compiled in compile_modes:
         for n in sizes:
             quad = Quadrotor(sim=sim)
+            grad_quad = Quadrotor(sim=sim)
             if compiled:
-                quad.compile()
+                # Whole-step fusion for the no-grad rate; the sub-step kernel (what training uses)
+                # for the gradient rate, because compiling the fused step's backward takes minutes.
+                quad.compile("step")
+                grad_quad.compile("substep")
             t0 = time.perf_counter()
             nograd = _steps_per_s(quad, n, steps if n <= 1024 else max(50, steps // 4), grad=False)
             warm = time.perf_counter() - t0
-            withgrad = _steps_per_s(quad, n, 64, grad=True)
+            withgrad = _steps_per_s(grad_quad, n, 64, grad=True)
             mode = "compiled" if compiled else "eager"
-            rows.append({"agents": n, "mode": mode, "nograd_agent_steps_per_s": nograd,
-                         "grad_agent_steps_per_s": withgrad, "first_call_s": warm})
+            rows.append(
+                {
+                    "agents": n,
+                    "mode": mode,
+                    "nograd_agent_steps_per_s": nograd,
+                    "grad_agent_steps_per_s": withgrad,
+                    "first_call_s": warm,
+                }
+            )
             print(f"{n:>7} {mode:>9} {nograd:>16.3g} {withgrad:>23.3g}", flush=True)
+    return rows
+
+
+def matmul_gflops(size: int = 512, batch: int = 256, reps: int = 200) -> float:
+    """Measured dense float32 matmul throughput of a (batch x size) @ (size x size) product."""
+    a, w = torch.randn(batch, size), torch.randn(size, size)
+    for _ in range(10):
+        a @ w
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        a @ w
+    return 2 * batch * size * size * reps / (time.perf_counter() - t0) / 1e9
+
+
+def actor_flops_per_agent_step(hidden: tuple[int, ...], obs_dim: int = 16, act_dim: int = 4) -> float:
+    """Forward + backward multiply-adds of the actor MLP, x2 for FLOPs: backward ~ 2x forward."""
+    dims = (obs_dim, *hidden, act_dim)
+    forward = sum(2 * a * b for a, b in zip(dims[:-1], dims[1:], strict=True))
+    return 3 * forward
+
+
+def run_training_benchmark(presets: Iterable[str] = ("quick", "paper"), windows: int = 3) -> list[dict]:
+    """Agent-steps/s of SHAC training per preset, and the fraction of the actor's matmul bound."""
+    from stabletracker.algorithms.shac import SHAC, preset
+
+    gflops = matmul_gflops()
+    print(f"training benchmark: dense 512-wide matmul {gflops:.0f} GFLOP/s on this machine")
+    rows = []
+    for name in presets:
+        cfg = preset(name)
+        algo = SHAC(cfg, seed=0)
+        for _ in range(2):  # compilation and warm-up
+            algo.window()
+        t0 = time.perf_counter()
+        for _ in range(windows):
+            algo.window()
+        sps = windows * cfg.steps_per_window / (time.perf_counter() - t0)
+        bound = gflops * 1e9 / actor_flops_per_agent_step(cfg.actor_hidden)
+        rows.append({"preset": name, "agent_steps_per_s": sps, "actor_bound": bound})
+        print(
+            f"{name:>6}: {sps:9.0f} agent-steps/s ({cfg.task.num_agents} agents, actor "
+            f"{'x'.join(map(str, cfg.actor_hidden))}); actor-matmul bound {bound:9.0f} -> "
+            f"{100 * sps / bound:4.1f} % of it",
+            flush=True,
+        )
     return rows

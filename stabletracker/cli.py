@@ -38,34 +38,54 @@ def _load_policy(name: str):
             path = path / "policy.pt"
         return LearnedPolicy.load(path)
     raise StableTrackerError(
-        f"unknown policy '{name}' (built-in: {', '.join(BUILTIN_POLICIES)}, or a checkpoint path)")
+        f"unknown policy '{name}' (built-in: {', '.join(BUILTIN_POLICIES)}, or a checkpoint path)"
+    )
 
 
 def _print_table(doc: dict) -> None:
     print(f"policy: {doc['policy']}")
-    head = f"{'trajectory':>12} {'speed':>6} {'dist':>5} {'persp':>6} | {'|e_H|':>6} {'|e_V|':>6} {'|e_d|':>6} | " \
-           f"{'sd e_H':>6} {'sd e_V':>6} {'sd e_d':>6} | {'lost':>6}"
+    head = (
+        f"{'trajectory':>12} {'speed':>6} {'dist':>5} {'persp':>6} | {'|e_H|':>6} {'|e_V|':>6} {'|e_d|':>6} | "
+        f"{'sd e_H':>6} {'sd e_V':>6} {'sd e_d':>6} | {'lost':>6}"
+    )
     print(head)
     print("-" * len(head))
     for r in doc["runs"]:
         m, s = r["mae"], r["std"]
-        print(f"{r['trajectory'][-12:]:>12} {r['speed']:>6.2f} {r['distance']:>5.2f} {r['perspective_deg']:>6.0f} | "
-              f"{m['e_H']:>6.3f} {m['e_V']:>6.3f} {m['e_d']:>6.3f} | "
-              f"{s['e_H']:>6.3f} {s['e_V']:>6.3f} {s['e_d']:>6.3f} | {100 * r['lost_fraction']:>5.1f}%")
+        print(
+            f"{r['trajectory'][-12:]:>12} {r['speed']:>6.2f} {r['distance']:>5.2f} {r['perspective_deg']:>6.0f} | "
+            f"{m['e_H']:>6.3f} {m['e_V']:>6.3f} {m['e_d']:>6.3f} | "
+            f"{s['e_H']:>6.3f} {s['e_V']:>6.3f} {s['e_d']:>6.3f} | {100 * r['lost_fraction']:>5.1f}%"
+        )
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
     from stabletracker.evaluation.rollout import RunSpec, evaluate
 
     policy = _load_policy(args.policy)
-    specs = [RunSpec(t, args.speed, args.distance, args.perspective, args.duration)
-             for t in args.trajectory]
+    specs = [
+        RunSpec(t, v, d, p, args.duration)
+        for t in args.trajectory
+        for v in args.speed
+        for d in args.distance
+        for p in args.perspective
+    ]
     result = evaluate(policy, specs, seed=args.seed)
     doc = {"policy": getattr(policy, "name", args.policy), "runs": result.summary()}
+    if args.bar:
+        from stabletracker.evaluation.bar import check_bar
+
+        doc["bar"] = check_bar(doc["runs"])
     if args.json:
         print(json.dumps(doc, indent=2))
     else:
         _print_table(doc)
+        if args.bar:
+            for name, item in doc["bar"]["checks"].items():
+                print(
+                    f"  [{'pass' if item['pass'] else 'FAIL'}] {name}: {item['value']:.4f} "
+                    f"(limit {item['limit']})"
+                )
     return 0
 
 
@@ -75,11 +95,10 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     import torch
 
+    from stabletracker.algorithms.common.distributed import init_from_env
     from stabletracker.algorithms.runner import check_run_dir, train
     from stabletracker.algorithms.shac import SHAC, preset, replace_nested
     from stabletracker.config import apply_overrides, from_dict, load_yaml
-
-    from stabletracker.algorithms.common.distributed import init_from_env
 
     init_from_env(args.device)  # under torchrun: join the process group (gloo on CPU, nccl on GPU)
     if args.algo != "shac":
@@ -89,7 +108,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.resume:
         saved = load_yaml(run_dir / "config.yaml")
         seed = int(saved.pop("seed"))
-        saved.pop("command", None)
+        first_command = saved.pop("command", "?").split(" [resumed: ")[0]
         from stabletracker.algorithms.shac import SHACConfig
 
         cfg = from_dict(SHACConfig, saved)
@@ -103,13 +122,103 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     command = "stabletracker " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    print(f"training {args.algo} ({args.preset if not args.resume else 'resumed'}) -> {run_dir}: "
-          f"{cfg.total_steps:,} agent-steps, {cfg.task.num_agents} agents in "
-          f"{cfg.task.num_scenes} scenes, seed {seed}", file=sys.stderr)
+    if args.resume:  # keep the command that started the run; note how it was continued
+        command = f"{first_command} [resumed: {command}]"
+    print(
+        f"training {args.algo} ({args.preset if not args.resume else 'resumed'}) -> {run_dir}: "
+        f"{cfg.total_steps:,} agent-steps, {cfg.task.num_agents} agents in "
+        f"{cfg.task.num_scenes} scenes, seed {seed}",
+        file=sys.stderr,
+    )
     algo = SHAC(cfg, seed=seed, device=args.device)
-    summary = train(algo, cfg, run_dir, seed, command, resume=bool(args.resume),
-                    progress=not args.quiet)
+    summary = train(algo, cfg, run_dir, seed, command, resume=bool(args.resume), progress=not args.quiet)
     print(json.dumps({k: summary[k] for k in summary if not k.startswith("losses/")}, indent=2))
+    return 0
+
+
+BAR_SPEEDS = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
+BAR_PERSPECTIVES = (0.0, 90.0, 180.0, 270.0)
+
+
+def cmd_ship(args: argparse.Namespace) -> int:
+    """Copy a run's policy into a shippable folder with a model card and its measured bar."""
+    import shutil
+    from pathlib import Path
+
+    import yaml
+
+    from stabletracker.algorithms.common.checkpoint import load_checkpoint
+    from stabletracker.evaluation.bar import check_bar
+    from stabletracker.evaluation.rollout import RunSpec, evaluate
+
+    run = Path(args.run_dir)
+    policy_path = run / "policy.pt"
+    data = load_checkpoint(policy_path, expect_kind="policy")
+    summary = json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() else {}
+    config = yaml.safe_load((run / "config.yaml").read_text())
+    specs = [
+        RunSpec(t, v, 3.0, p, 30.0) for t in ("8", "B", "D") for v in BAR_SPEEDS for p in BAR_PERSPECTIVES
+    ]
+    print(
+        f"evaluating {policy_path} on {len(specs)} runs (8/B/D x 6 speeds x 4 perspectives, 30 s)...",
+        file=sys.stderr,
+    )
+    runs = evaluate(_load_policy(str(policy_path)), specs, seed=0).summary()
+    bar = check_bar(runs)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(policy_path, out / "policy.pt")
+    (out / "eval.json").write_text(
+        json.dumps({"policy": str(out / "policy.pt"), "runs": runs, "bar": bar}, indent=1)
+    )
+    meta = data.get("meta", {})
+    by_speed = {}
+    for v in BAR_SPEEDS:
+        group = [r for r in runs if r["speed"] == v]
+        by_speed[v] = {k: sum(r["mae"][k] for r in group) / len(group) for k in ("e_H", "e_V", "e_d")}
+        by_speed[v]["lost"] = sum(r["lost_fraction"] for r in group) / len(group)
+        by_speed[v].update(
+            {f"std_{k}": sum(r["std"][k] for r in group) / len(group) for k in ("e_H", "e_V", "e_d")}
+        )
+    lines = [
+        f"# Model card: {out.name}",
+        "",
+        f"- algorithm: {data['algo']}, actor {'x'.join(map(str, data['hidden']))} ELU"
+        f"{' + LayerNorm' if data['layer_norm'] else ''}, tanh-squashed CTBR output",
+        f"- produced by: `{meta.get('command', '?')}`",
+        f"- seed: {meta.get('seed', '?')}, git commit: {meta.get('git_commit', '?')}",
+        f"- agent-steps: {meta.get('global_steps', summary.get('global_steps', '?')):,}"
+        if isinstance(meta.get("global_steps"), int)
+        else f"- agent-steps: {summary.get('global_steps', '?')}",
+        f"- wall time: {meta.get('wall_time_s', summary.get('wall_time_s', 0)) / 60:.1f} min on "
+        f"{meta.get('machine', '?')} ({meta.get('cpu', '?')}, {meta.get('threads', '?')} torch threads, "
+        f"torch {meta.get('torch', '?')})",
+        f"- training task: {config['task']['num_scenes']} scenes x {config['task']['agents_per_scene']} agents, "
+        f"random closed paths (never the test shapes), re-drawn every {config['task']['redraw_every_steps']} "
+        f"control steps, d = {config['task']['distance_m']} m",
+        "",
+        "## Evaluation: unseen shapes 8, B, D, d = 3 m, 4 perspectives, 30 s (deterministic, seed 0)",
+        "",
+        "| speed m/s | mean abs e_H | mean abs e_V | mean abs e_d (m) | std e_H | std e_V | std e_d | lost |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for v, m in by_speed.items():
+        lines.append(
+            f"| {v} | {m['e_H']:.3f} | {m['e_V']:.3f} | {m['e_d']:.3f} | {m['std_e_H']:.4f} | "
+            f"{m['std_e_V']:.4f} | {m['std_e_d']:.4f} | {100 * m['lost']:.2f} % |"
+        )
+    lines += ["", f"## Acceptance bar: {'PASS' if bar['pass'] else 'NOT MET'}", ""]
+    for name, c in bar["checks"].items():
+        lines.append(f"- [{'x' if c['pass'] else ' '}] {name}: {c['value']:.4f} (limit {c['limit']})")
+    lines += [
+        "",
+        "Per-run numbers: `eval.json`. Re-check: "
+        f"`stabletracker eval --policy {out}/policy.pt --trajectory 8 B D --speed 0.5 1.0 1.5 2.0 2.5 3.0 "
+        "--perspective 0 90 180 270 --bar`.",
+        "",
+    ]
+    (out / "MODEL_CARD.md").write_text("\n".join(lines))
+    print("\n".join(lines))
     return 0
 
 
@@ -125,20 +234,53 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from stabletracker.bench import run_benchmark
+    from stabletracker.bench import run_benchmark, run_training_benchmark
 
     modes = (False,) if args.no_compile else (False, True)
-    run_benchmark(sizes=args.agents, substeps=args.substeps, compile_modes=modes)
+    if args.what in ("sim", "all"):
+        run_benchmark(sizes=args.agents, substeps=args.substeps, compile_modes=modes)
+    if args.what in ("training", "all"):
+        run_training_benchmark()
+    if args.what in ("export", "all") and args.policy:
+        import tempfile
+
+        from stabletracker.export import export_onnx, inference_latency
+
+        with tempfile.TemporaryDirectory() as tmp:
+            onnx_path = f"{tmp}/policy.onnx"
+            export_onnx(args.policy, onnx_path)
+            for name, r in inference_latency(args.policy, onnx_path).items():
+                print(f"inference {name:>12}: median {r['median_us']:.1f} us, p99 {r['p99_us']:.1f} us")
     return 0
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    """The README's main job: the shipped SHAC policy and the geometric follower on the unseen
+    evaluation loops, with the image-plane metrics and the acceptance bar."""
+    from pathlib import Path
+
+    from stabletracker.evaluation.bar import check_bar
     from stabletracker.evaluation.rollout import RunSpec, evaluate
 
-    print("StableTracker demo: the geometric follower on the evaluation loops (30 s each, d = 3 m)")
-    specs = [RunSpec(t, v, 3.0, 0.0, 30.0) for t in ("circle", "8", "B", "D") for v in (1.5, 3.0)]
-    result = evaluate(_load_policy("follower"), specs, seed=args.seed)
-    _print_table({"policy": "follower", "runs": result.summary()})
+    shipped = Path(__file__).resolve().parent.parent / "checkpoints" / "shac_quick" / "policy.pt"
+    policies = ["follower"] + ([str(shipped)] if shipped.is_file() else [])
+    specs = [RunSpec(t, v, 3.0, p, 30.0) for t in ("8", "B", "D") for v in (1.5, 3.0) for p in (0.0, 180.0)]
+    print(
+        f"StableTracker demo: {len(specs)} runs per policy (shapes 8, B, D never seen in training; "
+        "1.5 and 3.0 m/s; from the front and from behind; 30 s; d = 3 m)\n"
+    )
+    for name in policies:
+        policy = _load_policy(name)
+        runs = evaluate(policy, specs, seed=args.seed).summary()
+        _print_table({"policy": getattr(policy, "name", name), "runs": runs})
+        bar = check_bar(runs)
+        verdict = "passes" if bar["pass"] else "does not pass"
+        print(f"  acceptance bar on these runs: {verdict}")
+        for cname, c in bar["checks"].items():
+            print(f"    [{'pass' if c['pass'] else 'FAIL'}] {cname}: {c['value']:.4f} (limit {c['limit']})")
+        print()
+    if not shipped.is_file():
+        print(f"(no shipped policy at {shipped}; train one with `stabletracker train --preset quick`)")
     return 0
 
 
@@ -148,15 +290,29 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("eval", help="closed-loop evaluation with image-plane metrics")
     e.add_argument("--policy", default="follower", help="follower, or a trained policy file / run folder")
-    e.add_argument("--trajectory", nargs="+", default=["8"],
-                   help="one or more of 8, B, D, circle, or a CSV path with columns t,x,y,z")
-    e.add_argument("--speed", type=float, default=1.5, help="target speed, m/s")
-    e.add_argument("--distance", type=float, default=3.0, help="desired distance d, m")
-    e.add_argument("--perspective", type=float, default=0.0,
-                   help="start clock angle around the target, deg (0 front, 90 left, 180 behind)")
+    e.add_argument(
+        "--trajectory",
+        nargs="+",
+        default=["8"],
+        help="one or more of 8, B, D, circle, or a CSV path with columns t,x,y,z",
+    )
+    e.add_argument("--speed", type=float, nargs="+", default=[1.5], help="target speed(s), m/s")
+    e.add_argument("--distance", type=float, nargs="+", default=[3.0], help="desired distance(s) d, m")
+    e.add_argument(
+        "--perspective",
+        type=float,
+        nargs="+",
+        default=[0.0],
+        help="start clock angle(s) around the target, deg (0 front, 90 left, 180 behind)",
+    )
     e.add_argument("--duration", type=float, default=30.0, help="run length, s")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--json", action="store_true", help="print one JSON document")
+    e.add_argument(
+        "--bar",
+        action="store_true",
+        help="also check the shipped-policy bar (issue 3) on these runs and print it",
+    )
     e.set_defaults(func=cmd_eval)
 
     t = sub.add_parser("train", help="train a tracking policy")
@@ -169,14 +325,28 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--device", default="cpu")
     t.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
-    t.add_argument("overrides", nargs="*", help="key=value overrides, e.g. total_steps=1000000 task.num_scenes=8")
+    t.add_argument(
+        "overrides", nargs="*", help="key=value overrides, e.g. total_steps=1000000 task.num_scenes=8"
+    )
     t.set_defaults(func=cmd_train)
 
     b = sub.add_parser("bench", help="simulator throughput (agent-steps/s)")
     b.add_argument("--agents", type=int, nargs="+", default=[256, 4096])
     b.add_argument("--substeps", type=int, default=6)
     b.add_argument("--no-compile", action="store_true", help="eager only")
+    b.add_argument(
+        "--what",
+        choices=("sim", "training", "export", "all"),
+        default="sim",
+        help="simulator steps/s, SHAC training steps/s per preset, or policy latency",
+    )
+    b.add_argument("--policy", help="policy file for --what export/all")
     b.set_defaults(func=cmd_bench)
+
+    sh = sub.add_parser("ship", help="package a run's policy with a model card and its measured bar")
+    sh.add_argument("run_dir")
+    sh.add_argument("--out", required=True, help="e.g. checkpoints/shac_quick")
+    sh.set_defaults(func=cmd_ship)
 
     x = sub.add_parser("export", help="export a trained policy to ONNX (normaliser inside)")
     x.add_argument("--checkpoint", required=True, help="policy.pt, checkpoint.pt or a run folder")

@@ -29,9 +29,16 @@ def export_onnx(checkpoint: str | Path, onnx_path: str | Path, check_atol: float
     example = torch.zeros(1, OBS_DIM)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the TorchScript exporter's deprecation notice
-        torch.onnx.export(actor, (example,), str(onnx_path), dynamo=False, opset_version=ONNX_OPSET,
-                          input_names=["obs"], output_names=["action"],
-                          dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}})
+        torch.onnx.export(
+            actor,
+            (example,),
+            str(onnx_path),
+            dynamo=False,
+            opset_version=ONNX_OPSET,
+            input_names=["obs"],
+            output_names=["action"],
+            dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}},
+        )
     err = max_abs_difference(actor, onnx_path)
     if not err <= check_atol:
         raise StableTrackerError(f"ONNX output differs from torch by {err:.2e} (> {check_atol:.0e})")
@@ -58,8 +65,9 @@ def max_abs_difference(actor: torch.nn.Module, onnx_path: Path, n: int = 256) ->
     return float(np.abs(out - ref).max())
 
 
-def inference_latency(checkpoint: str | Path, onnx_path: str | Path | None = None,
-                      reps: int = 2000) -> dict[str, dict[str, float]]:
+def inference_latency(
+    checkpoint: str | Path, onnx_path: str | Path | None = None, reps: int = 2000
+) -> dict[str, dict[str, float]]:
     """Single-observation latency (median, p99, microseconds) in torch and onnxruntime."""
     actor = LearnedPolicy.load(checkpoint).actor.eval()
     obs = _random_obs(1)

@@ -10,8 +10,7 @@ import pytest
 
 from stabletracker.cli import main
 
-RUN_KEYS = {"trajectory", "speed", "distance", "perspective_deg", "duration_s", "mae", "std",
-            "lost_fraction"}
+RUN_KEYS = {"trajectory", "speed", "distance", "perspective_deg", "duration_s", "mae", "std", "lost_fraction"}
 
 
 def _run(argv: list[str], capsys) -> tuple[int, str, str]:
@@ -53,8 +52,10 @@ def test_eval_json_for_every_builtin_and_a_csv(tmp_path, capsys) -> None:
 
 
 def test_eval_table_without_json(capsys) -> None:
-    code, out, err = _run(["eval", "--trajectory", "circle", "--duration", "2",
-                           "--perspective", "90", "--distance", "2.5"], capsys)
+    code, out, err = _run(
+        ["eval", "--trajectory", "circle", "--duration", "2", "--perspective", "90", "--distance", "2.5"],
+        capsys,
+    )
     assert code == 0, err
     lines = out.splitlines()
     assert lines[0] == "policy: follower"
@@ -70,8 +71,13 @@ def test_eval_table_without_json(capsys) -> None:
 
 def test_installed_console_script() -> None:
     script = Path(sys.executable).with_name("stabletracker")
-    proc = subprocess.run([str(script), "eval", "--trajectory", "circle", "--duration", "2",
-                           "--json"], capture_output=True, text=True, timeout=60, check=False)
+    proc = subprocess.run(
+        [str(script), "eval", "--trajectory", "circle", "--duration", "2", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     _check_doc(json.loads(proc.stdout), ["circle"])
 
@@ -113,8 +119,7 @@ def test_user_errors_print_one_line(case: str, capsys) -> None:
     _assert_one_error_line(code, out, err, fragment)
 
 
-@pytest.mark.parametrize("kind", ["missing_column", "nan", "non_increasing_t", "three_rows",
-                                  "not_a_number"])
+@pytest.mark.parametrize("kind", ["missing_column", "nan", "non_increasing_t", "three_rows", "not_a_number"])
 def test_malformed_csv_prints_one_line(kind: str, tmp_path, capsys) -> None:
     path = _bad_csv(tmp_path, kind)
     code, out, err = _run(["eval", "--duration", "2", "--trajectory", path], capsys)

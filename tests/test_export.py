@@ -56,6 +56,8 @@ def test_latency_report_has_both_runtimes(policy_file: Path, tmp_path: Path) -> 
 def test_export_cli_and_its_errors(policy_file: Path, tmp_path: Path, capsys) -> None:
     assert main(["export", "--checkpoint", str(policy_file), "--onnx", str(tmp_path / "a.onnx")]) == 0
     assert (tmp_path / "a.onnx").is_file()
-    assert main(["export", "--checkpoint", str(tmp_path / "none.pt"), "--onnx", str(tmp_path / "b.onnx")]) == 2
+    assert (
+        main(["export", "--checkpoint", str(tmp_path / "none.pt"), "--onnx", str(tmp_path / "b.onnx")]) == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:")

@@ -27,20 +27,29 @@ HELDOUT_SEED = 987_654_321  # test-mode paths: random loops never used for train
 
 def git_commit() -> str:
     try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                             cwd=Path(__file__).resolve().parent, timeout=5)
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            cwd=Path(__file__).resolve().parent,
+            timeout=5,
+        )
         return out.stdout.strip() or "unknown"
     except (OSError, subprocess.SubprocessError):
         return "unknown"
 
 
 @torch.no_grad()
-def test_mode(actor: torch.nn.Module, task_cfg: TaskConfig, steps: int, device: torch.device) -> dict[str, float]:
+def test_mode(
+    actor: torch.nn.Module, task_cfg: TaskConfig, steps: int, device: torch.device
+) -> dict[str, float]:
     """Deterministic policy on held-out random loops (same loops and starts every time)."""
-    cfg = dataclasses.replace(task_cfg, num_scenes=8, agents_per_scene=2, redraw_every_steps=0,
-                              episode_steps=steps + 1)
-    task = TrackingTask(cfg, generator=torch.Generator(device=device).manual_seed(HELDOUT_SEED),
-                        device=device)
+    cfg = dataclasses.replace(
+        task_cfg, num_scenes=8, agents_per_scene=2, redraw_every_steps=0, episode_steps=steps + 1
+    )
+    task = TrackingTask(
+        cfg, generator=torch.Generator(device=device).manual_seed(HELDOUT_SEED), device=device
+    )
     state, obs = task.reset()
     rew, eh, ev, ed, lost = [], [], [], [], []
     for _ in range(steps):
@@ -50,12 +59,25 @@ def test_mode(actor: torch.nn.Module, task_cfg: TaskConfig, steps: int, device: 
         rew.append(res.reward), eh.append(e_h.abs()), ev.append(e_v.abs()), ed.append(e_d.abs())
         lost.append(lo.float())
     mean = lambda xs: float(torch.stack(xs).mean())  # noqa: E731
-    return {"eval/reward_per_step": mean(rew), "eval/abs_e_h": mean(eh), "eval/abs_e_v": mean(ev),
-            "eval/abs_e_d": mean(ed), "eval/lost_fraction": mean(lost)}
+    return {
+        "eval/reward_per_step": mean(rew),
+        "eval/abs_e_h": mean(eh),
+        "eval/abs_e_v": mean(ev),
+        "eval/abs_e_d": mean(ed),
+        "eval/lost_fraction": mean(lost),
+    }
 
 
-def train(algo: Any, cfg: Any, run_dir: Path, seed: int, command: str, resume: bool = False,
-          progress: bool = True, stop_at_steps: int | None = None) -> dict[str, Any]:
+def train(
+    algo: Any,
+    cfg: Any,
+    run_dir: Path,
+    seed: int,
+    command: str,
+    resume: bool = False,
+    progress: bool = True,
+    stop_at_steps: int | None = None,
+) -> dict[str, Any]:
     """Run ``algo`` to ``cfg.total_steps`` agent-steps (or stop early, checkpointed, at
     ``stop_at_steps``: what an interruption leaves); returns the final scalars."""
     end_steps = min(cfg.total_steps, stop_at_steps or cfg.total_steps)
@@ -66,13 +88,23 @@ def train(algo: Any, cfg: Any, run_dir: Path, seed: int, command: str, resume: b
     run_dir.mkdir(parents=True, exist_ok=True)
     if resume:
         algo.load_state_dict(load_checkpoint(run_dir / "checkpoint.pt", expect_kind="training"))
+        if lead:  # drop rows logged after the checkpoint by the interrupted process
+            _truncate_csv(run_dir / "metrics.csv", algo.global_steps)
     if lead:
-        (run_dir / "config.yaml").write_text(yaml.safe_dump(
-            {"seed": seed, "command": command, **to_dict(cfg)}, sort_keys=False))
+        (run_dir / "config.yaml").write_text(
+            yaml.safe_dump({"seed": seed, "command": command, **to_dict(cfg)}, sort_keys=False)
+        )
     logger = ScalarLogger(run_dir) if lead else None
-    meta = {"command": command, "seed": seed, "git_commit": git_commit(), "machine": platform.node(),
-            "cpu": platform.processor() or platform.machine(), "torch": str(torch.__version__),
-            "threads": torch.get_num_threads(), "python": sys.version.split()[0]}
+    meta = {
+        "command": command,
+        "seed": seed,
+        "git_commit": git_commit(),
+        "machine": platform.node(),
+        "cpu": platform.processor() or platform.machine(),
+        "torch": str(torch.__version__),
+        "threads": torch.get_num_threads(),
+        "python": sys.version.split()[0],
+    }
     t_start, steps_start = time.perf_counter(), algo.global_steps
     next_test = (algo.global_steps // cfg.test_every_steps + 1) * cfg.test_every_steps
     next_ckpt = (algo.global_steps // cfg.checkpoint_every_steps + 1) * cfg.checkpoint_every_steps
@@ -80,8 +112,15 @@ def train(algo: Any, cfg: Any, run_dir: Path, seed: int, command: str, resume: b
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=cfg.total_steps, initial=algo.global_steps, unit="step", unit_scale=True,
-                   dynamic_ncols=True, file=sys.stderr, mininterval=2.0)
+        bar = tqdm(
+            total=cfg.total_steps,
+            initial=algo.global_steps,
+            unit="step",
+            unit_scale=True,
+            dynamic_ncols=True,
+            file=sys.stderr,
+            mininterval=2.0,
+        )
     scalars: dict[str, float] = {}
     try:
         while algo.global_steps < end_steps:
@@ -96,8 +135,10 @@ def train(algo: Any, cfg: Any, run_dir: Path, seed: int, command: str, resume: b
                 logger.log(algo.global_steps, scalars)
             if bar is not None:
                 bar.update(algo.global_steps - before)
-                bar.set_postfix(reward=f"{scalars['reward/mean_per_step']:.4f}",
-                                test=f"{scalars.get('eval/reward_per_step', float('nan')):.4f}")
+                bar.set_postfix(
+                    reward=f"{scalars['reward/mean_per_step']:.4f}",
+                    test=f"{scalars.get('eval/reward_per_step', float('nan')):.4f}",
+                )
             if algo.global_steps >= next_ckpt:
                 algo.save(run_dir, {**meta, "wall_time_s": time.perf_counter() - t_start})
                 next_ckpt += cfg.checkpoint_every_steps
@@ -108,11 +149,23 @@ def train(algo: Any, cfg: Any, run_dir: Path, seed: int, command: str, resume: b
             logger.close()
     wall = time.perf_counter() - t_start
     algo.save(run_dir, {**meta, "wall_time_s": wall})
-    summary = {"global_steps": algo.global_steps, "wall_time_s": wall,
-               "agent_steps_per_s": (algo.global_steps - steps_start) / max(wall, 1e-9), **scalars}
+    summary = {
+        "global_steps": algo.global_steps,
+        "wall_time_s": wall,
+        "agent_steps_per_s": (algo.global_steps - steps_start) / max(wall, 1e-9),
+        **scalars,
+    }
     if lead:
         (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def _truncate_csv(path: Path, max_step: int) -> None:
+    if not path.is_file():
+        return
+    lines = path.read_text().splitlines(keepends=True)
+    kept = lines[:1] + [ln for ln in lines[1:] if int(ln.split(",", 1)[0]) <= max_step]
+    path.write_text("".join(kept))
 
 
 def check_run_dir(run_dir: Path, resume: bool) -> None:

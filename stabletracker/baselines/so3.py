@@ -49,8 +49,11 @@ def so3_ctbr(
     """CTBR action (N, 4) in [-1, 1] tracking the reference (all (N, 3) world, yaw (N,))."""
     g = quad.sim.gravity_mps2
     t = dict(dtype=state.pos_w.dtype, device=state.pos_w.device)
-    acc = (torch.tensor(gains.kp_per_s2, **t) * (pos_des_w - state.pos_w)
-           + torch.tensor(gains.kv_per_s, **t) * (vel_des_w - state.vel_w) + acc_ff_w)
+    acc = (
+        torch.tensor(gains.kp_per_s2, **t) * (pos_des_w - state.pos_w)
+        + torch.tensor(gains.kv_per_s, **t) * (vel_des_w - state.vel_w)
+        + acc_ff_w
+    )
     acc = acc + torch.tensor([0.0, 0.0, g], **t)
     # Keep some upward acceleration and limit the tilt, so the attitude stays well defined.
     az = acc[:, 2].clamp(min=0.2 * g)
@@ -65,7 +68,8 @@ def so3_ctbr(
     omega_cmd = -torch.tensor(gains.k_att_per_s, **t) * e_rot
     if yaw_rate_ff_radps is not None:
         omega_cmd = omega_cmd + torch.stack(
-            (torch.zeros_like(yaw_rate_ff_radps), torch.zeros_like(yaw_rate_ff_radps), yaw_rate_ff_radps), -1)
+            (torch.zeros_like(yaw_rate_ff_radps), torch.zeros_like(yaw_rate_ff_radps), yaw_rate_ff_radps), -1
+        )
     u0 = 2.0 * thrust_n / (quad.mass_kg * quad.max_acc_mps2) - 1.0
     rates = omega_cmd / torch.tensor(quad.max_rate_radps, **t)
     return torch.cat((u0.unsqueeze(-1), rates), dim=-1).clamp(-1.0, 1.0)

@@ -120,10 +120,13 @@ class SimConfig:
     physics_dt_s: float = 0.005  # integrator sub-step
     gravity_mps2: float = 9.81
     command_delay_steps: int = 0  # FIFO delay of the command, in control steps
-    # How saturations (action to [-1, 1], rotor thrust to [0, T_max]) pass gradients:
-    # "straight_through": forward clamps, backward passes the gradient as if unclamped, so a
-    # saturated rotor still tells the policy which way to move; "hard": plain clamp (zero gradient).
-    saturation: str = "straight_through"
+    # How saturations (action to [-1, 1], rotor thrust to [0, T_max]) pass gradients.
+    # "hard" (default): plain clamp, zero gradient through a saturated rotor, so the gradient is
+    # that of the physics the drone really flies. "straight_through": forward clamps, backward is
+    # the identity. We measured straight-through to wreck BPTT training: policies learned to
+    # push ever harder into saturated rotors (mean |Omega| doubled, the policy crashed), while
+    # the hard clamp trained to tracking in the same 330 k steps (see docs/dynamics.md).
+    saturation: str = "hard"
 
     def __post_init__(self) -> None:
         _positive("ctrl_dt_s", self.ctrl_dt_s)
@@ -137,9 +140,7 @@ class SimConfig:
                 f"ctrl_dt_s = {self.ctrl_dt_s} is not a whole multiple of physics_dt_s = {self.physics_dt_s}"
             )
         if self.saturation not in ("straight_through", "hard"):
-            raise ConfigError(
-                f"saturation must be 'straight_through' or 'hard', got '{self.saturation}'"
-            )
+            raise ConfigError(f"saturation must be 'straight_through' or 'hard', got '{self.saturation}'")
 
     @property
     def substeps(self) -> int:

@@ -94,15 +94,23 @@ class _Parts(NamedTuple):
     @staticmethod
     def of(state: QuadState) -> _Parts:
         return _Parts(
-            state.pos_w.unbind(-1), state.quat_wxyz.unbind(-1), state.vel_w.unbind(-1),
-            state.omega_b.unbind(-1), state.motor_thrust_n.unbind(-1),
-            state.drag_lin_nspm.unbind(-1), state.drag_quad_ns2pm2.unbind(-1),
+            state.pos_w.unbind(-1),
+            state.quat_wxyz.unbind(-1),
+            state.vel_w.unbind(-1),
+            state.omega_b.unbind(-1),
+            state.motor_thrust_n.unbind(-1),
+            state.drag_lin_nspm.unbind(-1),
+            state.drag_quad_ns2pm2.unbind(-1),
         )
 
     def into(self, state: QuadState, cmd_queue: Tensor) -> QuadState:
         return state._replace(
-            pos_w=columns(self.pos), quat_wxyz=columns(self.quat), vel_w=columns(self.vel),
-            omega_b=columns(self.omega), motor_thrust_n=columns(self.thrust), cmd_queue=cmd_queue,
+            pos_w=columns(self.pos),
+            quat_wxyz=columns(self.quat),
+            vel_w=columns(self.vel),
+            omega_b=columns(self.omega),
+            motor_thrust_n=columns(self.thrust),
+            cmd_queue=cmd_queue,
         )
 
 
@@ -193,6 +201,7 @@ class Quadrotor:
         the delay queue starts with (default: the hover CTBR action; use
         :attr:`hover_rotor_thrust_n` with :meth:`step_rotor`)."""
         n, kw = num_agents, {"dtype": self.dtype, "device": self.device}
+
         def zeros3() -> Tensor:  # a fresh tensor per field: no aliasing between state entries
             return torch.zeros(n, 3, **kw)
 
@@ -200,6 +209,7 @@ class Quadrotor:
         scale = drag_scale if drag_scale is not None else torch.ones(n, 1, **kw)
         fill = queue_fill if queue_fill is not None else self.hover_action
         delay = self.sim.command_delay_steps
+
         def col(x: Tensor) -> Tensor:  # the step's storage layout, so compiled code never re-specialises
             return columns(x.to(**kw).expand(n, x.shape[-1]).unbind(-1))
 
@@ -231,8 +241,12 @@ class Quadrotor:
         gyro = cross_parts(x.omega, tuple(j[i] * x.omega[i] for i in range(3)))
         tau_now = const_matvec(self.alloc[1:], x.thrust)
         tau_des = tuple(
-            j[i] * (self.rate_kp[i] * (omega_des[i] - x.omega[i])
-                    - self.rate_kd[i] * (tau_now[i] - gyro[i]) / j[i]) + gyro[i]
+            j[i]
+            * (
+                self.rate_kp[i] * (omega_des[i] - x.omega[i])
+                - self.rate_kd[i] * (tau_now[i] - gyro[i]) / j[i]
+            )
+            + gyro[i]
             for i in range(3)
         )
         cmd = const_matvec(self.alloc_inv, (thrust_n, *tau_des))
@@ -251,8 +265,7 @@ class Quadrotor:
             for i in range(3)
         )
         acc_w = rotate_parts(rows, force_b)
-        vel = tuple(x.vel[i] + (acc_w[i] / m - (self.gravity_mps2 if i == 2 else 0.0)) * dt
-                    for i in range(3))
+        vel = tuple(x.vel[i] + (acc_w[i] / m - (self.gravity_mps2 if i == 2 else 0.0)) * dt for i in range(3))
         gyro = cross_parts(x.omega, tuple(j[i] * x.omega[i] for i in range(3)))
         omega = tuple(x.omega[i] + (wrench[i + 1] - gyro[i]) / j[i] * dt for i in range(3))
         dq = quat_mul_parts(x.quat, (torch.zeros_like(omega[0]), *omega))

@@ -10,7 +10,6 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-
 Parts = tuple[Tensor, ...]  # a vector or quaternion as its component tensors, e.g. (w, x, y, z)
 
 
@@ -147,14 +146,42 @@ def rotmat_to_quat(r: Tensor) -> Tensor:
     tr = m00 + m11 + m22
     cand = torch.stack(
         (
-            torch.stack((1 + tr, r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0],
-                         r[..., 1, 0] - r[..., 0, 1]), -1),
-            torch.stack((r[..., 2, 1] - r[..., 1, 2], 1 + m00 - m11 - m22,
-                         r[..., 0, 1] + r[..., 1, 0], r[..., 0, 2] + r[..., 2, 0]), -1),
-            torch.stack((r[..., 0, 2] - r[..., 2, 0], r[..., 0, 1] + r[..., 1, 0],
-                         1 - m00 + m11 - m22, r[..., 1, 2] + r[..., 2, 1]), -1),
-            torch.stack((r[..., 1, 0] - r[..., 0, 1], r[..., 0, 2] + r[..., 2, 0],
-                         r[..., 1, 2] + r[..., 2, 1], 1 - m00 - m11 + m22), -1),
+            torch.stack(
+                (
+                    1 + tr,
+                    r[..., 2, 1] - r[..., 1, 2],
+                    r[..., 0, 2] - r[..., 2, 0],
+                    r[..., 1, 0] - r[..., 0, 1],
+                ),
+                -1,
+            ),
+            torch.stack(
+                (
+                    r[..., 2, 1] - r[..., 1, 2],
+                    1 + m00 - m11 - m22,
+                    r[..., 0, 1] + r[..., 1, 0],
+                    r[..., 0, 2] + r[..., 2, 0],
+                ),
+                -1,
+            ),
+            torch.stack(
+                (
+                    r[..., 0, 2] - r[..., 2, 0],
+                    r[..., 0, 1] + r[..., 1, 0],
+                    1 - m00 + m11 - m22,
+                    r[..., 1, 2] + r[..., 2, 1],
+                ),
+                -1,
+            ),
+            torch.stack(
+                (
+                    r[..., 1, 0] - r[..., 0, 1],
+                    r[..., 0, 2] + r[..., 2, 0],
+                    r[..., 1, 2] + r[..., 2, 1],
+                    1 - m00 - m11 + m22,
+                ),
+                -1,
+            ),
         ),
         dim=-2,
     )  # (..., 4 candidates, 4): candidate k is 4 q_k * q
@@ -170,8 +197,7 @@ def skew(v: Tensor) -> Tensor:
     x, y, z = v.unbind(-1)
     zero = torch.zeros_like(x)
     return torch.stack(
-        (torch.stack((zero, -z, y), -1), torch.stack((z, zero, -x), -1),
-         torch.stack((-y, x, zero), -1)),
+        (torch.stack((zero, -z, y), -1), torch.stack((z, zero, -x), -1), torch.stack((-y, x, zero), -1)),
         dim=-2,
     )
 

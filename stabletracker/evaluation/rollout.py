@@ -50,8 +50,7 @@ class RunSpec:
         if not 0 < self.duration_s < math.inf:
             raise ConfigError(f"duration must be > 0 s and finite, got {self.duration_s}")
         if not math.isfinite(self.perspective_deg):
-            raise ConfigError(
-                f"perspective must be a finite angle in deg, got {self.perspective_deg}")
+            raise ConfigError(f"perspective must be a finite angle in deg, got {self.perspective_deg}")
 
 
 def build_target(spec: RunSpec) -> SampledTrajectory:
@@ -86,22 +85,37 @@ class EvalResult:
         s = summarize(t(self.e_h), t(self.e_v), t(self.e_d), t(self.lost), self.dt_s, window_s)
         runs = []
         for i, spec in enumerate(self.specs):
-            runs.append({
-                # float(): the JSON schema promises numbers of type float, also for int specs.
-                "trajectory": spec.trajectory,
-                "speed": float(spec.speed_mps),
-                "distance": float(spec.distance_m),
-                "perspective_deg": float(spec.perspective_deg),
-                "duration_s": float(spec.duration_s),
-                "mae": {"e_H": float(s.mae_e_h[i]), "e_V": float(s.mae_e_v[i]), "e_d": float(s.mae_e_d[i])},
-                "std": {"e_H": float(s.std_e_h[i]), "e_V": float(s.std_e_v[i]), "e_d": float(s.std_e_d[i])},
-                "lost_fraction": float(s.lost_fraction[i]),
-            })
+            runs.append(
+                {
+                    # float(): the JSON schema promises numbers of type float, also for int specs.
+                    "trajectory": spec.trajectory,
+                    "speed": float(spec.speed_mps),
+                    "distance": float(spec.distance_m),
+                    "perspective_deg": float(spec.perspective_deg),
+                    "duration_s": float(spec.duration_s),
+                    "mae": {
+                        "e_H": float(s.mae_e_h[i]),
+                        "e_V": float(s.mae_e_v[i]),
+                        "e_d": float(s.mae_e_d[i]),
+                    },
+                    "std": {
+                        "e_H": float(s.std_e_h[i]),
+                        "e_V": float(s.std_e_v[i]),
+                        "e_d": float(s.std_e_d[i]),
+                    },
+                    "lost_fraction": float(s.lost_fraction[i]),
+                }
+            )
         return runs
 
 
-def evaluate(policy: Policy, specs: list[RunSpec], task_cfg: TaskConfig | None = None,
-             seed: int = 0, device: str = "cpu") -> EvalResult:
+def evaluate(
+    policy: Policy,
+    specs: list[RunSpec],
+    task_cfg: TaskConfig | None = None,
+    seed: int = 0,
+    device: str = "cpu",
+) -> EvalResult:
     """Run ``policy`` on every spec in one batch and return the time series."""
     if not specs:
         raise ConfigError("no evaluation runs given")
@@ -110,8 +124,9 @@ def evaluate(policy: Policy, specs: list[RunSpec], task_cfg: TaskConfig | None =
     if len(durations) != 1:
         raise ConfigError("all runs of one evaluation batch need the same duration")
     steps = round(specs[0].duration_s / base.sim.ctrl_dt_s)
-    cfg = dataclasses.replace(base, num_scenes=len(specs), agents_per_scene=1,
-                              episode_steps=steps + 1, redraw_every_steps=0)
+    cfg = dataclasses.replace(
+        base, num_scenes=len(specs), agents_per_scene=1, episode_steps=steps + 1, redraw_every_steps=0
+    )
     target = SampledTrajectory.stack([build_target(s) for s in specs])
     gen = torch.Generator(device=device).manual_seed(seed)
     task = TrackingTask(cfg, target=target, generator=gen, device=device)
@@ -122,7 +137,9 @@ def evaluate(policy: Policy, specs: list[RunSpec], task_cfg: TaskConfig | None =
     policy.reset(task, state)
     n = len(specs)
     dead = torch.zeros(n, dtype=torch.bool)
-    rec: dict[str, list[Tensor]] = {k: [] for k in ("e_h", "e_v", "e_d", "lost", "pos", "tpos", "act", "curv")}
+    rec: dict[str, list[Tensor]] = {
+        k: [] for k in ("e_h", "e_v", "e_d", "lost", "pos", "tpos", "act", "curv")
+    }
     with torch.no_grad():
         for _ in range(steps):
             action = policy.act(task, state, obs)
@@ -139,7 +156,19 @@ def evaluate(policy: Policy, specs: list[RunSpec], task_cfg: TaskConfig | None =
             rec["tpos"].append(task.target_state(state.time_s).pos_w)
             rec["act"].append(action)
             rec["curv"].append(task.target.curvature(state.time_s))
-    stack = {k: torch.stack(v, dim=1).double().numpy() if k != "lost" else torch.stack(v, 1).numpy()
-             for k, v in rec.items()}
-    return EvalResult(specs, task.dt_s, stack["e_h"], stack["e_v"], stack["e_d"], stack["lost"],
-                      stack["pos"], stack["tpos"], stack["act"], stack["curv"])
+    stack = {
+        k: torch.stack(v, dim=1).double().numpy() if k != "lost" else torch.stack(v, 1).numpy()
+        for k, v in rec.items()
+    }
+    return EvalResult(
+        specs,
+        task.dt_s,
+        stack["e_h"],
+        stack["e_v"],
+        stack["e_d"],
+        stack["lost"],
+        stack["pos"],
+        stack["tpos"],
+        stack["act"],
+        stack["curv"],
+    )

@@ -40,9 +40,7 @@ def _read_rows(path: Path) -> np.ndarray:
         names = [h.strip() for h in header]
         missing = [c for c in REQUIRED_COLUMNS if c not in names]
         if missing:
-            raise DataError(
-                f"{path}: line 1: header lacks column(s) {','.join(missing)} (need t,x,y,z)"
-            )
+            raise DataError(f"{path}: line 1: header lacks column(s) {','.join(missing)} (need t,x,y,z)")
         cols = [names.index(c) for c in REQUIRED_COLUMNS]
         rows = []
         for line_no, row in enumerate(reader, start=2):
@@ -62,18 +60,14 @@ def _read_rows(path: Path) -> np.ndarray:
     return data
 
 
-def _parse_row(
-    path: Path, line_no: int, row: list[str], cols: list[int]
-) -> tuple[int, list[float]]:
+def _parse_row(path: Path, line_no: int, row: list[str], cols: list[int]) -> tuple[int, list[float]]:
     values = []
     for name, col in zip(REQUIRED_COLUMNS, cols, strict=True):
         cell = row[col].strip() if col < len(row) else ""
         try:
             value = float(cell)
         except ValueError:
-            raise DataError(
-                f"{path}: line {line_no}: column {name}: not a number: {cell!r}"
-            ) from None
+            raise DataError(f"{path}: line {line_no}: column {name}: not a number: {cell!r}") from None
         if not math.isfinite(value):
             raise DataError(f"{path}: line {line_no}: column {name}: non-finite value {cell!r}")
         values.append(value)

@@ -37,9 +37,7 @@ def plot_shapes(out_path: str | Path, speed_mps: float = 1.5) -> Path:
         ax.annotate("", xy=xy[k], xytext=xy[0], zorder=4,
                     arrowprops={"arrowstyle": "-|>", "color": "tab:red", "lw": 2})  # fmt: skip
         geo = shape_geometry(name)
-        ax.set_title(
-            f'"{name}": length {geo["length_m"]:.1f} m, min radius {geo["min_radius_m"]:.2f} m'
-        )
+        ax.set_title(f'"{name}": length {geo["length_m"]:.1f} m, min radius {geo["min_radius_m"]:.2f} m')
         ax.set_aspect("equal")
         ax.set_xlabel("x east [m]")
         ax.set_ylabel("y north [m]")

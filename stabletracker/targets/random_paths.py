@@ -83,9 +83,7 @@ class RandomPathConfig:
         )
         for lo, hi in ordered:
             if getattr(self, lo) > getattr(self, hi):
-                raise ConfigError(
-                    f"{lo} ({getattr(self, lo)}) must not exceed {hi} ({getattr(self, hi)})"
-                )
+                raise ConfigError(f"{lo} ({getattr(self, lo)}) must not exceed {hi} ({getattr(self, hi)})")
         if not self.radius_min_m > 0.0 or not self.speed_max_mps > 0.0:
             raise ConfigError("radius_min_m and speed_max_mps must be > 0")
         if not self.speed_floor_mps > 0.0 or not self.dt_s > 0.0:
@@ -106,9 +104,7 @@ def polyline_self_intersects(xy: np.ndarray) -> bool:
                        - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0]))  # fmt: skip
 
     ai, bi, aj, bj = a[:, None], b[:, None], a[None, :], b[None, :]
-    cross = (orient(ai, bi, aj) * orient(ai, bi, bj) < 0) & (
-        orient(aj, bj, ai) * orient(aj, bj, bi) < 0
-    )
+    cross = (orient(ai, bi, aj) * orient(ai, bi, bj) < 0) & (orient(aj, bj, ai) * orient(aj, bj, bi) < 0)
     m = len(xy)
     i, j = np.triu_indices(m, k=2)
     keep = ~((i == 0) & (j == m - 1))  # first and last edges share a vertex
@@ -155,17 +151,14 @@ def holdout_distance(xy: np.ndarray) -> float:
     # Both outlines are centred, so the Hausdorff distance is at least the difference of their
     # largest (and of their smallest) radii: a cheap bound that spares most full comparisons.
     r_cand, r_refs = np.linalg.norm(cand, axis=1), np.linalg.norm(refs[:: len(refs) // 2], axis=2)
-    bound = np.maximum(
-        np.abs(r_refs.max(axis=1) - r_cand.max()), np.abs(r_refs.min(axis=1) - r_cand.min())
-    )
+    bound = np.maximum(np.abs(r_refs.max(axis=1) - r_cand.max()), np.abs(r_refs.min(axis=1) - r_cand.min()))
     if bound.min() > _BOUND_SKIP:
         return float(bound.min())
     # squared distances (V, n, n) via |a|^2 + |b|^2 - 2 a.b: one matmul instead of a cdist
     d2 = (
         (cand**2).sum(axis=1)[None, :, None]
         + (refs**2).sum(axis=2)[:, None, :]
-        - 2.0
-        * (refs.reshape(-1, 2) @ cand.T).reshape(refs.shape[0], -1, len(cand)).transpose(0, 2, 1)
+        - 2.0 * (refs.reshape(-1, 2) @ cand.T).reshape(refs.shape[0], -1, len(cand)).transpose(0, 2, 1)
     )
     both = np.maximum(d2.min(axis=2).max(axis=1), d2.min(axis=1).max(axis=1))
     return float(np.sqrt(max(both.min(), 0.0)))
@@ -210,10 +203,7 @@ def _acceptable(loop: SplineLoop, cfg: RandomPathConfig) -> bool:
         return False
     if polyline_self_intersects(loop(u[::2])[:, :2]):
         return False
-    return (
-        cfg.holdout_min_distance <= 0.0
-        or holdout_distance(loop(u)[:, :2]) >= cfg.holdout_min_distance
-    )
+    return cfg.holdout_min_distance <= 0.0 or holdout_distance(loop(u)[:, :2]) >= cfg.holdout_min_distance
 
 
 def random_closed_splines(

@@ -104,9 +104,7 @@ class SampledTrajectory:
             raise ConfigError("stack needs at least one trajectory")
         dt_s = trajectories[0].dt_s
         if any(abs(tr.dt_s - dt_s) > 1e-12 for tr in trajectories):
-            raise ConfigError(
-                f"stack needs one common dt_s, got {[tr.dt_s for tr in trajectories]}"
-            )
+            raise ConfigError(f"stack needs one common dt_s, got {[tr.dt_s for tr in trajectories]}")
         first = trajectories[0]
         length = max(tr.pos_w.shape[1] for tr in trajectories)
         moved = [tr.to(device=first.pos_w.device, dtype=first.pos_w.dtype) for tr in trajectories]
@@ -177,9 +175,7 @@ class SampledTrajectory:
         """Copy translated by ``offset_w`` (S, 3) m, world frame (velocities unchanged)."""
         offset_w = torch.as_tensor(offset_w, dtype=self.pos_w.dtype, device=self.pos_w.device)
         if offset_w.shape != (self.num_scenes, 3):
-            raise ConfigError(
-                f"offset_w must be ({self.num_scenes}, 3), got {tuple(offset_w.shape)}"
-            )
+            raise ConfigError(f"offset_w must be ({self.num_scenes}, 3), got {tuple(offset_w.shape)}")
         return dataclasses.replace(self, pos_w=self.pos_w + offset_w[:, None, :])
 
     # ------------------------------------------------------------------ lookups
@@ -221,9 +217,7 @@ class SampledTrajectory:
         return self._interp(self.curvature_inv_m, i0, i1, w1)
 
 
-def curvature_from_derivatives(
-    vel: np.ndarray, acc: np.ndarray, min_speed_mps: float = 1e-3
-) -> np.ndarray:
+def curvature_from_derivatives(vel: np.ndarray, acc: np.ndarray, min_speed_mps: float = 1e-3) -> np.ndarray:
     """Path curvature |v x a| / |v|^3 (T,) 1/m from (T, 3) tables; 0 where |v| < min_speed_mps.
 
     A standing target has no path direction, so its curvature is reported as 0, not infinity.

@@ -40,10 +40,7 @@ class Segment:
 def segment_phases(segments: list[Segment]) -> Phases:
     """(name, start s, end s) of each segment."""
     ends = np.cumsum([seg.duration_s for seg in segments])
-    return [
-        (seg.name, float(e - seg.duration_s), float(e))
-        for seg, e in zip(segments, ends, strict=True)
-    ]
+    return [(seg.name, float(e - seg.duration_s), float(e)) for seg, e in zip(segments, ends, strict=True)]
 
 
 def integrate_segments(

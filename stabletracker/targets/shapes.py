@@ -287,9 +287,7 @@ def builtin_shape(
     """
     curve = shape_curve(name, height_m)
     _check_speed(speed_mps)
-    return tabulate_loop(
-        curve, speed_mps, dt_s=dt_s, name=name, start_fraction=start_fraction, dtype=dtype
-    )
+    return tabulate_loop(curve, speed_mps, dt_s=dt_s, name=name, start_fraction=start_fraction, dtype=dtype)
 
 
 def circle(

@@ -12,6 +12,16 @@ from stabletracker.task.tracking import (
 )
 
 __all__ = [
-    "ACT_DIM", "OBS_DIM", "CameraConfig", "Projection", "RewardTerms", "RewardWeights",
-    "StepResult", "TaskConfig", "TaskState", "TrackingTask", "project", "reward_terms",
+    "ACT_DIM",
+    "OBS_DIM",
+    "CameraConfig",
+    "Projection",
+    "RewardTerms",
+    "RewardWeights",
+    "StepResult",
+    "TaskConfig",
+    "TaskState",
+    "TrackingTask",
+    "project",
+    "reward_terms",
 ]

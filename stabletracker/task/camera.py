@@ -71,9 +71,7 @@ class CameraConfig:
         if not (0.0 < self.hfov_deg < 180.0):
             raise ConfigError(f"camera.hfov_deg must be in (0, 180), got {self.hfov_deg!r}")
         if not (abs(self.mount_pitch_deg) < 90.0):
-            raise ConfigError(
-                f"camera.mount_pitch_deg must be in (-90, 90), got {self.mount_pitch_deg!r}"
-            )
+            raise ConfigError(f"camera.mount_pitch_deg must be in (-90, 90), got {self.mount_pitch_deg!r}")
 
     @property
     def fx_px(self) -> float:
@@ -144,9 +142,7 @@ def _sign_nonzero(x: Tensor) -> Tensor:
     return torch.where(x >= 0, torch.ones_like(x), -torch.ones_like(x))
 
 
-def project(
-    cfg: CameraConfig, pos_w: Tensor, quat_wxyz: Tensor, target_pos_w: Tensor
-) -> Projection:
+def project(cfg: CameraConfig, pos_w: Tensor, quat_wxyz: Tensor, target_pos_w: Tensor) -> Projection:
     """Project the target into the drone's camera.
 
     Args:

@@ -50,8 +50,9 @@ class RewardTerms(NamedTuple):
     alive: Tensor
 
     def total(self) -> Tensor:
-        return (self.perception + self.distance + self.velocity + self.body_rate
-                + self.action_change + self.alive)
+        return (
+            self.perception + self.distance + self.velocity + self.body_rate + self.action_change + self.alive
+        )
 
 
 def reward_terms(

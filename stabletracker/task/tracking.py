@@ -21,7 +21,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from stabletracker.dynamics import Airframe, QuadState, Quadrotor, SimConfig
+from stabletracker.dynamics import Airframe, Quadrotor, QuadState, SimConfig
 from stabletracker.dynamics.rotations import heading_rotation, quat_from_yaw, rotate, yaw_of
 from stabletracker.errors import ConfigError
 from stabletracker.targets import RandomPathConfig, SampledTrajectory, TargetState
@@ -116,9 +116,7 @@ class TrackingTask:
         self._random_targets = target is None
         self.target = target if target is not None else self._draw_targets()
         if self.target.num_scenes != cfg.num_scenes:
-            raise ConfigError(
-                f"target has {self.target.num_scenes} scenes, task expects {cfg.num_scenes}"
-            )
+            raise ConfigError(f"target has {self.target.num_scenes} scenes, task expects {cfg.num_scenes}")
         self.target = self.target.to(self.device, dtype)
         self.scene_of_agent = torch.arange(cfg.num_agents, device=self.device) // cfg.agents_per_scene
         # Desired distance per agent: cfg.distance_m everywhere unless an evaluation sets it.
@@ -131,10 +129,10 @@ class TrackingTask:
 
     # ----------------------------------------------------------------- targets
     def _draw_targets(self) -> SampledTrajectory:
-        cpu_gen = torch.Generator().manual_seed(int(torch.randint(
-            0, 2**62, (1,), generator=self.generator, device=self.generator.device).item()))
-        return random_closed_splines(self.cfg.num_scenes, cpu_gen, self.cfg.paths).to(
-            self.device, self.dtype)
+        cpu_gen = torch.Generator().manual_seed(
+            int(torch.randint(0, 2**62, (1,), generator=self.generator, device=self.generator.device).item())
+        )
+        return random_closed_splines(self.cfg.num_scenes, cpu_gen, self.cfg.paths).to(self.device, self.dtype)
 
     def set_target(self, target: SampledTrajectory) -> None:
         if target.num_scenes != self.cfg.num_scenes:
@@ -148,8 +146,9 @@ class TrackingTask:
         return TargetState(ts.pos_w[idx], ts.vel_w[idx], ts.acc_w[idx])
 
     # ----------------------------------------------------------------- resets
-    def _start_state(self, tgt: TargetState, bearing_rad: Tensor, dist_m: Tensor,
-                     dz_m: Tensor, drag_scale: Tensor) -> QuadState:
+    def _start_state(
+        self, tgt: TargetState, bearing_rad: Tensor, dist_m: Tensor, dz_m: Tensor, drag_scale: Tensor
+    ) -> QuadState:
         """Drones at ``dist_m`` from the target at world bearing ``bearing_rad``, with the
         target's velocity, yawed to face it (paper Sec. III-D)."""
         offset = torch.stack((torch.cos(bearing_rad), torch.sin(bearing_rad), torch.zeros_like(dist_m)), -1)
@@ -158,7 +157,10 @@ class TrackingTask:
         pos = torch.stack((pos[:, 0], pos[:, 1], z), -1)
         yaw = bearing_rad + math.pi  # look back at the target
         return self.quad.initial_state(
-            pos.shape[0], pos_w=pos, quat_wxyz=quat_from_yaw(yaw), vel_w=tgt.vel_w,
+            pos.shape[0],
+            pos_w=pos,
+            quat_wxyz=quat_from_yaw(yaw),
+            vel_w=tgt.vel_w,
             drag_scale=drag_scale.unsqueeze(-1),
         )
 
@@ -179,7 +181,8 @@ class TrackingTask:
     def _fresh(self, quad: QuadState, time_s: Tensor) -> TaskState:
         n = self.num_agents
         return TaskState(
-            quad=quad, time_s=time_s,
+            quad=quad,
+            time_s=time_s,
             prev_action=self.quad.hover_action.expand(n, ACT_DIM).clone(),
             episode_step=torch.zeros(n, dtype=torch.long, device=self.device),
         )
@@ -190,8 +193,9 @@ class TrackingTask:
         state = self._fresh(self._random_quad(time_s), time_s)
         return state, self.observe(state)
 
-    def reset_at(self, perspective_deg: Tensor, distance_m: Tensor,
-                 drag_scale: Tensor | None = None) -> tuple[TaskState, Tensor]:
+    def reset_at(
+        self, perspective_deg: Tensor, distance_m: Tensor, drag_scale: Tensor | None = None
+    ) -> tuple[TaskState, Tensor]:
         """Evaluation starts: each agent at ``distance_m`` (N,) from its target at clock angle
         ``perspective_deg`` (N,) relative to the target's heading (0 in front, 90 its left,
         180 behind, 270 its right), level with it, nominal drag unless ``drag_scale`` (N,)."""
@@ -201,8 +205,13 @@ class TrackingTask:
         bearing = heading + torch.deg2rad(perspective_deg.to(self.device, self.dtype))
         n = self.num_agents
         scale = drag_scale if drag_scale is not None else torch.ones(n, device=self.device, dtype=self.dtype)
-        quad = self._start_state(tgt, bearing, distance_m.to(self.device, self.dtype),
-                                 torch.zeros(n, device=self.device, dtype=self.dtype), scale)
+        quad = self._start_state(
+            tgt,
+            bearing,
+            distance_m.to(self.device, self.dtype),
+            torch.zeros(n, device=self.device, dtype=self.dtype),
+            scale,
+        )
         state = self._fresh(quad, time_s)
         return state, self.observe(state)
 
@@ -216,9 +225,11 @@ class TrackingTask:
         if noise and (self.cfg.obs_noise_pos_m > 0 or self.cfg.obs_noise_vel_mps > 0):
             g = self.generator
             rel_p = rel_p + self.cfg.obs_noise_pos_m * torch.randn(
-                rel_p.shape, generator=g, device=self.device, dtype=self.dtype)
+                rel_p.shape, generator=g, device=self.device, dtype=self.dtype
+            )
             rel_v = rel_v + self.cfg.obs_noise_vel_mps * torch.randn(
-                rel_v.shape, generator=g, device=self.device, dtype=self.dtype)
+                rel_v.shape, generator=g, device=self.device, dtype=self.dtype
+            )
         return torch.cat(
             (rotate(r_wh, q.vel_w), q.quat_wxyz, q.omega_b, rotate(r_wh, rel_p), rotate(r_wh, rel_v)),
             dim=-1,
@@ -239,8 +250,17 @@ class TrackingTask:
         quad = self.quad.step_ctbr(state.quad, action)
         time_s = state.time_s + self.dt_s
         tgt = self.target_state(time_s)
-        terms = reward_terms(c.reward, self.distance_m, quad.pos_w, quad.quat_wxyz, quad.vel_w,
-                             quad.omega_b, tgt.pos_w, action, state.prev_action)
+        terms = reward_terms(
+            c.reward,
+            self.distance_m,
+            quad.pos_w,
+            quad.quat_wxyz,
+            quad.vel_w,
+            quad.omega_b,
+            tgt.pos_w,
+            action,
+            state.prev_action,
+        )
         finite = quad.is_finite() & torch.isfinite(action).all(-1)
         dist = (tgt.pos_w - quad.pos_w).detach().norm(dim=-1)
         terminated = (~finite) | (quad.pos_w[:, 2].detach() < c.min_height_m) | (dist > c.max_distance_m)
@@ -276,5 +296,6 @@ class TrackingTask:
     @staticmethod
     def cut(state: TaskState) -> TaskState:
         """Detach the state from the autograd graph (between BPTT windows)."""
-        return TaskState(state.quad.detach(), state.time_s.detach(), state.prev_action.detach(),
-                         state.episode_step)
+        return TaskState(
+            state.quad.detach(), state.time_s.detach(), state.prev_action.detach(), state.episode_step
+        )

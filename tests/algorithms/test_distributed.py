@@ -20,11 +20,19 @@ def _worker(rank: int, world: int, init_file: str, out_dir: str) -> None:
         algo = SHAC(cfg, seed=7)
         algo.window()
         algo.window()
-        params = torch.cat([p.detach().flatten() for p in algo.actor.parameters()]
-                           + [p.detach().flatten() for p in algo.critic.parameters()])
-        torch.save({"params": params, "norm_mean": algo.actor.norm.mean.clone(),
-                    "pos": algo.state.quad.pos_w.detach().clone(), "steps": algo.global_steps},
-                   Path(out_dir) / f"rank{rank}.pt")
+        params = torch.cat(
+            [p.detach().flatten() for p in algo.actor.parameters()]
+            + [p.detach().flatten() for p in algo.critic.parameters()]
+        )
+        torch.save(
+            {
+                "params": params,
+                "norm_mean": algo.actor.norm.mean.clone(),
+                "pos": algo.state.quad.pos_w.detach().clone(),
+                "steps": algo.global_steps,
+            },
+            Path(out_dir) / f"rank{rank}.pt",
+        )
     finally:
         dist.destroy_process_group()
 

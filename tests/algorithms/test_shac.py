@@ -78,8 +78,10 @@ def test_one_update_lowers_the_actor_loss_on_the_same_rollout() -> None:
 
 
 def _params(algo: SHAC) -> torch.Tensor:
-    return torch.cat([p.detach().flatten() for p in algo.actor.parameters()]
-                     + [p.detach().flatten() for p in algo.critic.parameters()])
+    return torch.cat(
+        [p.detach().flatten() for p in algo.actor.parameters()]
+        + [p.detach().flatten() for p in algo.critic.parameters()]
+    )
 
 
 def test_resume_halfway_ends_with_the_same_parameters(tmp_path: Path) -> None:
@@ -133,18 +135,40 @@ def test_nonfinite_update_is_skipped_not_applied() -> None:
 def test_cli_tiny_preset_end_to_end(tmp_path: Path) -> None:
     exe = Path(sys.executable).parent / "stabletracker"
     run = tmp_path / "run"
-    out = subprocess.run([str(exe), "train", "--preset", "tiny", "--out", str(run), "--quiet"],
-                         capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        [str(exe), "train", "--preset", "tiny", "--out", str(run), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 0, out.stderr
     for name in ("checkpoint.pt", "policy.pt", "config.yaml", "metrics.csv", "summary.json"):
         assert (run / name).is_file(), name
     tags = {line.split(",")[1] for line in (run / "metrics.csv").read_text().splitlines()[1:]}
     assert {"reward/mean_per_step", "eval/reward_per_step", "losses/actor", "charts/lr"} <= tags
-    ev = subprocess.run([str(exe), "eval", "--policy", str(run / "policy.pt"), "--trajectory", "circle",
-                         "--duration", "2", "--json"], capture_output=True, text=True, timeout=60)
+    ev = subprocess.run(
+        [
+            str(exe),
+            "eval",
+            "--policy",
+            str(run / "policy.pt"),
+            "--trajectory",
+            "circle",
+            "--duration",
+            "2",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert ev.returncode == 0, ev.stderr
     doc = json.loads(ev.stdout)
     assert doc["policy"].startswith("shac") and len(doc["runs"]) == 1
-    again = subprocess.run([str(exe), "train", "--preset", "tiny", "--out", str(run), "--quiet"],
-                           capture_output=True, text=True, timeout=60)
+    again = subprocess.run(
+        [str(exe), "train", "--preset", "tiny", "--out", str(run), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert again.returncode == 2 and again.stderr.startswith("error:")

@@ -33,7 +33,7 @@ def test_sim_defaults() -> None:
     assert sim.substeps == 6  # 30 ms / 5 ms
     assert SimConfig(physics_dt_s=0.0025).substeps == 12
     assert sim.command_delay_steps == 0
-    assert sim.saturation == "straight_through"
+    assert sim.saturation == "hard"  # default chosen from the training measurement (params.py)
 
 
 def test_builtin_yamls_load() -> None:
@@ -119,9 +119,7 @@ def test_zero_drag_and_zero_motor_lag_are_allowed() -> None:
 
 def test_max_thrust_below_hover() -> None:
     # 4 * 1.0 N = 4 N < hover 0.46 * 9.81 = 4.5126 N
-    with pytest.raises(
-        ConfigError, match=r"total max thrust 4.000 N is not above hover thrust 4.513 N"
-    ):
+    with pytest.raises(ConfigError, match=r"total max thrust 4.000 N is not above hover thrust 4.513 N"):
         Quadrotor(Airframe(max_thrust_per_rotor_n=1.0))
     # The check uses the simulator's gravity: on a 1.6 m/s^2 moon the same rotors hover.
     Quadrotor(Airframe(max_thrust_per_rotor_n=1.0), SimConfig(gravity_mps2=1.6))

@@ -102,9 +102,7 @@ def test_reset_mid_rollout_blocks_gradients() -> None:
     n = 6
     s = _start(quad, n, seed=6)
     g = torch.Generator().manual_seed(7)
-    actions = (
-        quad.hover_action + 0.1 * torch.randn(6, n, 4, generator=g, dtype=F64)
-    ).requires_grad_()
+    actions = (quad.hover_action + 0.1 * torch.randn(6, n, 4, generator=g, dtype=F64)).requires_grad_()
     for k in range(3):
         s = quad.step_ctbr(s, actions[k])
     reset = torch.tensor([True, False, True, False, False, True])

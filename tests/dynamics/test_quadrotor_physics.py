@@ -70,9 +70,7 @@ def _free_fall(physics_dt_s: float, steps: int) -> tuple[Quadrotor, torch.Tensor
         z.append(s.pos_w[0, 2])
     assert torch.equal(s.pos_w[0, :2], torch.zeros(2, dtype=F64))
     # v_n = -g n dt exactly (no drag, zero thrust at once since tau_m = 0)
-    assert s.vel_w[0, 2].item() == pytest.approx(
-        -G * steps * quad.sim.substeps * physics_dt_s, abs=1e-12
-    )
+    assert s.vel_w[0, 2].item() == pytest.approx(-G * steps * quad.sim.substeps * physics_dt_s, abs=1e-12)
     return quad, torch.stack(z)
 
 
@@ -91,9 +89,7 @@ def test_free_fall_error_is_first_order() -> None:
     _, z_coarse = _free_fall(0.005, 34)
     _, z_fine = _free_fall(0.0025, 34)
     t = 1.02
-    err_coarse = abs(
-        z_coarse[-1].item() + G * t**2 / 2
-    )  # g t dt / 2 = 9.81 * 1.02 * 0.0025 = 0.0250 m
+    err_coarse = abs(z_coarse[-1].item() + G * t**2 / 2)  # g t dt / 2 = 9.81 * 1.02 * 0.0025 = 0.0250 m
     err_fine = abs(z_fine[-1].item() + G * t**2 / 2)  # 0.0125 m
     assert err_coarse == pytest.approx(G * t * 0.005 / 2, rel=1e-9)
     assert err_coarse / err_fine == pytest.approx(2.0, rel=1e-9)
@@ -279,9 +275,7 @@ def test_linear_plus_quadratic_drag_decay() -> None:
     coeff = []
     for physics_dt_s in (0.005, 0.0025):
         quad = _quad(sim=SimConfig(physics_dt_s=physics_dt_s))
-        s = quad.initial_state(
-            1, vel_w=_t(5.0, 0.0, 0.0), drag_scale=torch.tensor([[40.0]], dtype=F64)
-        )
+        s = quad.initial_state(1, vel_w=_t(5.0, 0.0, 0.0), drag_scale=torch.tensor([[40.0]], dtype=F64))
         for _ in range(50):  # 1.5 s
             s = quad.step_rotor(s, quad.hover_rotor_thrust_n.expand(1, 4))
         coeff.append((1 - s.vel_w[0, 0].item() / exact) / physics_dt_s)
@@ -365,9 +359,7 @@ def test_mixer_reproduces_demanded_wrench() -> None:
     gyro = torch.linalg.cross(w, j * w)
     tau_now = (alloc[1:] @ s.motor_thrust_n[0]).unsqueeze(0)
     tau_des = j * kp * (w_d - w) + gyro - 0.001 * (tau_now - gyro)
-    assert torch.allclose(
-        (alloc @ cmd[0]).unsqueeze(0), torch.cat((_t(5.0), tau_des), -1), atol=1e-14
-    )
+    assert torch.allclose((alloc @ cmd[0]).unsqueeze(0), torch.cat((_t(5.0), tau_des), -1), atol=1e-14)
 
 
 @pytest.mark.parametrize(
@@ -380,12 +372,8 @@ def test_pure_torque_demand_moves_the_right_rotors(axis: int, up: list[int], gai
     quad = _quad()
     w_d = torch.zeros(1, 3, dtype=F64)
     w_d[0, axis] = 0.2
-    cmd = quad.rate_controller(
-        quad.initial_state(1), torch.tensor([quad.hover_thrust_n], dtype=F64), w_d
-    )[0]
-    tau = (
-        quad.inertia_kgm2[axis] * quad.rate_kp[axis] * 0.2
-    )  # e.g. roll: 1.01e-3 * 60 * 0.2 = 0.01212 N m
+    cmd = quad.rate_controller(quad.initial_state(1), torch.tensor([quad.hover_thrust_n], dtype=F64), w_d)[0]
+    tau = quad.inertia_kgm2[axis] * quad.rate_kp[axis] * 0.2  # e.g. roll: 1.01e-3 * 60 * 0.2 = 0.01212 N m
     delta = torch.full((4,), -tau / (4 * gain), dtype=F64)
     delta[up] = tau / (4 * gain)
     assert torch.allclose(cmd, quad.hover_thrust_n / 4 + delta, atol=1e-14)

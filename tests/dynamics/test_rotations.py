@@ -99,9 +99,7 @@ def test_rotate_and_rotate_inv_are_inverse() -> None:
     g = torch.Generator().manual_seed(4)
     v = torch.randn(16, 3, generator=g, dtype=F64)
     assert torch.allclose(rotate(r, v), (r @ v[..., None])[..., 0], atol=1e-15)
-    assert torch.allclose(
-        rotate_inv(r, v), (r.transpose(-1, -2) @ v[..., None])[..., 0], atol=1e-15
-    )
+    assert torch.allclose(rotate_inv(r, v), (r.transpose(-1, -2) @ v[..., None])[..., 0], atol=1e-15)
     assert torch.allclose(rotate_inv(r, rotate(r, v)), v, atol=1e-14)
     assert torch.allclose(rotate(r, rotate_inv(r, v)), v, atol=1e-14)
 
@@ -109,9 +107,7 @@ def test_rotate_and_rotate_inv_are_inverse() -> None:
 def test_euler_and_yaw_round_trip() -> None:
     g = torch.Generator().manual_seed(5)
     roll = (torch.rand(50, generator=g, dtype=F64) - 0.5) * 2.0  # |roll| < 1 rad
-    pitch = (
-        torch.rand(50, generator=g, dtype=F64) - 0.5
-    ) * 2.0  # |pitch| < pi/2 avoids gimbal lock
+    pitch = (torch.rand(50, generator=g, dtype=F64) - 0.5) * 2.0  # |pitch| < pi/2 avoids gimbal lock
     yaw = (torch.rand(50, generator=g, dtype=F64) - 0.5) * 2 * math.pi * 0.999
     q = quat_from_euler(roll, pitch, yaw)
     assert torch.allclose(q.norm(dim=-1), torch.ones(50, dtype=F64), atol=1e-15)
@@ -156,9 +152,7 @@ def test_rotmat_to_quat_round_trip() -> None:
     for expected in (_t(1, 0, 0, 0), _t(0, 1, 0, 0), _t(0, 0, 1, 0), _t(0, 0, 0, 1)):
         got = rotmat_to_quat(quat_to_rotmat(expected))
         # q and -q are the same rotation; for w = 0 compare up to sign.
-        assert torch.allclose(got, expected, atol=1e-15) or torch.allclose(
-            got, -expected, atol=1e-15
-        )
+        assert torch.allclose(got, expected, atol=1e-15) or torch.allclose(got, -expected, atol=1e-15)
     # Sign fix: -q gives the same matrix and the same (w >= 0) answer.
     assert torch.allclose(rotmat_to_quat(quat_to_rotmat(-q)), q, atol=1e-13)
     assert (back[:, 0] >= 0).all()
@@ -184,11 +178,7 @@ def test_parts_forms_equal_tensor_forms() -> None:
     rows = rotmat_parts(q1.unbind(-1))
     r = quat_to_rotmat(q1)
     assert torch.equal(torch.stack([torch.stack(row, -1) for row in rows], -2), r)
-    assert torch.allclose(
-        torch.stack(rotate_parts(rows, v.unbind(-1)), -1), rotate(r, v), atol=1e-15
-    )
-    assert torch.allclose(
-        torch.stack(rotate_inv_parts(rows, v.unbind(-1)), -1), rotate_inv(r, v), atol=1e-15
-    )
+    assert torch.allclose(torch.stack(rotate_parts(rows, v.unbind(-1)), -1), rotate(r, v), atol=1e-15)
+    assert torch.allclose(torch.stack(rotate_inv_parts(rows, v.unbind(-1)), -1), rotate_inv(r, v), atol=1e-15)
     cross = torch.stack(cross_parts(a.unbind(-1), v.unbind(-1)), -1)
     assert torch.allclose(cross, torch.linalg.cross(a, v), atol=1e-15)

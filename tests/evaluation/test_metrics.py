@@ -77,9 +77,7 @@ def test_moving_std_matches_naive_loop() -> None:
         torch.testing.assert_close(fast, _naive_moving_std(x, window), rtol=1e-12, atol=1e-12)
     # time along dim 1: same numbers with the window axis left in place
     xt = x.transpose(1, 2)  # (3, 50, 4)
-    torch.testing.assert_close(
-        moving_window_std(xt, 7, dim=1), _naive_moving_std(x, 7).transpose(1, 2)
-    )
+    torch.testing.assert_close(moving_window_std(xt, 7, dim=1), _naive_moving_std(x, 7).transpose(1, 2))
     torch.testing.assert_close(mean_window_std(xt, 7, dim=1), _naive_moving_std(x, 7).mean(-1))
 
 

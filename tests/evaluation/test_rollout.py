@@ -85,16 +85,18 @@ def test_summary_schema_and_types() -> None:
     result = evaluate(FollowerPolicy(), specs)
     runs = result.summary()
     assert len(runs) == 2
-    keys = {"trajectory", "speed", "distance", "perspective_deg", "duration_s", "mae", "std",
-            "lost_fraction"}
+    keys = {"trajectory", "speed", "distance", "perspective_deg", "duration_s", "mae", "std", "lost_fraction"}
     for run, spec in zip(runs, specs, strict=True):
         assert set(run) == keys
         assert type(run["trajectory"]) is str and run["trajectory"] == spec.trajectory
         for k in ("speed", "distance", "perspective_deg", "duration_s", "lost_fraction"):
             assert type(run[k]) is float, (k, run[k])
         assert (run["speed"], run["distance"], run["perspective_deg"], run["duration_s"]) == (
-            float(spec.speed_mps), float(spec.distance_m), float(spec.perspective_deg),
-            float(spec.duration_s))
+            float(spec.speed_mps),
+            float(spec.distance_m),
+            float(spec.perspective_deg),
+            float(spec.duration_s),
+        )
         for block in ("mae", "std"):
             assert set(run[block]) == {"e_H", "e_V", "e_d"}
             assert all(type(v) is float and math.isfinite(v) for v in run[block].values())
@@ -143,11 +145,20 @@ def test_build_target_kinds(tmp_path) -> None:
         build_target(RunSpec(str(tmp_path / "missing.csv"), 1.0))
 
 
-@pytest.mark.parametrize("kwargs", [
-    {"speed_mps": 0.0}, {"speed_mps": -1.0}, {"speed_mps": float("nan")},
-    {"speed_mps": float("inf")}, {"distance_m": 0.0}, {"distance_m": float("inf")},
-    {"duration_s": -2.0}, {"duration_s": float("inf")}, {"perspective_deg": float("nan")},
-])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"speed_mps": 0.0},
+        {"speed_mps": -1.0},
+        {"speed_mps": float("nan")},
+        {"speed_mps": float("inf")},
+        {"distance_m": 0.0},
+        {"distance_m": float("inf")},
+        {"duration_s": -2.0},
+        {"duration_s": float("inf")},
+        {"perspective_deg": float("nan")},
+    ],
+)
 def test_bad_run_spec(kwargs: dict) -> None:
     args = {"trajectory": "circle", "speed_mps": 1.0, **kwargs}
     with pytest.raises(ConfigError):
@@ -156,10 +167,12 @@ def test_bad_run_spec(kwargs: dict) -> None:
 
 def test_bad_batches() -> None:
     with pytest.raises(ConfigError, match="same duration"):
-        evaluate(FollowerPolicy(), [RunSpec("circle", 1.0, duration_s=2.0),
-                                    RunSpec("8", 1.0, duration_s=3.0)])
+        evaluate(
+            FollowerPolicy(), [RunSpec("circle", 1.0, duration_s=2.0), RunSpec("8", 1.0, duration_s=3.0)]
+        )
     with pytest.raises(ConfigError):
         evaluate(FollowerPolicy(), [])
     with pytest.raises(ConfigError, match="unknown trajectory"):
-        evaluate(FollowerPolicy(), [RunSpec("circle", 1.0, duration_s=2.0),
-                                    RunSpec("spiral", 1.0, duration_s=2.0)])
+        evaluate(
+            FollowerPolicy(), [RunSpec("circle", 1.0, duration_s=2.0), RunSpec("spiral", 1.0, duration_s=2.0)]
+        )

@@ -20,8 +20,7 @@ def test_circle_at_20_hz_gives_velocity_within_2_percent(tmp_path):
     t = np.arange(0.0, 12.0 + 1e-9, 0.05)  # 20 Hz
     # extra column and shuffled order: only the names matter
     lines = ["quality, z, y, t, x"] + [
-        f"1,1.5,{radius * math.sin(omega * s)},{s + 100.0},{radius * math.cos(omega * s)}"
-        for s in t
+        f"1,1.5,{radius * math.sin(omega * s)},{s + 100.0},{radius * math.cos(omega * s)}" for s in t
     ]
     tr = load_csv_path(_write(tmp_path / "loop_run.csv", lines), dtype=torch.float64)
     assert tr.names == ("loop_run",) and not bool(tr.periodic[0])

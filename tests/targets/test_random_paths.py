@@ -45,14 +45,8 @@ def _variants(ref, degrees, scales, mirror):
 
 def _hausdorff_many(a, refs):
     # squared distances (V, n_a, n_ref) = |a|^2 + |r|^2 - 2 a.r
-    d2 = (
-        (a**2).sum(1)[None, :, None]
-        + (refs**2).sum(2)[:, None, :]
-        - 2 * np.einsum("ik,vjk->vij", a, refs)
-    )
-    return np.sqrt(
-        np.maximum(np.maximum(d2.min(axis=1).max(axis=1), d2.min(axis=2).max(axis=1)), 0)
-    )
+    d2 = (a**2).sum(1)[None, :, None] + (refs**2).sum(2)[:, None, :] - 2 * np.einsum("ik,vjk->vij", a, refs)
+    return np.sqrt(np.maximum(np.maximum(d2.min(axis=1).max(axis=1), d2.min(axis=2).max(axis=1)), 0))
 
 
 def _shape_distance(xy, ref):

@@ -64,9 +64,7 @@ def test_body_to_camera_axes() -> None:
     torch.testing.assert_close(r @ r.T, torch.eye(3, dtype=torch.float64))
     assert torch.linalg.det(r).item() == pytest.approx(1.0)
     # optical axis tilted up by 30 deg: (cos 30, 0, sin 30) in body coordinates
-    torch.testing.assert_close(
-        r[2], torch.tensor([math.sqrt(3) / 2, 0.0, 0.5], dtype=torch.float64)
-    )
+    torch.testing.assert_close(r[2], torch.tensor([math.sqrt(3) / 2, 0.0, 0.5], dtype=torch.float64))
 
 
 def test_target_straight_ahead_is_centred() -> None:

@@ -23,8 +23,16 @@ def _v(*xs: float) -> torch.Tensor:
     return torch.tensor([xs], dtype=F64)
 
 
-def _terms(target=(3.0, 0.0, 0.0), quat=IDENTITY, vel=ZERO3, omega=ZERO3, action=ZERO4,
-           prev=ZERO4, distance_m=3.0, pos=ZERO3):
+def _terms(
+    target=(3.0, 0.0, 0.0),
+    quat=IDENTITY,
+    vel=ZERO3,
+    omega=ZERO3,
+    action=ZERO4,
+    prev=ZERO4,
+    distance_m=3.0,
+    pos=ZERO3,
+):
     return reward_terms(W, distance_m, pos, quat, vel, omega, _v(*target), action, prev)
 
 
@@ -80,8 +88,12 @@ def test_stability_terms() -> None:
     # |Omega| = |(2, 3, 6)| = 7 -> -0.004 * 7 = -0.028
     # |a_k - a_{k-1}| = |(0.5, 2, -1, 4) - (-0.5, 0, 1, 0)| = |(1, 2, -2, 4)| = 5
     #   -> -0.001 * 5 = -0.005
-    t = _terms(vel=_v(3.0, 4.0, 0.0), omega=_v(2.0, 3.0, 6.0),
-               action=_v(0.5, 2.0, -1.0, 4.0), prev=_v(-0.5, 0.0, 1.0, 0.0))
+    t = _terms(
+        vel=_v(3.0, 4.0, 0.0),
+        omega=_v(2.0, 3.0, 6.0),
+        action=_v(0.5, 2.0, -1.0, 4.0),
+        prev=_v(-0.5, 0.0, 1.0, 0.0),
+    )
     _close(t.velocity, -0.010)
     _close(t.body_rate, -0.028)
     _close(t.action_change, -0.005)
@@ -110,10 +122,18 @@ def test_per_agent_distance_tensor() -> None:
 
 
 def test_custom_weights_scale_each_term() -> None:
-    w = RewardWeights(alive=1.0, perception=2.0, distance=3.0, velocity=4.0, body_rate=5.0,
-                      action_change=6.0)
-    t = reward_terms(w, 3.0, ZERO3, IDENTITY, _v(3.0, 4.0, 0.0), _v(2.0, 3.0, 6.0),
-                     _v(0.0, 4.0, 0.0), _v(1.0, 2.0, 2.0, 4.0), ZERO4)
+    w = RewardWeights(alive=1.0, perception=2.0, distance=3.0, velocity=4.0, body_rate=5.0, action_change=6.0)
+    t = reward_terms(
+        w,
+        3.0,
+        ZERO3,
+        IDENTITY,
+        _v(3.0, 4.0, 0.0),
+        _v(2.0, 3.0, 6.0),
+        _v(0.0, 4.0, 0.0),
+        _v(1.0, 2.0, 2.0, 4.0),
+        ZERO4,
+    )
     # R_per 0 (target to the side), R_dis -1, |v| 5, |Omega| 7, |da| 5.
     vals = [t.alive, t.perception, t.distance, t.velocity, t.body_rate, t.action_change]
     for got, want in zip(vals, [1.0, 0.0, -3.0, -20.0, -35.0, -30.0], strict=True):
@@ -128,8 +148,9 @@ def test_gradient_is_finite_at_rest(n: int) -> None:
     action = torch.zeros(n, 4, dtype=F64, requires_grad=True)
     pos = torch.zeros(n, 3, dtype=F64, requires_grad=True)
     target = torch.tensor([[3.0, 0.0, 0.0]], dtype=F64).expand(n, 3)
-    t = reward_terms(W, 3.0, pos, IDENTITY.expand(n, 4), vel, omega, target, action,
-                     torch.zeros(n, 4, dtype=F64))
+    t = reward_terms(
+        W, 3.0, pos, IDENTITY.expand(n, 4), vel, omega, target, action, torch.zeros(n, 4, dtype=F64)
+    )
     t.total().sum().backward()
     for g in (vel.grad, omega.grad, action.grad, pos.grad):
         assert g is not None and torch.isfinite(g).all()

@@ -28,8 +28,11 @@ def _lines(p0s, vels, duration_s: float = 40.0) -> SampledTrajectory:
     for i, (p0, v) in enumerate(zip(p0s, vels, strict=True)):
         p0, v = np.asarray(p0, float), np.asarray(v, float)
         pos, vel = p0 + v * t, np.tile(v, (len(t), 1))
-        scenes.append(SampledTrajectory.from_arrays(
-            pos, vel, np.zeros_like(pos), np.zeros(len(t)), dt_s=dt, periodic=False, name=f"l{i}"))
+        scenes.append(
+            SampledTrajectory.from_arrays(
+                pos, vel, np.zeros_like(pos), np.zeros(len(t)), dt_s=dt, periodic=False, name=f"l{i}"
+            )
+        )
     return SampledTrajectory.stack(scenes)
 
 
@@ -43,11 +46,13 @@ def _state(task: TrackingTask, pos, yaw=None, vel=None, omega=None, episode_step
     n = pos.shape[0]
     yaw = torch.zeros(n) if yaw is None else torch.as_tensor(yaw, dtype=torch.float32)
     quad = task.quad.initial_state(
-        n, pos_w=pos, quat_wxyz=quat_from_yaw(yaw),
+        n,
+        pos_w=pos,
+        quat_wxyz=quat_from_yaw(yaw),
         vel_w=None if vel is None else torch.as_tensor(vel, dtype=torch.float32),
-        omega_b=None if omega is None else torch.as_tensor(omega, dtype=torch.float32))
-    steps = (torch.zeros(n, dtype=torch.long) if episode_step is None
-             else torch.as_tensor(episode_step))
+        omega_b=None if omega is None else torch.as_tensor(omega, dtype=torch.float32),
+    )
+    steps = torch.zeros(n, dtype=torch.long) if episode_step is None else torch.as_tensor(episode_step)
     return TaskState(quad, torch.zeros(task.cfg.num_scenes), _hover(n, task), steps)
 
 
@@ -71,21 +76,20 @@ def test_observation_layout_in_the_heading_frame() -> None:
     # v_H = (v_y, -v_x, v_z) = (2, -1, 3); p^t_H = R_WH (0, 4, 0) = (4, 0, 0);
     # v^t_H = R_WH ((1, 0, 0) - (1, 2, 3)) = R_WH (0, -2, -3) = (-2, 0, -3).
     task = _task([(0.0, 4.0, H)], [(1.0, 0.0, 0.0)])
-    state = _state(task, [[0.0, 0.0, H]], yaw=[math.pi / 2], vel=[[1.0, 2.0, 3.0]],
-                   omega=[[0.1, 0.2, 0.3]])
+    state = _state(task, [[0.0, 0.0, H]], yaw=[math.pi / 2], vel=[[1.0, 2.0, 3.0]], omega=[[0.1, 0.2, 0.3]])
     obs = task.observe(state, noise=False)
     assert obs.shape == (1, OBS_DIM) == (1, 16)
     h = math.sqrt(0.5)
-    expected = torch.tensor([[2.0, -1.0, 3.0, h, 0.0, 0.0, h, 0.1, 0.2, 0.3,
-                              4.0, 0.0, 0.0, -2.0, 0.0, -3.0]])
+    expected = torch.tensor([[2.0, -1.0, 3.0, h, 0.0, 0.0, h, 0.1, 0.2, 0.3, 4.0, 0.0, 0.0, -2.0, 0.0, -3.0]])
     assert torch.allclose(obs, expected, atol=1e-6), obs
 
 
 @pytest.mark.parametrize("sigma_p, sigma_v", [(0.02, 0.05), (0.1, 0.3)])
 def test_observation_noise_has_the_configured_std(sigma_p: float, sigma_v: float) -> None:
     n = 4096
-    task = _task([(0.0, 0.0, H)], [(1.0, 0.0, 0.0)], agents=n,
-                 obs_noise_pos_m=sigma_p, obs_noise_vel_mps=sigma_v)
+    task = _task(
+        [(0.0, 0.0, H)], [(1.0, 0.0, 0.0)], agents=n, obs_noise_pos_m=sigma_p, obs_noise_vel_mps=sigma_v
+    )
     state, _ = task.reset()
     noise = task.observe(state) - task.observe(state, noise=False)
     # Drone velocity, attitude and rates carry no noise.
@@ -99,8 +103,7 @@ def test_observation_noise_has_the_configured_std(sigma_p: float, sigma_v: float
 
 
 def test_zero_noise_config_gives_clean_observations() -> None:
-    task = _task([(0.0, 0.0, H)], [(1.0, 0.0, 0.0)], agents=8, obs_noise_pos_m=0.0,
-                 obs_noise_vel_mps=0.0)
+    task = _task([(0.0, 0.0, H)], [(1.0, 0.0, 0.0)], agents=8, obs_noise_pos_m=0.0, obs_noise_vel_mps=0.0)
     state, obs = task.reset()
     assert torch.equal(obs, task.observe(state, noise=False))
 
@@ -189,8 +192,9 @@ def test_agents_see_their_own_scene() -> None:
 # ----------------------------------------------------------------------------- termination
 def _four_agents(**cfg) -> tuple[TrackingTask, TaskState, torch.Tensor]:
     """Static target at the origin (height 1.5); agents: 0 fine, 1 crashing, 2 too far, 3 NaN."""
-    task = _task([(0.0, 0.0, H)], [(0.0, 0.0, 0.0)], agents=4, obs_noise_pos_m=0.0,
-                 obs_noise_vel_mps=0.0, **cfg)
+    task = _task(
+        [(0.0, 0.0, H)], [(0.0, 0.0, 0.0)], agents=4, obs_noise_pos_m=0.0, obs_noise_vel_mps=0.0, **cfg
+    )
     pos = [[3.0, 0.0, H], [3.0, 0.0, 0.05], [13.0, 0.0, H], [0.0, 3.0, H]]
     vel = [[0.0, 0.0, 0.0], [0.0, 0.0, -5.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
     state = _state(task, pos, yaw=[math.pi, math.pi, math.pi, -math.pi / 2], vel=vel)
@@ -231,8 +235,14 @@ def test_crash_too_far_and_nan_terminate_and_reset() -> None:
 
 
 def test_truncation_at_the_time_limit_is_not_termination() -> None:
-    task = _task([(0.0, 0.0, H)], [(0.0, 0.0, 0.0)], agents=2, episode_steps=3,
-                 obs_noise_pos_m=0.0, obs_noise_vel_mps=0.0)
+    task = _task(
+        [(0.0, 0.0, H)],
+        [(0.0, 0.0, 0.0)],
+        agents=2,
+        episode_steps=3,
+        obs_noise_pos_m=0.0,
+        obs_noise_vel_mps=0.0,
+    )
     state = _state(task, [[3.0, 0.0, H], [0.0, 3.0, H]], yaw=[math.pi, -math.pi / 2])
     hover = _hover(2, task)
     for k in (1, 2):
@@ -248,8 +258,7 @@ def test_truncation_at_the_time_limit_is_not_termination() -> None:
     # Hovering 3 steps in place: the pre-reset drones are still ~3 m out; the new ones anywhere.
     assert torch.allclose(plain.obs[:, 10:13].norm(dim=-1), torch.tensor([3.0, 3.0]), atol=1e-3)
     # A drone that crashes on the last step is terminated, not truncated.
-    crash = _state(task, [[3.0, 0.0, -1.0], [0.0, 3.0, H]], yaw=[math.pi, -math.pi / 2],
-                   episode_step=[2, 2])
+    crash = _state(task, [[3.0, 0.0, -1.0], [0.0, 3.0, H]], yaw=[math.pi, -math.pi / 2], episode_step=[2, 2])
     res = task.step(crash, hover)
     assert res.terminated.tolist() == [True, False] and res.truncated.tolist() == [False, True]
 
@@ -324,8 +333,7 @@ def test_redraw_replaces_targets_and_truncates_everyone() -> None:
 
 @pytest.mark.parametrize("lo, hi", [(0.5, 1.5), (0.8, 0.9)])
 def test_drag_randomisation_range(lo: float, hi: float) -> None:
-    task = _task([(0.0, 0.0, H)], [(0.0, 0.0, 0.0)], agents=512, drag_scale_min=lo,
-                 drag_scale_max=hi)
+    task = _task([(0.0, 0.0, H)], [(0.0, 0.0, 0.0)], agents=512, drag_scale_min=lo, drag_scale_max=hi)
     q = task.reset()[0].quad
     lin = q.drag_lin_nspm / torch.tensor(task.quad.airframe.drag_lin_nspm)
     quad = q.drag_quad_ns2pm2 / torch.tensor(task.quad.airframe.drag_quad_ns2pm2)
@@ -336,12 +344,21 @@ def test_drag_randomisation_range(lo: float, hi: float) -> None:
     assert s.min() < lo + 0.02 * (hi - lo) and s.max() > hi - 0.02 * (hi - lo)
 
 
-@pytest.mark.parametrize("kwargs", [
-    {"num_scenes": 0}, {"agents_per_scene": 0}, {"start_distance_min_m": 0.0},
-    {"start_distance_min_m": 6.0}, {"drag_scale_min": -0.1}, {"drag_scale_min": 2.0},
-    {"distance_m": 0.0}, {"max_distance_m": 5.0}, {"episode_steps": 0},
-    {"redraw_every_steps": -1},
-])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"num_scenes": 0},
+        {"agents_per_scene": 0},
+        {"start_distance_min_m": 0.0},
+        {"start_distance_min_m": 6.0},
+        {"drag_scale_min": -0.1},
+        {"drag_scale_min": 2.0},
+        {"distance_m": 0.0},
+        {"max_distance_m": 5.0},
+        {"episode_steps": 0},
+        {"redraw_every_steps": -1},
+    ],
+)
 def test_invalid_config_raises_config_error(kwargs: dict) -> None:
     with pytest.raises(ConfigError):
         TaskConfig(**kwargs)
@@ -365,8 +382,9 @@ def test_metrics_by_hand() -> None:
     #    e_d = sqrt 10 - 3.
     # 3: facing away: lost, e_h = sign(right) = sign(-0) -> +1 (zero counts as +1).
     task = _task([(3.0, 0.0, H)], [(0.0, 0.0, 0.0)], agents=4)
-    state = _state(task, [[0.0, 0.0, H], [0.0, -1.0, H], [0.0, 0.0, 0.5], [0.0, 0.0, H]],
-                   yaw=[0.0, 0.0, 0.0, math.pi])
+    state = _state(
+        task, [[0.0, 0.0, H], [0.0, -1.0, H], [0.0, 0.0, 0.5], [0.0, 0.0, H]], yaw=[0.0, 0.0, 0.0, math.pi]
+    )
     e_h, e_v, e_d, lost = task.metrics(state)
     r10 = math.sqrt(10.0) - 3.0
     assert torch.allclose(e_h[:3], torch.tensor([0.0, -1.0 / 3.0, 0.0]), atol=1e-6)

@@ -44,7 +44,7 @@ class RunningNorm(nn.Module):
         dim = x.shape[-1]
         b_n = float(sums[-1])
         b_mean = sums[:dim] / b_n
-        b_var = (sums[dim:2 * dim] / b_n - b_mean * b_mean).clamp(min=0.0)
+        b_var = (sums[dim : 2 * dim] / b_n - b_mean * b_mean).clamp(min=0.0)
         delta = b_mean - self.mean
         tot = self.count + b_n
         m2 = self.var * self.count + b_var * b_n + delta * delta * self.count * b_n / tot
@@ -65,8 +65,15 @@ class GaussianActor(nn.Module):
     outputs the hover command instead of free fall (a large head start for every algorithm).
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], init_std: float = 0.2,
-                 action_bias: Tensor | None = None, layer_norm: bool = True) -> None:
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden: tuple[int, ...],
+        init_std: float = 0.2,
+        action_bias: Tensor | None = None,
+        layer_norm: bool = True,
+    ) -> None:
         super().__init__()
         self.norm = RunningNorm(obs_dim)
         self.net = mlp(obs_dim, hidden, act_dim, layer_norm)

@@ -15,24 +15,59 @@ from stabletracker.errors import StableTrackerError
 from stabletracker.task import ACT_DIM, OBS_DIM, TaskConfig, TaskState, TrackingTask
 
 
-def save_policy(path: str | Path, actor: GaussianActor, algo: str, hidden: tuple[int, ...],
-                layer_norm: bool, task_cfg: TaskConfig, meta: dict[str, Any] | None = None) -> None:
-    """Write the deterministic policy: actor weights, normaliser, and what it was trained on."""
-    save_atomic({
-        "kind": "policy", "algo": algo, "hidden": list(hidden), "layer_norm": layer_norm,
-        "obs_dim": OBS_DIM, "act_dim": ACT_DIM,
-        "state_dict": {k: v.detach().cpu() for k, v in actor.state_dict().items()},
-        "task": to_dict(task_cfg), "meta": meta or {},
-    }, path)
+class ClippedMeanActor(GaussianActor):
+    """Deterministic action = the Gaussian mean clipped to [-1, 1] instead of squashed by tanh:
+    what an unsquashed Gaussian policy (SB3's PPO) executes. Same weights layout as its parent."""
+
+    def forward(self, obs: Tensor) -> Tensor:
+        return self.mean_pre_tanh(obs).clamp(-1.0, 1.0)
+
+
+SQUASH_ACTORS: dict[str, type[GaussianActor]] = {"tanh": GaussianActor, "clip": ClippedMeanActor}
+
+
+def save_policy(
+    path: str | Path,
+    actor: GaussianActor,
+    algo: str,
+    hidden: tuple[int, ...],
+    layer_norm: bool,
+    task_cfg: TaskConfig,
+    meta: dict[str, Any] | None = None,
+    squash: str = "tanh",
+) -> None:
+    """Write the deterministic policy: actor weights, normaliser, and what it was trained on.
+    ``squash`` names the output map (a key of :data:`SQUASH_ACTORS`)."""
+    save_atomic(
+        {
+            "kind": "policy",
+            "algo": algo,
+            "hidden": list(hidden),
+            "layer_norm": layer_norm,
+            "obs_dim": OBS_DIM,
+            "act_dim": ACT_DIM,
+            "squash": squash,
+            "state_dict": {k: v.detach().cpu() for k, v in actor.state_dict().items()},
+            "task": to_dict(task_cfg),
+            "meta": meta or {},
+        },
+        path,
+    )
 
 
 def actor_from_policy_file(data: dict[str, Any]) -> GaussianActor:
-    actor = GaussianActor(data["obs_dim"], data["act_dim"], tuple(data["hidden"]),
-                          layer_norm=data["layer_norm"])
+    squash = data.get("squash", "tanh")  # files written before the key existed are tanh
+    if squash not in SQUASH_ACTORS:
+        raise StableTrackerError(f"unknown policy output '{squash}' (known: {', '.join(SQUASH_ACTORS)})")
+    actor = SQUASH_ACTORS[squash](
+        data["obs_dim"], data["act_dim"], tuple(data["hidden"]), layer_norm=data["layer_norm"]
+    )
     try:
         actor.load_state_dict(data["state_dict"])
     except (RuntimeError, KeyError) as exc:
-        raise StableTrackerError(f"policy weights do not match the network: {str(exc).splitlines()[0]}") from None
+        raise StableTrackerError(
+            f"policy weights do not match the network: {str(exc).splitlines()[0]}"
+        ) from None
     actor.eval()
     return actor
 
@@ -53,8 +88,10 @@ class LearnedPolicy:
         if data.get("kind") != "policy":
             raise StableTrackerError(f"{path}: not a policy checkpoint")
         if data.get("obs_dim") != OBS_DIM or data.get("act_dim") != ACT_DIM:
-            raise StableTrackerError(f"{path}: trained for obs/act dims {data.get('obs_dim')}/"
-                                     f"{data.get('act_dim')}, this task has {OBS_DIM}/{ACT_DIM}")
+            raise StableTrackerError(
+                f"{path}: trained for obs/act dims {data.get('obs_dim')}/"
+                f"{data.get('act_dim')}, this task has {OBS_DIM}/{ACT_DIM}"
+            )
         return cls(actor_from_policy_file(data), f"{data['algo']}:{Path(path).stem}", data.get("task"))
 
     def reset(self, task: TrackingTask, state: TaskState) -> None:  # noqa: ARG002 - stateless

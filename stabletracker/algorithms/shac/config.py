@@ -6,7 +6,6 @@ import dataclasses
 from dataclasses import dataclass, field
 
 from stabletracker.errors import ConfigError
-from stabletracker.targets import RandomPathConfig
 from stabletracker.task import TaskConfig
 
 
@@ -62,9 +61,16 @@ def _quick() -> SHACConfig:
     # actor, dominated the window time), and targets re-drawn every 1000 control steps (one
     # 30 s episode) so that ~6 M steps still see hundreds of different paths.
     task = TaskConfig(num_scenes=32, agents_per_scene=8, redraw_every_steps=1000)
-    return SHACConfig(task=task, total_steps=6_000_000, critic_hidden=(256, 256),
-                      critic_iterations=4, actor_lr=1e-3, critic_lr=1e-3,
-                      test_every_steps=500_000, checkpoint_every_steps=500_000)
+    return SHACConfig(
+        task=task,
+        total_steps=6_000_000,
+        critic_hidden=(256, 256),
+        critic_iterations=4,
+        actor_lr=5e-4,
+        critic_lr=1e-3,
+        test_every_steps=500_000,
+        checkpoint_every_steps=500_000,
+    )
 
 
 def _paper() -> SHACConfig:
@@ -76,10 +82,19 @@ def _paper() -> SHACConfig:
 def _tiny() -> SHACConfig:
     # For tests and smoke runs: seconds, not minutes.
     task = TaskConfig(num_scenes=2, agents_per_scene=2, episode_steps=100)
-    return SHACConfig(task=task, total_steps=2 * 4 * 8, horizon=8, actor_hidden=(32, 32),
-                      critic_hidden=(32, 32), critic_iterations=2, critic_minibatches=2,
-                      test_every_steps=32, test_steps=10, checkpoint_every_steps=32,
-                      compile_dynamics=False)
+    return SHACConfig(
+        task=task,
+        total_steps=2 * 4 * 8,
+        horizon=8,
+        actor_hidden=(32, 32),
+        critic_hidden=(32, 32),
+        critic_iterations=2,
+        critic_minibatches=2,
+        test_every_steps=32,
+        test_steps=10,
+        checkpoint_every_steps=32,
+        compile_dynamics=False,
+    )
 
 
 PRESETS = {"quick": _quick, "paper": _paper, "tiny": _tiny}

@@ -6,8 +6,7 @@ import torch
 from torch import Tensor
 
 
-def td_lambda_targets(rewards: Tensor, next_values: Tensor, cut: Tensor, gamma: float,
-                      lam: float) -> Tensor:
+def td_lambda_targets(rewards: Tensor, next_values: Tensor, cut: Tensor, gamma: float, lam: float) -> Tensor:
     """Lambda-returns G_t for a window of H steps and N agents; all inputs (H, N).
 
     ``next_values[t]`` is V'(s_{t+1}) of the state reached by step t (before any reset), already

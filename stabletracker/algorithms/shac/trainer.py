@@ -51,17 +51,21 @@ class SHAC:
         self.rank = ddp.rank()
         seed_r = seed + 1000 * self.rank
         env_gen = torch.Generator(device=self.device).manual_seed(seed_r)
-        self.task = TrackingTask(cfg.task, generator=env_gen, device=self.device,
-                                 compile_dynamics=cfg.compile_dynamics)
+        self.task = TrackingTask(
+            cfg.task, generator=env_gen, device=self.device, compile_dynamics=cfg.compile_dynamics
+        )
         hover = self.task.quad.hover_action.cpu()
-        self.actor = GaussianActor(OBS_DIM, ACT_DIM, cfg.actor_hidden, cfg.init_std, hover,
-                                   cfg.layer_norm).to(self.device)
+        self.actor = GaussianActor(
+            OBS_DIM, ACT_DIM, cfg.actor_hidden, cfg.init_std, hover, cfg.layer_norm
+        ).to(self.device)
         self.critic = Critic(OBS_DIM, cfg.critic_hidden, cfg.layer_norm).to(self.device)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
-        self.actor_opt = torch.optim.AdamW(self.actor.parameters(), cfg.actor_lr, betas=cfg.betas,
-                                           weight_decay=cfg.weight_decay)
-        self.critic_opt = torch.optim.AdamW(self.critic.parameters(), cfg.critic_lr, betas=cfg.betas,
-                                            weight_decay=cfg.weight_decay)
+        self.actor_opt = torch.optim.AdamW(
+            self.actor.parameters(), cfg.actor_lr, betas=cfg.betas, weight_decay=cfg.weight_decay
+        )
+        self.critic_opt = torch.optim.AdamW(
+            self.critic.parameters(), cfg.critic_lr, betas=cfg.betas, weight_decay=cfg.weight_decay
+        )
         ddp.broadcast_parameters(self.actor)
         ddp.broadcast_parameters(self.critic)
         self.target_critic.load_state_dict(self.critic.state_dict())
@@ -76,7 +80,9 @@ class SHAC:
     def _set_lr(self) -> float:
         """Cosine decay from the initial rates to ``lr_final_fraction`` of them."""
         frac = min(1.0, self.global_steps / self.cfg.total_steps)
-        scale = self.cfg.lr_final_fraction + (1 - self.cfg.lr_final_fraction) * 0.5 * (1 + math.cos(math.pi * frac))
+        scale = self.cfg.lr_final_fraction + (1 - self.cfg.lr_final_fraction) * 0.5 * (
+            1 + math.cos(math.pi * frac)
+        )
         for opt, lr in ((self.actor_opt, self.cfg.actor_lr), (self.critic_opt, self.cfg.critic_lr)):
             for group in opt.param_groups:
                 group["lr"] = lr * scale
@@ -100,13 +106,18 @@ class SHAC:
         for t in range(cfg.horizon):
             action = self.actor.sample(obs, self.policy_gen)
             res = task.step(state, action)
-            next_v = self.target_critic(self.actor.norm(res.final_obs)) if cfg.use_critic \
+            next_v = (
+                self.target_critic(self.actor.norm(res.final_obs))
+                if cfg.use_critic
                 else torch.zeros(n, device=self.device)
+            )
             next_v = torch.where(res.terminated, torch.zeros_like(next_v), next_v)
             rew_acc = rew_acc + discount * res.reward
             done = res.terminated | res.truncated
             cut = done | torch.full_like(done, t == cfg.horizon - 1)
-            loss = loss - torch.where(cut, rew_acc + gamma * discount * next_v, torch.zeros_like(rew_acc)).sum()
+            loss = (
+                loss - torch.where(cut, rew_acc + gamma * discount * next_v, torch.zeros_like(rew_acc)).sum()
+            )
             rew_acc = torch.where(cut, torch.zeros_like(rew_acc), rew_acc)
             discount = torch.where(cut, torch.ones_like(discount), discount * gamma)
             buf["obs"].append(obs.detach())
@@ -140,19 +151,26 @@ class SHAC:
         else:  # skip the update, keep going from a detached, re-validated state
             self.bad_updates += 1
             if self.bad_updates >= cfg.max_bad_updates:
-                raise NonFiniteError(f"{self.bad_updates} consecutive non-finite actor updates; "
-                                     "lower the learning rates or the horizon")
+                raise NonFiniteError(
+                    f"{self.bad_updates} consecutive non-finite actor updates; "
+                    "lower the learning rates or the horizon"
+                )
         self.state, self.obs = task.cut(state), obs.detach()
 
         obs_all = torch.stack(obs_buf)
-        critic_loss = self._update_critic(obs_all, torch.stack(rew_buf), torch.stack(val_buf),
-                                          torch.stack(cut_buf)) if cfg.use_critic else 0.0
+        critic_loss = (
+            self._update_critic(obs_all, torch.stack(rew_buf), torch.stack(val_buf), torch.stack(cut_buf))
+            if cfg.use_critic
+            else 0.0
+        )
         self.actor.norm.update(obs_all)
         self.global_steps += cfg.horizon * n * ddp.world_size()
         mean_terms = (terms_sum / cfg.horizon).tolist()
         out = {
-            "losses/actor": float(loss.detach()), "losses/critic": critic_loss,
-            "losses/actor_grad_norm": float(grad_norm), "charts/lr": lr,
+            "losses/actor": float(loss.detach()),
+            "losses/critic": critic_loss,
+            "losses/actor_grad_norm": float(grad_norm),
+            "charts/lr": lr,
             "charts/skipped_update": 0.0 if finite else 1.0,
             "reward/mean_per_step": float(torch.stack(rew_buf).mean()),
             "charts/episode_ends_per_window": float(done_count),
@@ -171,7 +189,7 @@ class SHAC:
         for _ in range(cfg.critic_iterations):
             perm = torch.randperm(x.shape[0], generator=self.shuffle_gen, device=self.device)
             for i in range(cfg.critic_minibatches):
-                idx = perm[i * batch:(i + 1) * batch]
+                idx = perm[i * batch : (i + 1) * batch]
                 mse = (self.critic(x[idx]) - targets[idx]).pow(2).mean()
                 self.critic_opt.zero_grad(set_to_none=True)
                 mse.backward()
@@ -188,20 +206,42 @@ class SHAC:
     def state_dict(self) -> dict[str, Any]:
         tgt = self.task.target
         return {
-            "kind": "training", "algo": "shac", "config": to_dict(self.cfg),
-            "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+            "kind": "training",
+            "algo": "shac",
+            "config": to_dict(self.cfg),
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
             "target_critic": self.target_critic.state_dict(),
-            "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
-            "generators": {"env": self.task.generator.get_state(), "policy": self.policy_gen.get_state(),
-                           "shuffle": self.shuffle_gen.get_state(), "torch": torch.get_rng_state()},
-            "task_state": {"quad": list(self.state.quad), "time_s": self.state.time_s,
-                           "prev_action": self.state.prev_action, "episode_step": self.state.episode_step},
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "generators": {
+                "env": self.task.generator.get_state(),
+                "policy": self.policy_gen.get_state(),
+                "shuffle": self.shuffle_gen.get_state(),
+                "torch": torch.get_rng_state(),
+            },
+            "task_state": {
+                "quad": list(self.state.quad),
+                "time_s": self.state.time_s,
+                "prev_action": self.state.prev_action,
+                "episode_step": self.state.episode_step,
+            },
             "obs": self.obs,
-            "target": {"pos_w": tgt.pos_w, "vel_w": tgt.vel_w, "acc_w": tgt.acc_w,
-                       "curvature_inv_m": tgt.curvature_inv_m, "n_samples": tgt.n_samples,
-                       "periodic": tgt.periodic, "names": list(tgt.names), "dt_s": tgt.dt_s},
-            "counters": {"global_steps": self.global_steps, "bad_updates": self.bad_updates,
-                         "steps_since_redraw": self.task._steps_since_redraw},
+            "target": {
+                "pos_w": tgt.pos_w,
+                "vel_w": tgt.vel_w,
+                "acc_w": tgt.acc_w,
+                "curvature_inv_m": tgt.curvature_inv_m,
+                "n_samples": tgt.n_samples,
+                "periodic": tgt.periodic,
+                "names": list(tgt.names),
+                "dt_s": tgt.dt_s,
+            },
+            "counters": {
+                "global_steps": self.global_steps,
+                "bad_updates": self.bad_updates,
+                "steps_since_redraw": self.task._steps_since_redraw,
+            },
         }
 
     def load_state_dict(self, data: dict[str, Any]) -> None:
@@ -231,8 +271,15 @@ class SHAC:
         if self.rank != 0:  # rank 0 writes; the others hold identical parameters
             return
         save_atomic(self.state_dict(), run_dir / "checkpoint.pt")
-        save_policy(run_dir / "policy.pt", self.actor, "shac", self.cfg.actor_hidden,
-                    self.cfg.layer_norm, self.cfg.task, {**meta, "global_steps": self.global_steps})
+        save_policy(
+            run_dir / "policy.pt",
+            self.actor,
+            "shac",
+            self.cfg.actor_hidden,
+            self.cfg.layer_norm,
+            self.cfg.task,
+            {**meta, "global_steps": self.global_steps},
+        )
 
 
 def steps_per_second(t0: float, steps: int) -> float:
