@@ -67,8 +67,7 @@ def from_dict(cls: type[T], data: dict[str, Any], prefix: str = "") -> T:
     unknown = sorted(set(data) - set(fields))
     if unknown:
         raise ConfigError(
-            f"unknown key '{prefix}{unknown[0]}' for {cls.__name__} "
-            f"(valid: {', '.join(sorted(fields))})"
+            f"unknown key '{prefix}{unknown[0]}' for {cls.__name__} (valid: {', '.join(sorted(fields))})"
         )
     kwargs = {k: _coerce(prefix + k, v, hints[k]) for k, v in data.items()}
     return cls(**kwargs)
