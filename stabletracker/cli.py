@@ -101,8 +101,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     from stabletracker.config import apply_overrides, from_dict, load_yaml
 
     init_from_env(args.device)  # under torchrun: join the process group (gloo on CPU, nccl on GPU)
-    if args.algo != "shac":
-        raise StableTrackerError(f"unknown algorithm '{args.algo}' (available: shac)")
+    if args.algo not in ("shac", "ppo", "sac"):
+        raise StableTrackerError(f"unknown algorithm '{args.algo}' (available: shac, ppo, sac)")
+    if args.algo in ("ppo", "sac"):
+        return _train_sb3(args)
     run_dir = Path(args.resume or args.out or f"runs/{args.algo}_{args.preset}_s{args.seed}")
     check_run_dir(run_dir, resume=bool(args.resume))
     if args.resume:
@@ -184,7 +186,8 @@ def cmd_ship(args: argparse.Namespace) -> int:
         f"# Model card: {out.name}",
         "",
         f"- algorithm: {data['algo']}, actor {'x'.join(map(str, data['hidden']))} ELU"
-        f"{' + LayerNorm' if data['layer_norm'] else ''}, tanh-squashed CTBR output",
+        f"{' + LayerNorm' if data['layer_norm'] else ''}, "
+        f"{'tanh-squashed' if data.get('squash', 'tanh') == 'tanh' else 'clipped'} CTBR output",
         f"- produced by: `{meta.get('command', '?')}`",
         f"- seed: {meta.get('seed', '?')}, git commit: {meta.get('git_commit', '?')}",
         f"- agent-steps: {meta.get('global_steps', summary.get('global_steps', '?')):,}"
@@ -230,6 +233,28 @@ def cmd_export(args: argparse.Namespace) -> int:
     if args.latency:
         for name, r in inference_latency(args.checkpoint, args.onnx).items():
             print(f"{name:>12}: median {r['median_us']:.1f} us, p99 {r['p99_us']:.1f} us per observation")
+    return 0
+
+
+def _train_sb3(args: argparse.Namespace) -> int:
+    import shlex
+    from pathlib import Path
+
+    import torch
+
+    from stabletracker.algorithms.sb3 import train_sb3
+    from stabletracker.config import apply_overrides, load_yaml
+
+    run_dir = Path(args.resume or args.out or f"runs/{args.algo}_{args.preset}_s{args.seed}")
+    overrides = load_yaml(args.config) if args.config else {}
+    overrides = apply_overrides(overrides, args.overrides)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    command = "stabletracker " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    print(f"training {args.algo} ({args.preset if not args.resume else 'resumed'}) -> {run_dir}", file=sys.stderr)
+    summary = train_sb3(args.algo, args.preset, run_dir, args.seed, command, overrides,
+                        resume=bool(args.resume), device=args.device, progress=not args.quiet)
+    print(json.dumps({k: v for k, v in summary.items() if not k.startswith("losses/")}, indent=2, default=str))
     return 0
 
 
@@ -316,7 +341,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.set_defaults(func=cmd_eval)
 
     t = sub.add_parser("train", help="train a tracking policy")
-    t.add_argument("--algo", default="shac", help="shac")
+    t.add_argument("--algo", default="shac", help="shac (ours) | ppo | sac (Stable-Baselines3 baselines)")
     t.add_argument("--preset", default="quick", help="quick (this CPU, minutes) | paper (GPU scale) | tiny")
     t.add_argument("--out", help="run folder (default runs/ALGO_PRESET_sSEED)")
     t.add_argument("--seed", type=int, default=0)

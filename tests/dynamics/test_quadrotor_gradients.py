@@ -79,7 +79,9 @@ def test_bptt_rollout_256_agents_32_steps() -> None:
     quad = _quad(torch.float32)
     s = _start(quad, 256, seed=4)
     g = torch.Generator().manual_seed(5)
-    actions = (quad.hover_action + 0.2 * torch.randn(32, 256, 4, generator=g)).requires_grad_()
+    # 0.05-sigma commands: the rate loop stays clear of rotor saturation (with the default hard
+    # clamp a fully saturated step would pass exactly zero gradient, which test_saturated_rotor_gradient covers)
+    actions = (quad.hover_action + 0.05 * torch.randn(32, 256, 4, generator=g)).requires_grad_()
     goal = torch.tensor([1.0, -2.0, 3.0])
     loss = torch.zeros(())
     for k in range(32):
