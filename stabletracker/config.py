@@ -124,3 +124,18 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
             node = child
         node[parts[-1]] = value
     return out
+
+
+def replace_nested(cfg: T, data: dict[str, Any]) -> T:
+    """A copy of dataclass ``cfg`` with a nested dict of overrides applied (from YAML or
+    ``key=value``); unknown keys at any depth raise ConfigError naming the dotted key."""
+
+    def merge(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+        out = dict(a)
+        for k, v in b.items():
+            if k not in a:
+                raise ConfigError(f"unknown config key '{prefix}{k}'")
+            out[k] = merge(a[k], v, f"{prefix}{k}.") if isinstance(a[k], dict) and isinstance(v, dict) else v
+        return out
+
+    return from_dict(type(cfg), merge(to_dict(cfg), data))

@@ -14,13 +14,12 @@ Steps are agent-steps (SB3's ``num_timesteps``: one vector step of N agents coun
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import Any
 
 from stabletracker.algorithms.shac.config import preset as shac_preset
+from stabletracker.config import replace_nested  # noqa: F401 - re-exported
 from stabletracker.errors import ConfigError
 from stabletracker.task import TaskConfig
-
-C = TypeVar("C", "PPOConfig", "SACConfig")
 
 
 @dataclass(frozen=True)
@@ -156,18 +155,3 @@ def preset(algo: str, name: str) -> PPOConfig | SACConfig:
     if name not in PRESETS:
         raise ConfigError(f"unknown preset '{name}' (choose from {', '.join(PRESETS)})")
     return PRESETS[name](algo)
-
-
-def replace_nested(cfg: C, data: dict[str, Any]) -> C:
-    """Apply a nested dict of overrides (from YAML / key=value) with strict keys."""
-    from stabletracker.config import from_dict, to_dict
-
-    def merge(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-        out = dict(a)
-        for k, v in b.items():
-            if k not in a:
-                raise ConfigError(f"unknown config key '{prefix}{k}'")
-            out[k] = merge(a[k], v, f"{prefix}{k}.") if isinstance(a[k], dict) and isinstance(v, dict) else v
-        return out
-
-    return from_dict(type(cfg), merge(to_dict(cfg), data))

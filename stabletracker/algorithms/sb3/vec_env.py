@@ -101,7 +101,30 @@ class _TaskStepper:
         return x.detach().cpu().numpy().astype(np.float32, copy=False)
 
 
-class TrackingVecEnv(VecEnv):
+class _TaskBacked:
+    """What both adapters expose of the stepper behind them."""
+
+    _core: _TaskStepper
+
+    @property
+    def task(self) -> TrackingTask:
+        return self._core.task
+
+    @property
+    def state(self) -> TaskState | None:
+        """The task state behind the last observation; assignable (e.g. chosen starts, tests)."""
+        return self._core.state
+
+    @state.setter
+    def state(self, value: TaskState) -> None:
+        self._core.state = value
+
+    @property
+    def stats(self) -> StepStats:
+        return self._core.stats
+
+
+class TrackingVecEnv(_TaskBacked, VecEnv):
     """SB3 ``VecEnv`` over one :class:`TrackingTask`: N = ``task.num_agents`` sub-environments.
 
     ``step_wait`` returns obs (N, 16) float32 (already reset where done), rewards (N,) float32,
@@ -120,23 +143,6 @@ class TrackingVecEnv(VecEnv):
         self._actions: np.ndarray | None = None
         self._pending_seed: int | None = None
         super().__init__(task.num_agents, OBS_SPACE, ACT_SPACE)
-
-    @property
-    def task(self) -> TrackingTask:
-        return self._core.task
-
-    @property
-    def state(self) -> TaskState | None:
-        """The task state behind the last observation; assignable (e.g. chosen starts, tests)."""
-        return self._core.state
-
-    @state.setter
-    def state(self, value: TaskState) -> None:
-        self._core.state = value
-
-    @property
-    def stats(self) -> StepStats:
-        return self._core.stats
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Applied at the next ``reset()`` (SB3's contract since gym 0.26)."""
@@ -197,7 +203,7 @@ class TrackingVecEnv(VecEnv):
         return [False] * len(self._indices(indices))
 
 
-class TrackingVectorEnv(gymnasium.vector.VectorEnv):
+class TrackingVectorEnv(_TaskBacked, gymnasium.vector.VectorEnv):
     """Gymnasium 1.x ``VectorEnv`` over one :class:`TrackingTask`, **same-step** autoreset.
 
     Gymnasium's default is next-step autoreset (an extra no-op step after each episode end);
@@ -216,23 +222,6 @@ class TrackingVectorEnv(gymnasium.vector.VectorEnv):
         self.single_action_space = ACT_SPACE
         self.observation_space = gymnasium.vector.utils.batch_space(OBS_SPACE, self.num_envs)
         self.action_space = gymnasium.vector.utils.batch_space(ACT_SPACE, self.num_envs)
-
-    @property
-    def task(self) -> TrackingTask:
-        return self._core.task
-
-    @property
-    def state(self) -> TaskState | None:
-        """The task state behind the last observation; assignable (e.g. chosen starts, tests)."""
-        return self._core.state
-
-    @state.setter
-    def state(self, value: TaskState) -> None:
-        self._core.state = value
-
-    @property
-    def stats(self) -> StepStats:
-        return self._core.stats
 
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:

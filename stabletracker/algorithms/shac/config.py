@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from stabletracker.config import replace_nested
 from stabletracker.errors import ConfigError
 from stabletracker.task import TaskConfig
 
@@ -104,23 +105,6 @@ def preset(name: str) -> SHACConfig:
     if name not in PRESETS:
         raise ConfigError(f"unknown preset '{name}' (choose from {', '.join(PRESETS)})")
     return PRESETS[name]()
-
-
-def replace_nested(cfg: SHACConfig, data: dict) -> SHACConfig:
-    """Apply a nested dict of overrides (from YAML / key=value) with strict keys."""
-    from stabletracker.config import from_dict, to_dict
-
-    base = to_dict(cfg)
-
-    def merge(a: dict, b: dict, prefix: str = "") -> dict:
-        out = dict(a)
-        for k, v in b.items():
-            if k not in a:
-                raise ConfigError(f"unknown config key '{prefix}{k}'")
-            out[k] = merge(a[k], v, f"{prefix}{k}.") if isinstance(a[k], dict) and isinstance(v, dict) else v
-        return out
-
-    return from_dict(SHACConfig, merge(base, data))
 
 
 __all__ = ["PRESETS", "SHACConfig", "dataclasses", "preset", "replace_nested"]
