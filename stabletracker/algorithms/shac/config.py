@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 from stabletracker.config import replace_nested
 from stabletracker.errors import ConfigError
-from stabletracker.task import TaskConfig
+from stabletracker.task import RewardWeights, TaskConfig
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,11 @@ def _quick() -> SHACConfig:
     # 256 agents in 32 scenes, a smaller critic with fewer passes (the critic regression, not the
     # actor, dominated the window time), and targets re-drawn every 1000 control steps (one
     # 30 s episode) so that ~6 M steps still see hundreds of different paths.
-    task = TaskConfig(num_scenes=32, agents_per_scene=8, redraw_every_steps=1000)
+    # Perception weight c0 = 0.25 instead of VisFly's 0.05: with 0.05 the drone settled 0.23 m
+    # above the target (|e_V| 0.13-0.38 on the test shapes), because cos-shaped R_per is flat near
+    # its optimum; 0.25 brought |e_V| to 0.02-0.10 up to 2 m/s (docs/training.md, same seed).
+    task = TaskConfig(num_scenes=32, agents_per_scene=8, redraw_every_steps=1000,
+                      reward=RewardWeights(perception=0.25))
     return SHACConfig(
         task=task,
         total_steps=6_000_000,
