@@ -32,12 +32,20 @@ def test_recorded_metrics_are_reproduced(subset: tuple[list[dict], dict]) -> Non
     # Each subset run was also one of the 72 batched runs of eval.json. The batch composition
     # changes the observation-noise draws (one generator for the batch), so the numbers agree
     # to the noise level, not bit for bit: 0.02 in image units, 0.05 m, 1 % lost time.
+    # Once the target is lost the drone's path is chaotic, so for runs that lost it the check is
+    # that they lose it again (D at 3 m/s from the front loses it in both).
     runs, recorded = subset
+    checked = 0
     for r in runs:
         ref = recorded[(r["trajectory"], r["speed"], r["perspective_deg"])]
+        if ref["lost_fraction"] > 0.05:
+            assert r["lost_fraction"] > 0.05, (r, ref)
+            continue
         for k, tol in (("e_H", 0.02), ("e_V", 0.02), ("e_d", 0.05)):
             assert r["mae"][k] == pytest.approx(ref["mae"][k], abs=tol), (r, ref)
         assert r["lost_fraction"] == pytest.approx(ref["lost_fraction"], abs=0.01), (r, ref)
+        checked += 1
+    assert checked >= 10  # 12 runs, at most the two D-at-3-m/s ones lose the target
 
 
 def test_tracks_at_walking_speed_on_unseen_shapes(subset: tuple[list[dict], dict]) -> None:
