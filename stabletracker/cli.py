@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 from stabletracker.errors import StableTrackerError
 
-BUILTIN_POLICIES = ("follower",)
+BUILTIN_POLICIES = ("follower", "planner")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -30,6 +30,10 @@ def _load_policy(name: str):
 
     if name == "follower":
         return FollowerPolicy()
+    if name == "planner":
+        from stabletracker.baselines.planner import PlannerPolicy
+
+        return PlannerPolicy()
     if Path(name).exists() or name.endswith(".pt"):
         from stabletracker.algorithms.common.policy import LearnedPolicy
 
@@ -72,6 +76,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     ]
     result = evaluate(policy, specs, seed=args.seed)
     doc = {"policy": getattr(policy, "name", args.policy), "runs": result.summary()}
+    if hasattr(policy, "stats"):  # the planner's replanning latency and failures
+        doc["planner_stats"] = policy.stats()
     if args.bar:
         from stabletracker.evaluation.bar import check_bar
 
@@ -314,7 +320,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     e = sub.add_parser("eval", help="closed-loop evaluation with image-plane metrics")
-    e.add_argument("--policy", default="follower", help="follower, or a trained policy file / run folder")
+    e.add_argument("--policy", default="follower", help="follower, planner, or a trained policy file / run folder")
     e.add_argument(
         "--trajectory",
         nargs="+",
