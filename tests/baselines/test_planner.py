@@ -181,8 +181,8 @@ def test_batched_lbfgs_solves_independent_rosenbrocks() -> None:
 
 
 def test_replanning_from_a_converged_plan_is_warm_started() -> None:
-    # Tolerances 10x tighter than the defaults, so that both solves end at the same optimum and
-    # their costs can be compared to 1e-8 (at the defaults they agree only to the 1e-5 stop test).
+    # Tolerances tighter than the defaults (grad 1e-4, delta 1e-4), so that both solves end at the
+    # same optimum and their costs can be compared to 1e-8 (at the defaults only to ~1e-4).
     cfg = PlannerConfig(lbfgs=LbfgsConfig(grad_tol=1e-5, delta=1e-6))
     # A drone right behind the target, off in range, height and speed: the end point (on the
     # circle at the drone's bearing) does not move between the two solves, only time does.

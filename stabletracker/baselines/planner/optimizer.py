@@ -31,7 +31,7 @@ class LbfgsConfig:
     memory: int = 16
     max_iterations: int = 1000
     grad_tol: float = 1e-4
-    delta: float = 1e-5
+    delta: float = 1e-4
     past: int = 3
     max_linesearch: int = 30
     armijo_c1: float = 1e-4
