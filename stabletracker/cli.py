@@ -13,37 +13,10 @@ from collections.abc import Sequence
 
 from stabletracker.errors import StableTrackerError
 
-BUILTIN_POLICIES = ("follower", "planner")
-
-
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit 2 (argparse's own code)
         print(f"error: {message}", file=sys.stderr)
         raise SystemExit(2)
-
-
-def _load_policy(name: str):
-    """A built-in baseline by name, or a trained checkpoint (policy.pt, checkpoint.pt, run folder)."""
-    from pathlib import Path
-
-    from stabletracker.baselines.follower import FollowerPolicy
-
-    if name == "follower":
-        return FollowerPolicy()
-    if name == "planner":
-        from stabletracker.baselines.planner import PlannerPolicy
-
-        return PlannerPolicy()
-    if Path(name).exists() or name.endswith(".pt"):
-        from stabletracker.algorithms.common.policy import LearnedPolicy
-
-        path = Path(name)
-        if path.is_dir():
-            path = path / "policy.pt"
-        return LearnedPolicy.load(path)
-    raise StableTrackerError(
-        f"unknown policy '{name}' (built-in: {', '.join(BUILTIN_POLICIES)}, or a checkpoint path)"
-    )
 
 
 def _print_table(doc: dict) -> None:
@@ -63,35 +36,87 @@ def _print_table(doc: dict) -> None:
         )
 
 
-def cmd_eval(args: argparse.Namespace) -> int:
-    from stabletracker.evaluation.rollout import RunSpec, evaluate
+def _print_groups(doc: dict) -> None:
+    """Per-policy means by speed and by trajectory: the readable view of a large suite."""
+    head = f"{'policy':>10} {'group':>10} {'runs':>4} | {'|e_H|':>6} {'|e_V|':>6} {'|e_d|':>6} | " \
+        f"{'sd e_H':>6} {'sd e_V':>6} {'sd e_d':>6} | {'lost':>6}"
+    print(head)
+    print("-" * len(head))
+    for entry in doc["policies"]:
+        agg = entry["aggregate"]
+        rows = [("all", agg["overall"])]
+        rows += [(f"{k} m/s", v) for k, v in agg["per_speed"].items()] if len(agg["per_speed"]) > 1 else []
+        rows += [(f"traj {k}", v) for k, v in agg["per_trajectory"].items()] if len(agg["per_trajectory"]) > 1 else []
+        rows += [(f"d {k} m", v) for k, v in agg["per_distance"].items()] if len(agg["per_distance"]) > 1 else []
+        for group, g in rows:
+            m, sd = g["mae"], g["std"]
+            print(
+                f"{entry['label'][:10]:>10} {group[:10]:>10} {g['runs']:>4} | {m['e_H']:>6.3f} {m['e_V']:>6.3f} "
+                f"{m['e_d']:>6.3f} | {sd['e_H']:>6.3f} {sd['e_V']:>6.3f} {sd['e_d']:>6.3f} | "
+                f"{100 * g['lost_fraction']:>5.1f}%"
+            )
 
-    policy = _load_policy(args.policy)
+
+def _eval_specs(args: argparse.Namespace):
+    from stabletracker.evaluation.rollout import RunSpec
+    from stabletracker.evaluation.suites import suite_specs
+
+    grid = {"trajectory": ["8"], "speed": [1.5], "distance": [3.0], "perspective": [0.0], "duration": 30.0}
+    given = [k for k in grid if getattr(args, k) is not None]
+    if args.suite:
+        if given:
+            raise StableTrackerError(
+                f"--suite {args.suite} fixes the runs; drop --{given[0]} (or drop --suite for a custom grid)"
+            )
+        return args.suite, suite_specs(args.suite)
+    v = {k: getattr(args, k) if getattr(args, k) is not None else d for k, d in grid.items()}
     specs = [
-        RunSpec(t, v, d, p, args.duration)
-        for t in args.trajectory
-        for v in args.speed
-        for d in args.distance
-        for p in args.perspective
+        RunSpec(t, sp, d, p, v["duration"])
+        for t in v["trajectory"]
+        for sp in v["speed"]
+        for d in v["distance"]
+        for p in v["perspective"]
     ]
-    result = evaluate(policy, specs, seed=args.seed)
-    doc = {"policy": getattr(policy, "name", args.policy), "runs": result.summary()}
-    if hasattr(policy, "stats"):  # the planner's replanning latency and failures
-        doc["planner_stats"] = policy.stats()
+    return "custom", specs
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from stabletracker.evaluation.compare import evaluate_policies
+
+    suite, specs = _eval_specs(args)
+    names = args.policy or ["follower"]
+    out = Path(args.out) if args.out else None
+    if out is not None and out.exists() and not out.is_dir():
+        raise StableTrackerError(f"--out {out} exists and is not a folder")
+    doc = evaluate_policies(names, specs, suite=suite, seed=args.seed, out_dir=out,
+                            progress=not args.json and sys.stderr.isatty())
     if args.bar:
         from stabletracker.evaluation.bar import check_bar
 
-        doc["bar"] = check_bar(doc["runs"])
+        for entry in doc["policies"]:
+            entry["bar"] = check_bar(entry["runs"])
+    # One policy: the foundation schema (policy, runs, ...) extended with suite and aggregate.
+    single = {k: v for k, v in doc["policies"][0].items() if k not in ("label", "source", "series")}
     if args.json:
-        print(json.dumps(doc, indent=2))
-    else:
-        _print_table(doc)
+        print(json.dumps(single if len(names) == 1 else doc, indent=2))
+        return 0
+    if len(specs) <= 24:
+        for i, entry in enumerate(doc["policies"]):
+            if i:
+                print()
+            _print_table(entry)
+    if len(specs) > 24 or len(names) > 1:
+        print()
+        _print_groups(doc)
+    for entry in doc["policies"]:
         if args.bar:
-            for name, item in doc["bar"]["checks"].items():
-                print(
-                    f"  [{'pass' if item['pass'] else 'FAIL'}] {name}: {item['value']:.4f} "
-                    f"(limit {item['limit']})"
-                )
+            print(f"bar for {entry['label']}:")
+            for name, item in entry["bar"]["checks"].items():
+                print(f"  [{'pass' if item['pass'] else 'FAIL'}] {name}: {item['value']:.4f} (limit {item['limit']})")
+    if out is not None:
+        print(f"wrote {out}/eval.json and one .npz of time series per policy")
     return 0
 
 
@@ -157,6 +182,7 @@ def cmd_ship(args: argparse.Namespace) -> int:
 
     from stabletracker.algorithms.common.checkpoint import load_checkpoint
     from stabletracker.evaluation.bar import check_bar
+    from stabletracker.evaluation.policies import load_policy
     from stabletracker.evaluation.rollout import RunSpec, evaluate
 
     run = Path(args.run_dir)
@@ -171,7 +197,7 @@ def cmd_ship(args: argparse.Namespace) -> int:
         f"evaluating {policy_path} on {len(specs)} runs (8/B/D x 6 speeds x 4 perspectives, 30 s)...",
         file=sys.stderr,
     )
-    runs = evaluate(_load_policy(str(policy_path)), specs, seed=0).summary()
+    runs = evaluate(load_policy(str(policy_path)), specs, seed=0).summary()
     bar = check_bar(runs)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -320,23 +346,32 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     e = sub.add_parser("eval", help="closed-loop evaluation with image-plane metrics")
-    e.add_argument("--policy", default="follower", help="follower, planner, or a trained policy file / run folder")
+    e.add_argument(
+        "--policy",
+        action="append",
+        help="follower, planner, or a trained policy file / run folder of any algorithm; repeat it to "
+        "compare policies on identical runs (default: follower)",
+    )
+    e.add_argument(
+        "--suite",
+        choices=("paper", "quick", "accel", "maneuver"),
+        help="a named set of runs: paper (216 runs), quick (12), accel (0.5 -> 4 m/s and back), maneuver",
+    )
     e.add_argument(
         "--trajectory",
         nargs="+",
-        default=["8"],
-        help="one or more of 8, B, D, circle, or a CSV path with columns t,x,y,z",
+        help="one or more of 8, B, D, circle, accel, maneuver, or a CSV path with columns t,x,y,z (default 8)",
     )
-    e.add_argument("--speed", type=float, nargs="+", default=[1.5], help="target speed(s), m/s")
-    e.add_argument("--distance", type=float, nargs="+", default=[3.0], help="desired distance(s) d, m")
+    e.add_argument("--speed", type=float, nargs="+", help="target speed(s), m/s (default 1.5)")
+    e.add_argument("--distance", type=float, nargs="+", help="desired distance(s) d, m (default 3)")
     e.add_argument(
         "--perspective",
         type=float,
         nargs="+",
-        default=[0.0],
-        help="start clock angle(s) around the target, deg (0 front, 90 left, 180 behind)",
+        help="start clock angle(s) around the target, deg (0 front, 90 left, 180 behind; default 0)",
     )
-    e.add_argument("--duration", type=float, default=30.0, help="run length, s")
+    e.add_argument("--duration", type=float, help="run length, s (default 30)")
+    e.add_argument("--out", help="folder for eval.json and per-policy time series (POLICY.npz)")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--json", action="store_true", help="print one JSON document")
     e.add_argument(

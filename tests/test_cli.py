@@ -30,7 +30,8 @@ def _line_csv(path: Path) -> Path:
 
 
 def _check_doc(doc: dict, trajectories: list[str]) -> None:
-    assert set(doc) == {"policy", "runs"} and doc["policy"] == "follower"
+    assert set(doc) == {"policy", "suite", "runs", "aggregate", "wall_time_s"} and doc["policy"] == "follower"
+    assert doc["suite"] == "custom" and doc["aggregate"]["overall"]["runs"] == len(trajectories)
     assert [r["trajectory"] for r in doc["runs"]] == trajectories
     for run in doc["runs"]:
         assert set(run) == RUN_KEYS
@@ -109,6 +110,10 @@ USER_ERRORS = {
     "too_short_duration": (["--duration", "0.1"], "window"),  # 3 steps < the 0.5 s window
     "non_numeric_duration": (["--duration", "long"], "--duration"),
     "missing_csv": (["--trajectory", "no/such/path.csv"], "not found"),
+    "unknown_suite": (["--suite", "nope"], "--suite"),
+    "suite_and_grid": (["--suite", "quick"], "drop --trajectory"),
+    "missing_checkpoint": (["--policy", "no/such/policy.pt"], "no/such/policy.pt"),
+    "second_policy_missing": (["--policy", "follower", "--policy", "nowhere"], "unknown policy 'nowhere'"),
 }
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -19,8 +20,17 @@ from torch import Tensor
 
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.metrics import summarize
-from stabletracker.targets import SHAPE_NAMES, SampledTrajectory, builtin_shape, load_csv_path
-from stabletracker.task import TaskConfig, TaskState, TrackingTask
+from stabletracker.targets import (
+    SHAPE_NAMES,
+    SampledTrajectory,
+    accel_decel,
+    builtin_shape,
+    load_csv_path,
+    maneuver_sequence,
+)
+from stabletracker.task import TaskConfig, TaskState, TrackingTask, target_in_camera
+
+SCENARIOS = {"accel": accel_decel, "maneuver": maneuver_sequence}
 
 
 class Policy(Protocol):
@@ -58,10 +68,13 @@ def build_target(spec: RunSpec) -> SampledTrajectory:
     (flown as recorded; its speed comes from the file)."""
     if spec.trajectory in SHAPE_NAMES:
         return builtin_shape(spec.trajectory, spec.speed_mps)
+    if spec.trajectory in SCENARIOS:  # fixed speed profiles; the spec's speed is nominal
+        return SCENARIOS[spec.trajectory]()
     if spec.trajectory.lower().endswith(".csv") or Path(spec.trajectory).exists():
         return load_csv_path(spec.trajectory)
     raise ConfigError(
-        f"unknown trajectory '{spec.trajectory}' (built-in: {', '.join(SHAPE_NAMES)}, or a .csv path)"
+        f"unknown trajectory '{spec.trajectory}' (built-in: {', '.join(SHAPE_NAMES + tuple(SCENARIOS))}, "
+        "or a .csv path)"
     )
 
 
@@ -76,9 +89,30 @@ class EvalResult:
     e_d: np.ndarray  # m
     lost: np.ndarray  # bool
     drone_pos_w: np.ndarray  # (B, T, 3)
+    drone_vel_w: np.ndarray  # (B, T, 3) m/s
+    drone_quat_wxyz: np.ndarray  # (B, T, 4) body FLU -> world ENU
     target_pos_w: np.ndarray  # (B, T, 3)
-    actions: np.ndarray  # (B, T, 4)
+    target_vel_w: np.ndarray  # (B, T, 3) m/s
+    target_cam: np.ndarray  # (B, T, 3) m, target in the camera frame (right, down, depth)
+    actions: np.ndarray  # (B, T, 4) normalised CTBR commands
     curvature_inv_m: np.ndarray  # (B, T)
+
+    @property
+    def t_s(self) -> np.ndarray:
+        """(T,) s, time of each sample (after each control step)."""
+        return self.dt_s * np.arange(1, self.e_h.shape[1] + 1)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every series and the per-run spec columns, as saved in a suite's ``POLICY.npz``."""
+        out = {"t_s": self.t_s}
+        for f in dataclasses.fields(self):
+            if f.name not in ("specs", "dt_s"):
+                out[f.name] = getattr(self, f.name)
+        out["trajectory"] = np.array([s.trajectory for s in self.specs])
+        out["speed_mps"] = np.array([s.speed_mps for s in self.specs], dtype=np.float64)
+        out["distance_m"] = np.array([s.distance_m for s in self.specs], dtype=np.float64)
+        out["perspective_deg"] = np.array([s.perspective_deg for s in self.specs], dtype=np.float64)
+        return out
 
     def summary(self, window_s: float = 0.5) -> list[dict]:
         t = lambda x: torch.as_tensor(x)  # noqa: E731
@@ -115,8 +149,14 @@ def evaluate(
     task_cfg: TaskConfig | None = None,
     seed: int = 0,
     device: str = "cpu",
+    progress: bool = False,
 ) -> EvalResult:
-    """Run ``policy`` on every spec in one batch and return the time series."""
+    """Run ``policy`` on every spec in one batch and return the time series.
+
+    Targets, starts, drag and observation noise come from one generator seeded with ``seed`` and
+    are drawn in the same order whatever the policy does (no policy reads the task's generator),
+    so different policies evaluated on the same specs and seed see identical conditions.
+    """
     if not specs:
         raise ConfigError("no evaluation runs given")
     base = task_cfg or TaskConfig()
@@ -136,10 +176,15 @@ def evaluate(
     state, obs = task.reset_at(persp, dist)
     policy.reset(task, state)
     n = len(specs)
-    dead = torch.zeros(n, dtype=torch.bool)
-    rec: dict[str, list[Tensor]] = {
-        k: [] for k in ("e_h", "e_v", "e_d", "lost", "pos", "tpos", "act", "curv")
-    }
+    dead = torch.zeros(n, dtype=torch.bool, device=task.device)
+    keys = ("e_h", "e_v", "e_d", "lost", "pos", "vel", "quat", "tpos", "tvel", "tcam", "act", "curv")
+    rec: dict[str, list[Tensor]] = {k: [] for k in keys}
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=steps, desc=f"eval {getattr(policy, 'name', '?')} ({n} runs)", unit="step",
+                   leave=False, file=sys.stderr)
     with torch.no_grad():
         for _ in range(steps):
             action = policy.act(task, state, obs)
@@ -148,27 +193,41 @@ def evaluate(
             dead = dead | res.terminated
             e_h, e_v, e_d, lost = task.metrics(state)
             worst = torch.ones_like(e_h)
+            tgt = task.target_state(state.time_s)
+            q = state.quad
             rec["e_h"].append(torch.where(dead, worst * e_h.sign().where(e_h != 0, worst), e_h))
             rec["e_v"].append(torch.where(dead, worst * e_v.sign().where(e_v != 0, worst), e_v))
             rec["e_d"].append(e_d)
             rec["lost"].append(lost | dead)
-            rec["pos"].append(state.quad.pos_w)
-            rec["tpos"].append(task.target_state(state.time_s).pos_w)
+            rec["pos"].append(q.pos_w)
+            rec["vel"].append(q.vel_w)
+            rec["quat"].append(q.quat_wxyz)
+            rec["tpos"].append(tgt.pos_w)
+            rec["tvel"].append(tgt.vel_w)
+            rec["tcam"].append(target_in_camera(cfg.camera, q.pos_w, q.quat_wxyz, tgt.pos_w))
             rec["act"].append(action)
             rec["curv"].append(task.target.curvature(state.time_s))
+            if bar is not None:
+                bar.update(1)
+    if bar is not None:
+        bar.close()
     stack = {
-        k: torch.stack(v, dim=1).double().numpy() if k != "lost" else torch.stack(v, 1).numpy()
+        k: torch.stack(v, dim=1).double().cpu().numpy() if k != "lost" else torch.stack(v, 1).cpu().numpy()
         for k, v in rec.items()
     }
     return EvalResult(
-        specs,
-        task.dt_s,
-        stack["e_h"],
-        stack["e_v"],
-        stack["e_d"],
-        stack["lost"],
-        stack["pos"],
-        stack["tpos"],
-        stack["act"],
-        stack["curv"],
+        specs=specs,
+        dt_s=task.dt_s,
+        e_h=stack["e_h"],
+        e_v=stack["e_v"],
+        e_d=stack["e_d"],
+        lost=stack["lost"],
+        drone_pos_w=stack["pos"],
+        drone_vel_w=stack["vel"],
+        drone_quat_wxyz=stack["quat"],
+        target_pos_w=stack["tpos"],
+        target_vel_w=stack["tvel"],
+        target_cam=stack["tcam"],
+        actions=stack["act"],
+        curvature_inv_m=stack["curv"],
     )

@@ -1,6 +1,6 @@
 """The tracking task: camera, reward, batched environment."""
 
-from stabletracker.task.camera import CameraConfig, Projection, project
+from stabletracker.task.camera import CameraConfig, Projection, project, target_in_camera
 from stabletracker.task.reward import RewardTerms, RewardWeights, reward_terms
 from stabletracker.task.tracking import (
     ACT_DIM,
@@ -23,5 +23,6 @@ __all__ = [
     "TaskState",
     "TrackingTask",
     "project",
+    "target_in_camera",
     "reward_terms",
 ]

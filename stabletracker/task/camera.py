@@ -142,6 +142,12 @@ def _sign_nonzero(x: Tensor) -> Tensor:
     return torch.where(x >= 0, torch.ones_like(x), -torch.ones_like(x))
 
 
+def target_in_camera(cfg: CameraConfig, pos_w: Tensor, quat_wxyz: Tensor, target_pos_w: Tensor) -> Tensor:
+    """(B, 3) m: the target in camera coordinates (right, down, depth); shapes as :func:`project`."""
+    rel_b = rotate_inv(quat_to_rotmat(quat_wxyz), target_pos_w - pos_w)
+    return rel_b @ body_to_camera(cfg, dtype=rel_b.dtype, device=rel_b.device).T
+
+
 def project(cfg: CameraConfig, pos_w: Tensor, quat_wxyz: Tensor, target_pos_w: Tensor) -> Projection:
     """Project the target into the drone's camera.
 
@@ -161,9 +167,7 @@ def project(cfg: CameraConfig, pos_w: Tensor, quat_wxyz: Tensor, target_pos_w: T
             f"project expects (B,3), (B,4), (B,3); got {tuple(pos_w.shape)}, "
             f"{tuple(quat_wxyz.shape)}, {tuple(target_pos_w.shape)}"
         )
-    rel_b = rotate_inv(quat_to_rotmat(quat_wxyz), target_pos_w - pos_w)
-    rel_c = rel_b @ body_to_camera(cfg, dtype=rel_b.dtype, device=rel_b.device).T
-    right, down, depth = rel_c.unbind(-1)
+    right, down, depth = target_in_camera(cfg, pos_w, quat_wxyz, target_pos_w).unbind(-1)
 
     in_front = depth > 0
     # Divide by a harmless depth behind the camera so no inf/NaN reaches the backward pass.

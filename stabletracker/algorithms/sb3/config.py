@@ -127,6 +127,11 @@ def _quick(algo: str) -> PPOConfig | SACConfig:
     # 1000 steps) so the three methods see the same data; only the learner differs.
     task = shac_preset("quick").task
     steps = shac_preset("quick").total_steps
+    if algo == "sac":
+        # CPU budget: on one core a batch-2048 update of three 3 x 512 nets takes ~0.4 s, i.e.
+        # 6 M agent-steps in ~2.6 h (measured 640 agent-steps/s); batch 512 runs at ~2.3e3/s
+        # (~45 min) and still samples each transition ~2 times.
+        return SACConfig(task=task, total_steps=steps, batch_size=512)
     return CONFIGS[algo](task=task, total_steps=steps)
 
 

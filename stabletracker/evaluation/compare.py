@@ -1,0 +1,70 @@
+"""Evaluate several policies on the same runs: identical targets, starts and noise for each.
+
+Every policy runs the whole list of runs as one batch with the same seed (see
+:func:`stabletracker.evaluation.rollout.evaluate`). The result document is the ``eval.json`` of
+:mod:`stabletracker.evaluation.output`.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from stabletracker.errors import ConfigError
+from stabletracker.evaluation.output import aggregate, camera_block, save_evaluation
+from stabletracker.evaluation.policies import labels_for, load_policy, task_config_for
+from stabletracker.evaluation.rollout import EvalResult, RunSpec, evaluate
+
+
+def evaluate_policies(
+    names: list[str],
+    specs: list[RunSpec],
+    suite: str = "custom",
+    seed: int = 0,
+    out_dir: Path | None = None,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Evaluate every policy in ``names`` on ``specs``; write ``out_dir`` if given; return the doc.
+
+    All policies are loaded (and checked for a compatible task) before any simulation starts, so a
+    bad name fails in a second, not after an hour of evaluation.
+    """
+    if not names:
+        raise ConfigError("no policy given")
+    policies = [load_policy(n) for n in names]
+    labels = labels_for(names, policies)
+    task_cfg = task_config_for(names, policies)
+    doc: dict[str, Any] = {
+        "suite": suite,
+        "seed": seed,
+        "dt_s": task_cfg.sim.ctrl_dt_s,
+        "duration_s": specs[0].duration_s if specs else 0.0,
+        "camera": camera_block(task_cfg.camera),
+        "policies": [],
+    }
+    results: dict[str, EvalResult] = {}
+    for name, label, policy in zip(names, labels, policies, strict=True):
+        t0 = time.perf_counter()
+        result = evaluate(policy, specs, task_cfg=task_cfg, seed=seed, progress=progress)
+        runs = result.summary()
+        entry: dict[str, Any] = {
+            "label": label,
+            "policy": getattr(policy, "name", name),
+            "source": name,
+            "suite": suite,
+            "series": f"{label}.npz",
+            "wall_time_s": time.perf_counter() - t0,
+            "runs": runs,
+            "aggregate": aggregate(runs),
+        }
+        if hasattr(policy, "stats"):  # the planner's replanning latency and failures
+            entry["planner_stats"] = policy.stats()
+        doc["policies"].append(entry)
+        results[label] = result
+        if progress:
+            print(f"  {label}: {len(specs)} runs in {entry['wall_time_s']:.1f} s", file=sys.stderr)
+    if out_dir is not None:
+        save_evaluation(Path(out_dir), doc, results)
+    return doc

@@ -1,0 +1,97 @@
+"""Aggregation of run summaries and the on-disk form of an evaluation: ``eval.json`` + ``LABEL.npz``.
+
+``eval.json`` holds the suite, seed, timing, camera and, per policy, the per-run summaries of
+:meth:`EvalResult.summary`, an ``aggregate`` block (means over runs per speed, trajectory,
+distance and perspective) and the name of its time-series file. Each ``LABEL.npz`` holds
+:meth:`EvalResult.arrays`: (B, T) series and per-run spec columns. ``stabletracker report`` reads
+exactly this (see :mod:`stabletracker.report`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from stabletracker.evaluation.rollout import EvalResult
+from stabletracker.task import CameraConfig
+
+_METRICS = ("e_H", "e_V", "e_d")
+
+
+def group_stats(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Means over ``runs`` of each run's mean absolute error, windowed std and lost fraction."""
+    n = len(runs)
+    mean = lambda xs: float(sum(xs) / n) if n else float("nan")  # noqa: E731
+    return {
+        "runs": n,
+        "mae": {k: mean([r["mae"][k] for r in runs]) for k in _METRICS},
+        "std": {k: mean([r["std"][k] for r in runs]) for k in _METRICS},
+        "lost_fraction": mean([r["lost_fraction"] for r in runs]),
+    }
+
+
+def _grouped(runs: list[dict[str, Any]], key: Callable[[dict[str, Any]], str]) -> dict[str, Any]:
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for r in runs:
+        groups.setdefault(key(r), []).append(r)
+    return {k: group_stats(v) for k, v in groups.items()}
+
+
+def aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The ``aggregate`` block: overall and per speed / trajectory / distance / perspective.
+    Group keys are strings ("1.5", "D"), in first-seen order."""
+    return {
+        "overall": group_stats(runs),
+        "per_speed": _grouped(runs, lambda r: str(float(r["speed"]))),
+        "per_trajectory": _grouped(runs, lambda r: str(r["trajectory"])),
+        "per_distance": _grouped(runs, lambda r: str(float(r["distance"]))),
+        "per_perspective": _grouped(runs, lambda r: str(float(r["perspective_deg"]))),
+    }
+
+
+def _atomic_write(path: Path, write: Callable[[str], None]) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_series(path: Path, result: EvalResult) -> None:
+    """Write ``result.arrays()`` as an uncompressed npz, atomically."""
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as f:
+            np.savez(f, **result.arrays())
+
+    _atomic_write(path, write)
+
+
+def save_evaluation(out_dir: Path, doc: dict[str, Any], results: dict[str, EvalResult]) -> Path:
+    """Write ``eval.json`` (``doc``) and one npz per policy label into ``out_dir``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for label, result in results.items():
+        save_series(out_dir / f"{label}.npz", result)
+    path = out_dir / "eval.json"
+    _atomic_write(path, lambda tmp: Path(tmp).write_text(json.dumps(doc, indent=1)))
+    return path
+
+
+def camera_block(camera: CameraConfig) -> dict[str, float]:
+    return {
+        "width_px": camera.width_px,
+        "height_px": camera.height_px,
+        "fx_px": camera.fx_px,
+        "fy_px": camera.fy_px,
+        "hfov_deg": camera.hfov_deg,
+        "mount_pitch_deg": camera.mount_pitch_deg,
+    }

@@ -1,0 +1,65 @@
+"""Named evaluation suites: the paper's grid, a quick subset, and the two scenario tests.
+
+Each suite is a list of :class:`RunSpec` of one duration, so that it runs as one batch (one agent
+per run). The paper's grid follows its Experiments section (REFERENCE.md §1): trajectories D, B, 8
+x speeds 0.5 ... 3.0 m/s x start perspectives 0/90/180/270 deg x distances 1.5/3.0/4.5 m, 30 s.
+"""
+
+from __future__ import annotations
+
+from stabletracker.errors import ConfigError
+from stabletracker.evaluation.rollout import RunSpec
+from stabletracker.targets import accel_decel, maneuver_sequence
+
+PAPER_TRAJECTORIES = ("D", "B", "8")
+PAPER_SPEEDS_MPS = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
+PAPER_PERSPECTIVES_DEG = (0.0, 90.0, 180.0, 270.0)
+PAPER_DISTANCES_M = (1.5, 3.0, 4.5)
+PAPER_DURATION_S = 30.0
+
+
+def _paper() -> list[RunSpec]:
+    return [
+        RunSpec(t, v, d, p, PAPER_DURATION_S)
+        for t in PAPER_TRAJECTORIES
+        for v in PAPER_SPEEDS_MPS
+        for p in PAPER_PERSPECTIVES_DEG
+        for d in PAPER_DISTANCES_M
+    ]
+
+
+def _quick() -> list[RunSpec]:
+    # One run per question the report asks, 12 in all: every shape at a slow and the top speed
+    # from the front (the error-curve figure), the other three perspectives on 8 at 1.5 m/s (the
+    # perspective figure) and the two other distances there (distance robustness).
+    front = [RunSpec(t, v, 3.0, 0.0, PAPER_DURATION_S) for t in PAPER_TRAJECTORIES for v in (1.5, 3.0)]
+    persp = [RunSpec("8", 1.5, 3.0, p, PAPER_DURATION_S) for p in PAPER_PERSPECTIVES_DEG[1:]]
+    dist = [RunSpec("8", 1.5, d, 0.0, PAPER_DURATION_S) for d in (1.5, 4.5)]
+    return front + persp + dist + [RunSpec("D", 2.0, 3.0, 0.0, PAPER_DURATION_S)]
+
+
+def _scenario_duration_s(name: str) -> float:
+    target = accel_decel() if name == "accel" else maneuver_sequence()
+    # Whole control steps inside the tabulated path (it clamps after its end).
+    return float(target.duration_s[0])
+
+
+def _accel() -> list[RunSpec]:
+    # 0.5 -> 4.0 m/s within 0.2 m and back (the paper's test); from the front and from behind.
+    dur = _scenario_duration_s("accel")
+    return [RunSpec("accel", 0.5, 3.0, p, dur) for p in (0.0, 180.0)]
+
+
+def _maneuver() -> list[RunSpec]:
+    dur = _scenario_duration_s("maneuver")
+    return [RunSpec("maneuver", 1.5, 3.0, p, dur) for p in (0.0, 180.0)]
+
+
+SUITES = {"paper": _paper, "quick": _quick, "accel": _accel, "maneuver": _maneuver}
+
+
+def suite_specs(name: str) -> list[RunSpec]:
+    """The runs of suite ``name`` (one of :data:`SUITES`)."""
+    if name not in SUITES:
+        raise ConfigError(f"unknown suite '{name}' (available: {', '.join(SUITES)})")
+    return SUITES[name]()
