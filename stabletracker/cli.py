@@ -191,10 +191,10 @@ def cmd_ship(args: argparse.Namespace) -> int:
     summary = json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() else {}
     config = yaml.safe_load((run / "config.yaml").read_text())
     specs = [
-        RunSpec(t, v, 3.0, p, 30.0) for t in ("8", "B", "D") for v in BAR_SPEEDS for p in BAR_PERSPECTIVES
+        RunSpec(t, v, 3.0, p, args.duration) for t in ("8", "B", "D") for v in BAR_SPEEDS for p in BAR_PERSPECTIVES
     ]
     print(
-        f"evaluating {policy_path} on {len(specs)} runs (8/B/D x 6 speeds x 4 perspectives, 30 s)...",
+        f"evaluating {policy_path} on {len(specs)} runs (8/B/D x 6 speeds x 4 perspectives, {args.duration:g} s)...",
         file=sys.stderr,
     )
     runs = evaluate(load_policy(str(policy_path)), specs, seed=0).summary()
@@ -202,7 +202,11 @@ def cmd_ship(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(policy_path, out / "policy.pt")
-    (out / "eval.json").write_text(
+    # The training record travels with the policy: `stabletracker report` draws its curves.
+    for name in ("metrics.csv", "config.yaml"):
+        if (run / name).is_file():
+            shutil.copyfile(run / name, out / name)
+    (out / "bar_eval.json").write_text(
         json.dumps({"policy": str(out / "policy.pt"), "runs": runs, "bar": bar}, indent=1)
     )
     meta = data.get("meta", {})
@@ -232,7 +236,7 @@ def cmd_ship(args: argparse.Namespace) -> int:
         f"random closed paths (never the test shapes), re-drawn every {config['task']['redraw_every_steps']} "
         f"control steps, d = {config['task']['distance_m']} m",
         "",
-        "## Evaluation: unseen shapes 8, B, D, d = 3 m, 4 perspectives, 30 s (deterministic, seed 0)",
+        f"## Evaluation: unseen shapes 8, B, D, d = 3 m, 4 perspectives, {args.duration:g} s (deterministic, seed 0)",
         "",
         "| speed m/s | mean abs e_H | mean abs e_V | mean abs e_d (m) | std e_H | std e_V | std e_d | lost |",
         "|---|---|---|---|---|---|---|---|",
@@ -242,12 +246,13 @@ def cmd_ship(args: argparse.Namespace) -> int:
             f"| {v} | {m['e_H']:.3f} | {m['e_V']:.3f} | {m['e_d']:.3f} | {m['std_e_H']:.4f} | "
             f"{m['std_e_V']:.4f} | {m['std_e_d']:.4f} | {100 * m['lost']:.2f} % |"
         )
+    lines += _training_curve_lines(run / "metrics.csv")
     lines += ["", f"## Acceptance bar: {'PASS' if bar['pass'] else 'NOT MET'}", ""]
     for name, c in bar["checks"].items():
         lines.append(f"- [{'x' if c['pass'] else ' '}] {name}: {c['value']:.4f} (limit {c['limit']})")
     lines += [
         "",
-        "Per-run numbers: `eval.json`. Re-check: "
+        "Per-run numbers: `bar_eval.json`. Re-check: "
         f"`stabletracker eval --policy {out}/policy.pt --trajectory 8 B D --speed 0.5 1.0 1.5 2.0 2.5 3.0 "
         "--perspective 0 90 180 270 --bar`.",
         "",
@@ -255,6 +260,35 @@ def cmd_ship(args: argparse.Namespace) -> int:
     (out / "MODEL_CARD.md").write_text("\n".join(lines))
     print("\n".join(lines))
     return 0
+
+
+def _training_curve_lines(metrics_csv) -> list[str]:
+    """Model-card table: training reward (mean of the logged values in each tenth of the run) and
+    the test-mode reward on held-out random paths nearest to each tenth's end."""
+    import csv
+
+    if not metrics_csv.is_file():
+        return []
+    train, test = [], []
+    with open(metrics_csv, newline="") as f:
+        for row in csv.DictReader(f):
+            if row["tag"] == "reward/mean_per_step":
+                train.append((int(row["step"]), float(row["value"])))
+            elif row["tag"] == "eval/reward_per_step":
+                test.append((int(row["step"]), float(row["value"])))
+    if not train:
+        return []
+    last = train[-1][0]
+    lines = ["", "## Training curve (reward per agent-step; `metrics.csv`)", "",
+             "| agent-steps | training reward | test reward (held-out paths) |", "|---|---|---|"]
+    for k in range(1, 11):
+        lo, hi = last * (k - 1) / 10, last * k / 10
+        chunk = [v for s, v in train if lo < s <= hi]
+        near = [v for s, v in test if lo < s <= hi]
+        if chunk:
+            lines.append(f"| {hi / 1e6:.1f} M | {sum(chunk) / len(chunk):.4f} | "
+                         f"{near[-1]:.4f} |" if near else f"| {hi / 1e6:.1f} M | {sum(chunk) / len(chunk):.4f} | - |")
+    return lines
 
 
 def cmd_export(args: argparse.Namespace) -> int:
@@ -311,34 +345,113 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_demo(args: argparse.Namespace) -> int:
-    """The README's main job: the shipped SHAC policy and the geometric follower on the unseen
-    evaluation loops, with the image-plane metrics and the acceptance bar."""
+SHIPPED = ("shac_quick", "ppo_quick", "sac_quick")  # folders under checkpoints/, in table order
+
+
+def _checkpoints_dir():
     from pathlib import Path
 
-    from stabletracker.evaluation.bar import check_bar
-    from stabletracker.evaluation.rollout import RunSpec, evaluate
+    return Path(__file__).resolve().parent.parent / "checkpoints"
 
-    shipped = Path(__file__).resolve().parent.parent / "checkpoints" / "shac_quick" / "policy.pt"
-    policies = ["follower"] + ([str(shipped)] if shipped.is_file() else [])
-    specs = [RunSpec(t, v, 3.0, p, 30.0) for t in ("8", "B", "D") for v in (1.5, 3.0) for p in (0.0, 180.0)]
+
+def _suite_runs(suite: str, args: argparse.Namespace):
+    """The suite's runs, optionally cut to the first ``--max-runs`` and to ``--duration`` s
+    (for smoke tests; the defaults are the whole suite)."""
+    import dataclasses
+
+    from stabletracker.evaluation.suites import suite_specs
+
+    specs = suite_specs(suite)
+    if getattr(args, "max_runs", None):
+        specs = specs[: args.max_runs]
+    if getattr(args, "duration", None):
+        specs = [dataclasses.replace(s, duration_s=args.duration) for s in specs]
+    return specs
+
+
+def _evaluate_and_report(names: list[str], suites: list[str], out, training_dirs: list, args) -> None:
+    import time
+
+    from stabletracker.evaluation.compare import evaluate_policies
+    from stabletracker.report import build_report
+
+    eval_dirs = []
+    for suite in suites:
+        specs = _suite_runs(suite, args)
+        t0 = time.perf_counter()
+        print(f"[{suite}] {len(specs)} runs x {len(names)} policies ({specs[0].duration_s:.0f} s each) ...",
+              file=sys.stderr, flush=True)
+        doc = evaluate_policies(names, specs, suite=suite, seed=args.seed, out_dir=out / suite, progress=True)
+        print(f"[{suite}] done in {time.perf_counter() - t0:.0f} s -> {out / suite}", file=sys.stderr, flush=True)
+        print(f"\nsuite {suite}:")
+        _print_groups(doc)
+        eval_dirs.append(out / suite)
+    report = build_report(eval_dirs + [d for d in training_dirs if d.is_dir()], out / "report")
+    print(f"\nreport: {report}  (figures in {report.parent / 'figures'})")
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """The README's main job: every shipped policy, the planner and the follower on the quick suite
+    and the acceleration test, with the paper's figures and a claims report in runs/demo/."""
+    from pathlib import Path
+
+    shipped = [_checkpoints_dir() / name for name in SHIPPED if (_checkpoints_dir() / name / "policy.pt").is_file()]
+    names = args.policies or [str(p) for p in shipped] + ["planner", "follower"]
     print(
-        f"StableTracker demo: {len(specs)} runs per policy (shapes 8, B, D never seen in training; "
-        "1.5 and 3.0 m/s; from the front and from behind; 30 s; d = 3 m)\n"
+        "StableTracker demo: shapes 8, B, D (never seen in training) and the 0.5 -> 4 -> 0.5 m/s "
+        f"acceleration test; policies: {', '.join(names)}\n"
     )
-    for name in policies:
-        policy = _load_policy(name)
-        runs = evaluate(policy, specs, seed=args.seed).summary()
-        _print_table({"policy": getattr(policy, "name", name), "runs": runs})
-        bar = check_bar(runs)
-        verdict = "passes" if bar["pass"] else "does not pass"
-        print(f"  acceptance bar on these runs: {verdict}")
-        for cname, c in bar["checks"].items():
-            print(f"    [{'pass' if c['pass'] else 'FAIL'}] {cname}: {c['value']:.4f} (limit {c['limit']})")
-        print()
-    if not shipped.is_file():
-        print(f"(no shipped policy at {shipped}; train one with `stabletracker train --preset quick`)")
+    missing = [n for n in SHIPPED if not (_checkpoints_dir() / n / "policy.pt").is_file()]
+    if missing and not args.policies:
+        print(f"(not shipped, skipped: {', '.join(missing)}; train with `stabletracker train --algo ...`)")
+    _evaluate_and_report(names, args.suite, Path(args.out), shipped, args)
     return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """Train SHAC, PPO and SAC at one preset, evaluate them with the planner and follower on the
+    paper's suites, and write the report. Each training resumes if its folder holds a checkpoint."""
+    import subprocess
+    from pathlib import Path
+
+    out = Path(args.out)
+    train_dirs = []
+    for algo in args.algos:
+        run = out / "train" / algo
+        train_dirs.append(run)
+        if (run / "summary.json").is_file():
+            print(f"[train {algo}] already finished: {run}", file=sys.stderr)
+            continue
+        cmd = [sys.executable, "-m", "stabletracker", "train", "--algo", algo]
+        if (run / "checkpoint.pt").is_file():
+            cmd += ["--resume", str(run)]
+        else:
+            cmd += ["--preset", args.preset, "--out", str(run), "--seed", str(args.seed)]
+        print(f"[train {algo}] {' '.join(cmd[1:])}", file=sys.stderr, flush=True)
+        if subprocess.run(cmd, check=False).returncode != 0:
+            raise StableTrackerError(f"training {algo} failed (see its output above); rerun to resume")
+    names = [str(d) for d in train_dirs] + ["planner", "follower"]
+    _evaluate_and_report(names, args.suite, out / "eval", train_dirs, args)
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from stabletracker.report import build_report
+
+    path = build_report([Path(p) for p in args.inputs], Path(args.out))
+    print(f"report: {path}")
+    return 0
+
+
+def _suite_args(p: argparse.ArgumentParser, default_suites: list[str], default_out: str) -> None:
+    p.add_argument("--out", default=default_out, help=f"output folder (default {default_out})")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--suite", nargs="+", default=default_suites, choices=("paper", "quick", "accel", "maneuver"),
+                   help=f"evaluation suites (default: {' '.join(default_suites)})")
+    p.add_argument("--max-runs", type=int, help="only the first N runs of each suite (smoke tests)")
+    p.add_argument("--duration", type=float, help="cut every run to this many seconds (smoke tests)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -412,6 +525,7 @@ def build_parser() -> argparse.ArgumentParser:
     sh = sub.add_parser("ship", help="package a run's policy with a model card and its measured bar")
     sh.add_argument("run_dir")
     sh.add_argument("--out", required=True, help="e.g. checkpoints/shac_quick")
+    sh.add_argument("--duration", type=float, default=30.0, help="length of each bar run, s (default 30)")
     sh.set_defaults(func=cmd_ship)
 
     x = sub.add_parser("export", help="export a trained policy to ONNX (normaliser inside)")
@@ -420,9 +534,21 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--latency", action="store_true", help="also print single-observation latency")
     x.set_defaults(func=cmd_export)
 
-    d = sub.add_parser("demo", help="the README's main job on built-in defaults")
-    d.add_argument("--seed", type=int, default=0)
+    d = sub.add_parser("demo", help="the README's main job: shipped policies vs baselines, figures, report")
+    _suite_args(d, default_suites=["quick", "accel"], default_out="runs/demo")
+    d.add_argument("--policies", nargs="+", help="override the policies (default: shipped + planner + follower)")
     d.set_defaults(func=cmd_demo)
+
+    r = sub.add_parser("reproduce", help="train SHAC, PPO, SAC; evaluate the paper suites; write the report")
+    _suite_args(r, default_suites=["paper", "accel", "maneuver"], default_out="runs/reproduce")
+    r.add_argument("--preset", default="quick", help="training preset for all three methods")
+    r.add_argument("--algos", nargs="+", default=["shac", "ppo", "sac"], choices=("shac", "ppo", "sac"))
+    r.set_defaults(func=cmd_reproduce)
+
+    rp = sub.add_parser("report", help="figures and report.md from eval outputs and training runs")
+    rp.add_argument("inputs", nargs="+", help="eval --out folders and training run folders")
+    rp.add_argument("--out", required=True, help="report folder")
+    rp.set_defaults(func=cmd_report)
     return p
 
 

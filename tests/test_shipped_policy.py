@@ -1,6 +1,6 @@
 """The shipped SHAC policy: its recorded evaluation is reproduced exactly, and it tracks.
 
-``checkpoints/shac_quick/eval.json`` holds the 72-run evaluation written by ``stabletracker ship``
+``checkpoints/shac_quick/bar_eval.json`` holds the 72-run evaluation written by ``stabletracker ship``
 (unseen shapes 8, B, D x 6 speeds x 4 perspectives, 30 s, d = 3 m). Here 12 of those runs are
 re-run from the shipped file and must give the same numbers: the model card cannot drift from the
 policy. The acceptance bar itself is reported in MODEL_CARD.md (it is not met at every speed).
@@ -23,13 +23,13 @@ SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "shac_quick"
 def subset() -> tuple[list[dict], dict]:
     specs = [RunSpec(t, v, 3.0, p, 30.0) for t in ("8", "B", "D") for v in (1.0, 3.0) for p in (0.0, 180.0)]
     runs = evaluate(LearnedPolicy.load(SHIPPED / "policy.pt"), specs, seed=0).summary()
-    recorded = json.loads((SHIPPED / "eval.json").read_text())["runs"]
+    recorded = json.loads((SHIPPED / "bar_eval.json").read_text())["runs"]
     key = lambda r: (r["trajectory"], r["speed"], r["perspective_deg"])  # noqa: E731
     return runs, {key(r): r for r in recorded}
 
 
 def test_recorded_metrics_are_reproduced(subset: tuple[list[dict], dict]) -> None:
-    # Each subset run was also one of the 72 batched runs of eval.json. The batch composition
+    # Each subset run was also one of the 72 batched runs of bar_eval.json. The batch composition
     # changes the observation-noise draws (one generator for the batch), so the numbers agree
     # to the noise level, not bit for bit: 0.02 in image units, 0.05 m, 1 % lost time.
     # Once the target is lost the drone's path is chaotic, so for runs that lost it the check is

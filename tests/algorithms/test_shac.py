@@ -172,3 +172,12 @@ def test_cli_tiny_preset_end_to_end(tmp_path: Path) -> None:
         timeout=60,
     )
     assert again.returncode == 2 and again.stderr.startswith("error:")
+    shipped = tmp_path / "shipped"
+    ship = subprocess.run([str(exe), "ship", str(run), "--out", str(shipped), "--duration", "1"],
+                          capture_output=True, text=True, timeout=120)
+    assert ship.returncode == 0, ship.stderr
+    for name in ("policy.pt", "metrics.csv", "config.yaml", "bar_eval.json", "MODEL_CARD.md"):
+        assert (shipped / name).is_file(), name
+    card = (shipped / "MODEL_CARD.md").read_text()
+    assert "## Training curve" in card and "## Acceptance bar" in card and "stabletracker train --preset tiny" in card
+    assert len(json.loads((shipped / "bar_eval.json").read_text())["runs"]) == 72
