@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 from stabletracker.errors import StableTrackerError
 
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit 2 (argparse's own code)
         print(f"error: {message}", file=sys.stderr)
@@ -386,7 +387,9 @@ def _evaluate_and_report(names: list[str], suites: list[str], out, training_dirs
         print(f"\nsuite {suite}:")
         _print_groups(doc)
         eval_dirs.append(out / suite)
-    report = build_report(eval_dirs + [d for d in training_dirs if d.is_dir()], out / "report")
+    # Training curves come from run folders (and shipped folders that kept their metrics.csv).
+    runs = [d for d in training_dirs if (d / "metrics.csv").is_file() and (d / "config.yaml").is_file()]
+    report = build_report(eval_dirs + runs, out / "report")
     print(f"\nreport: {report}  (figures in {report.parent / 'figures'})")
 
 

@@ -183,8 +183,9 @@ def evaluate(
     if progress:
         from tqdm import tqdm
 
+        # In a log file (not a terminal) a line every 30 s instead of a redraw every 0.1 s.
         bar = tqdm(total=steps, desc=f"eval {getattr(policy, 'name', '?')} ({n} runs)", unit="step",
-                   leave=False, file=sys.stderr)
+                   leave=False, file=sys.stderr, mininterval=0.5 if sys.stderr.isatty() else 30.0)
     with torch.no_grad():
         for _ in range(steps):
             action = policy.act(task, state, obs)
