@@ -148,3 +148,27 @@ def _assert_one_error_line(code: int, out: str, err: str, fragment: str) -> None
     assert len(lines) == 1 and lines[0].startswith("error:"), err
     assert "Traceback" not in err
     assert fragment in lines[0], (fragment, lines[0])
+
+
+def test_demo_on_a_reduced_suite_writes_report(tmp_path, capsys) -> None:
+    out = tmp_path / "demo"
+    code, stdout, err = _run(
+        ["demo", "--policies", "follower", "--suite", "quick", "accel", "--max-runs", "2", "--duration", "1",
+         "--out", str(out)],
+        capsys,
+    )
+    assert code == 0, err
+    assert "suite quick:" in stdout and "suite accel:" in stdout and "report:" in stdout
+    for suite in ("quick", "accel"):
+        doc = json.loads((out / suite / "eval.json").read_text())
+        assert doc["suite"] == suite and len(doc["policies"][0]["runs"]) == 2
+        assert (out / suite / "follower.npz").is_file()
+    report = (out / "report" / "report.md").read_text()
+    assert "## Claims" in report or "Claims" in report
+    assert (out / "report" / "figures" / "accel.png").is_file()
+    assert (out / "report" / "figures" / "error_curves.png").is_file()
+
+
+def test_report_on_a_missing_folder_is_one_line(tmp_path, capsys) -> None:
+    code, out, err = _run(["report", str(tmp_path / "nope"), "--out", str(tmp_path / "r")], capsys)
+    _assert_one_error_line(code, out, err, "nope")
