@@ -11,7 +11,14 @@ import pytest
 import torch
 
 from stabletracker.baselines.planner import CostConfig, LbfgsConfig, PlannerConfig, PlannerPolicy
-from stabletracker.baselines.planner.cost import PlanProblem, cost_and_grad, cost_terms, total_cost, trajectory_of
+from stabletracker.baselines.planner.cost import (
+    PlanProblem,
+    cost_and_grad,
+    cost_and_grad_autograd,
+    cost_terms,
+    total_cost,
+    trajectory_of,
+)
 from stabletracker.baselines.planner.minco import (
     MincoTrajectory,
     jerk_energy,
@@ -19,7 +26,7 @@ from stabletracker.baselines.planner.minco import (
     poly_derivative,
     quintic_hermite,
 )
-from stabletracker.baselines.planner.optimizer import lbfgs
+from stabletracker.baselines.planner.optimizer import _compact_direction, _two_loop, _wolfe_search, lbfgs
 from stabletracker.baselines.planner.policy import Plan, cold_guess, plan_problem, shifted_guess, solve
 from stabletracker.baselines.planner.prediction import predict_constant_velocity
 from stabletracker.errors import ConfigError
@@ -159,6 +166,21 @@ def test_cost_gradient_matches_central_differences() -> None:
     assert (rel < 1e-5).all(), rel
 
 
+@pytest.mark.parametrize(("shift", "nominal_s"), [(0.0, 3.0), (-1.0, 1.0), (1.5, 3.0), (-2.5, 3.0)])
+def test_hand_written_gradient_matches_autograd(shift: float, nominal_s: float) -> None:
+    # Long pieces (shift 1.5), short ones whose total ends before the last tracking sample at
+    # 2.2 s (the clamped branch: shift -1, -2.5) and the tau < 0 branch of the duration map.
+    problem, x0 = _moving_target_problem(b=6, seed=1)
+    g = torch.Generator().manual_seed(7)
+    x = x0 + 0.8 * torch.randn(x0.shape, generator=g, **F64)
+    x = torch.cat((x[:, :12], x[:, 12:] + shift), -1)
+    cfg = CostConfig(nominal_duration_s=nominal_s)
+    f_ref, g_ref = cost_and_grad_autograd(x, problem, cfg, 5)
+    f, grad = cost_and_grad(x, problem, cfg, 5)
+    assert torch.allclose(f, f_ref, rtol=1e-12)
+    assert ((grad - g_ref).norm(dim=-1) / g_ref.norm(dim=-1) < 1e-10).all()
+
+
 def test_prediction_is_constant_velocity_over_3_s() -> None:
     pred = predict_constant_velocity(torch.tensor([[1.0, 2.0, 3.0]]), torch.tensor([[1.5, -0.5, 0.1]]))
     assert pred.shape == (1, 16, 3)  # t = 0, 0.2, ..., 3.0 s
@@ -176,8 +198,66 @@ def test_batched_lbfgs_solves_independent_rosenbrocks() -> None:
         return f, torch.stack((gx, 200 * (x[:, 1] - x[:, 0] ** 2)), -1)
 
     res = lbfgs(fun, torch.tensor([[-1.2, 1.0]] * 3, **F64), LbfgsConfig(grad_tol=1e-8, delta=0.0))
+    assert (res.agent_evaluations >= res.iterations + 1).all()
     assert res.converged.all()
     assert torch.allclose(res.x, torch.stack((a, a**2), -1), atol=1e-6)
+
+
+def _rosenbrock(a: torch.Tensor):
+    def fun(x, idx):
+        f = (a[idx] - x[:, 0]) ** 2 + 100 * (x[:, 1] - x[:, 0] ** 2) ** 2
+        gx = -2 * (a[idx] - x[:, 0]) - 400 * x[:, 0] * (x[:, 1] - x[:, 0] ** 2)
+        return f, torch.stack((gx, 200 * (x[:, 1] - x[:, 0] ** 2)), -1)
+    return fun
+
+
+def test_line_search_steps_satisfy_the_weak_wolfe_conditions() -> None:
+    # Steepest descent on Rosenbrocks from points where the unit step overshoots (Armijo fails,
+    # bisect), undershoots (curvature fails, double) or is fine, and on a quadratic
+    # f = 1/2 x.diag(1, 100).x along -g, whose exact line minimum is at a* = g.g / g.A.g.
+    cfg = LbfgsConfig()
+    a = torch.tensor([1.0, -0.5, 2.0, 1.0], **F64)
+    fun = _rosenbrock(a)
+    x = torch.tensor([[-1.2, 1.0], [0.3, 0.2], [1.9, 3.5], [1.0001, 1.0]], **F64)
+    f, g = fun(x, torch.arange(4))
+    d = -1e-3 * g
+    slope = (g * d).sum(-1)
+    x_new, f_new, g_new, moved, evals, _ = _wolfe_search(fun, x, f, g, d, slope, torch.ones(4, dtype=torch.bool), cfg)
+    assert moved.all() and (evals >= 1).all()
+    step = ((x_new - x) * d).sum(-1) / (d * d).sum(-1)
+    assert (f_new <= f + cfg.armijo_c1 * step * slope).all()
+    assert ((g_new * d).sum(-1) >= cfg.wolfe_c2 * slope).all()
+    assert (evals > 1).any()  # some needed more than the unit step
+
+    diag = torch.tensor([1.0, 100.0], **F64)
+    quad = lambda x, idx: (0.5 * (diag * x * x).sum(-1), diag * x)  # noqa: E731
+    x = torch.tensor([[1.0, 1.0], [3.0, -0.1]], **F64)
+    f, g = quad(x, None)
+    for scale in (1e-4, 1.0, 10.0):  # unit step far too short, about right, far too long
+        d = -scale * g
+        slope = (g * d).sum(-1)
+        x_new, f_new, g_new, moved, _, _ = _wolfe_search(quad, x, f, g, d, slope, torch.ones(2, dtype=torch.bool), cfg)
+        step = ((x_new - x) * d).sum(-1) / (d * d).sum(-1)
+        assert moved.all()
+        assert (f_new <= f + cfg.armijo_c1 * step * slope).all()
+        assert ((g_new * d).sum(-1) >= cfg.wolfe_c2 * slope).all()
+        # Sufficient decrease bounds the step above by 2 (1 - c1) a*: the search never runs off.
+        exact = (g * g).sum(-1) / (diag * g * g).sum(-1) / scale
+        assert (step <= 2 * (1 - cfg.armijo_c1) * exact).all()
+
+
+def test_compact_lbfgs_direction_equals_the_two_loop_recursion() -> None:
+    cfg = PlannerConfig()
+    problem, x0 = _moving_target_problem(b=4, spread=1.0)
+    res = solve(problem, x0, cfg)
+    assert ((res.history.rho > 0).sum(-1) == cfg.lbfgs.memory).all()  # a full memory
+    _, g = cost_and_grad(x0, problem, cfg.cost, cfg.num_pieces)
+    for kept in (16, 5, 1):  # partly empty memories too (the oldest slots are zero)
+        s, y, rho = (h.clone() for h in res.history)
+        s[:, : 16 - kept], y[:, : 16 - kept], rho[:, : 16 - kept] = 0.0, 0.0, 0.0
+        ref = _two_loop(g, s, y, rho, 16)
+        got = _compact_direction(g, s, y, rho)
+        assert ((got - ref).norm(dim=-1) / ref.norm(dim=-1) < 1e-10).all(), kept
 
 
 def test_replanning_from_a_converged_plan_is_warm_started() -> None:
@@ -246,6 +326,10 @@ def test_keeps_a_constant_velocity_target_inside_the_band(line_runs, offset: flo
     # 8 s at 30 ms control steps, replans due every 50 ms: 267 steps, 160 replans (20 Hz).
     assert stats["replans"] == 160 and stats["solves"] == 160
     assert stats["failures"] == {"not_converged": 0, "non_finite": 0}
+    (run,) = stats["per_run"]  # one run: its own figures are the batch's
+    assert run["iterations_max"] == stats["iterations"]["max"] and run["not_converged"] == 0
+    assert run["non_finite"] == 0 and run["evaluations_median"] >= run["iterations_median"] + 1
+    assert 0 < run["latency_ms"]["median"] <= stats["latency_ms"]["max"]
 
 
 @pytest.mark.parametrize("offset", [1.0, 0.0])

@@ -129,6 +129,23 @@ def _system(num_pieces: int, dtype: torch.dtype, device: torch.device) -> tuple[
     return torch.tensor(var_idx, device=device), src[:, 0], src[:, 2] - src[:, 1], fact, flat_const, exps
 
 
+def _matrix(durations_s: Tensor) -> Tensor:
+    """(B, 6M, 6M) MINCO matrix of durations (B, M)."""
+    b, m = durations_s.shape
+    n = NCOEF * m
+    var_idx, piece, power, fact, flat_const, exps = _system(m, durations_s.dtype, durations_s.device)
+    # The entry of piece i, derivative d, power k is k!/(k-d)! T_i^(k-d) (derivative d of t^k at T_i).
+    t_pow = durations_s.unsqueeze(-1) ** exps  # (B, M, 6)
+    values = t_pow[:, piece, power] * fact  # (B, L)
+    return torch.scatter(flat_const.expand(b, -1), 1, var_idx.expand(b, -1), values).view(b, n, n)
+
+
+def _rhs(start_pva: Tensor, end_pva: Tensor, waypoints_w: Tensor) -> Tensor:
+    b, m1 = waypoints_w.shape[:2]
+    joints = torch.cat((waypoints_w.unsqueeze(2), waypoints_w.new_zeros(b, m1, 5, 3)), 2)
+    return torch.cat((start_pva, joints.reshape(b, 6 * m1, 3), end_pva), 1)
+
+
 def minco_jerk(start_pva: Tensor, end_pva: Tensor, waypoints_w: Tensor, durations_s: Tensor) -> MincoTrajectory:
     """The minimum-jerk trajectory through the waypoints.
 
@@ -139,16 +156,44 @@ def minco_jerk(start_pva: Tensor, end_pva: Tensor, waypoints_w: Tensor, duration
         durations_s: (B, M) positive piece durations, s.
     """
     b, m = durations_s.shape
+    coeffs = torch.linalg.solve(_matrix(durations_s), _rhs(start_pva, end_pva, waypoints_w))
+    return MincoTrajectory(coeffs.view(b, m, NCOEF, 3), durations_s)
+
+
+class MincoFactors(NamedTuple):
+    """The LU factors of a batch of MINCO matrices, kept for the adjoint solve of the gradient."""
+
+    lu: Tensor  # (B, 6M, 6M)
+    pivots: Tensor  # (B, 6M)
+
+
+def minco_jerk_factored(start_pva: Tensor, end_pva: Tensor, waypoints_w: Tensor,
+                        durations_s: Tensor) -> tuple[MincoTrajectory, MincoFactors]:
+    """:func:`minco_jerk` (no autograd needed) that also returns the LU factors of its matrix."""
+    b, m = durations_s.shape
+    lu, pivots = torch.linalg.lu_factor(_matrix(durations_s))
+    coeffs = torch.linalg.lu_solve(lu, pivots, _rhs(start_pva, end_pva, waypoints_w))
+    return MincoTrajectory(coeffs.view(b, m, NCOEF, 3), durations_s), MincoFactors(lu, pivots)
+
+
+def minco_adjoint(traj: MincoTrajectory, factors: MincoFactors, grad_coeffs: Tensor) -> tuple[Tensor, Tensor]:
+    """Gradient of a cost through the MINCO map, given its partial ``grad_coeffs`` (B, M, 6, 3).
+
+    With A(T) c = b(q) (Wang et al. 2022, sec. V): G = A^-T dJ/dc, dJ/dq_j = G at the waypoint
+    row of joint j, dJ/dT_i = -G^T (dA/dT_i) c; dA/dT_i has the entries k!/(k-d)! (k-d) T_i^(k-d-1)
+    where A has k!/(k-d)! T_i^(k-d). Returns dJ/dq (B, M - 1, 3) and the implicit dJ/dT (B, M).
+    """
+    b, m = traj.durations_s.shape
     n = NCOEF * m
-    var_idx, piece, power, fact, flat_const, exps = _system(m, durations_s.dtype, durations_s.device)
-    # The entry of piece i, derivative d, power k is k!/(k-d)! T_i^(k-d) (derivative d of t^k at T_i).
-    t_pow = durations_s.unsqueeze(-1) ** exps  # (B, M, 6)
-    values = t_pow[:, piece, power] * fact  # (B, L)
-    matrix = torch.scatter(flat_const.expand(b, -1), 1, var_idx.expand(b, -1), values).view(b, n, n)
-    joints = torch.cat((waypoints_w.unsqueeze(2), waypoints_w.new_zeros(b, m - 1, 5, 3)), 2)
-    rhs = torch.cat((start_pva, joints.reshape(b, 6 * (m - 1), 3), end_pva), 1)
-    coeffs = torch.linalg.solve(matrix, rhs).view(b, m, NCOEF, 3)
-    return MincoTrajectory(coeffs, durations_s)
+    var_idx, piece, power, fact, _, exps = _system(m, traj.durations_s.dtype, traj.durations_s.device)
+    g = torch.linalg.lu_solve(factors.lu, factors.pivots, grad_coeffs.reshape(b, n, 3), adjoint=True)
+    d_wp = g[:, 3 : 3 + 6 * (m - 1) : 6]
+    rows, cols = var_idx // n, var_idx % n
+    t_pow = traj.durations_s.unsqueeze(-1) ** (exps - 1).clamp(min=0)  # T^(p-1); p = 0 gets factor 0
+    d_values = t_pow[:, piece, power] * (fact * power)  # (B, L)
+    gc = (g[:, rows] * traj.coeffs.reshape(b, n, 3)[:, cols]).sum(-1)  # (B, L)
+    d_dur = -torch.zeros_like(traj.durations_s).index_add(1, piece, d_values * gc)
+    return d_wp, d_dur
 
 
 def jerk_energy(traj: MincoTrajectory) -> Tensor:

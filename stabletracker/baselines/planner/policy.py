@@ -57,6 +57,11 @@ class PlannerConfig:
     height_offset_m: float = 1.0  # planned height above the target (Elastic: 1.0 m)
     max_yaw_rate_radps: float = 2.0
     max_plan_deviation_m: float = 1.0  # replan from the measured state beyond this
+    # Seed each solve with the last solve's L-BFGS curvature pairs. Off: Elastic (lbfgs-lite)
+    # starts every solve with an empty memory, and on the hard replans (a band that cannot be
+    # kept on the 8's tight lobes) the old pairs misled the solver: 3122 instead of 1224
+    # iterations for one run over 2 s, the slowest agent of each replan 2.3x slower in all.
+    seed_history: bool = False
     cost: CostConfig = field(default_factory=CostConfig)
     lbfgs: LbfgsConfig = field(default_factory=LbfgsConfig)
     gains: SO3Gains = ELASTIC_GAINS
@@ -107,9 +112,20 @@ class PlannerPolicy:
         self._warm = torch.zeros(0, dtype=torch.bool)
         self._yaw_cmd = torch.zeros(0)
         self._next_due_s = 0.0
-        self.latency_s: list[float] = []
-        self.iterations: list[Tensor] = []
-        self.counts = {"max_iter": 0, "stalled": 0, "non_finite": 0}
+        self._clear_stats(0)
+
+    def _clear_stats(self, n: int) -> None:
+        self.latency_s: list[float] = []  # wall time of each batched replan, s
+        self.iterations: list[Tensor] = []  # (N,) L-BFGS iterations of each agent, per replan
+        self.agent_evaluations: list[Tensor] = []  # (N,) cost evaluations of each agent, per replan
+        self.agent_latency_s: list[Tensor] = []  # (N,) s until each agent's plan was solved, per replan
+        self.evaluations: list[int] = []  # batched cost evaluations, per replan
+        self._agent_counts = {k: torch.zeros(n, dtype=torch.long) for k in ("max_iter", "stalled", "non_finite")}
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Solver failures summed over agents and replans."""
+        return {k: int(v.sum()) for k, v in self._agent_counts.items()}
 
     # ----------------------------------------------------------------- protocol
     def reset(self, task: TrackingTask, state: TaskState) -> None:
@@ -129,8 +145,7 @@ class PlannerPolicy:
         self._warm = torch.zeros(n, dtype=torch.bool, device=q.pos_w.device)
         self._yaw_cmd = yaw_of(q.quat_wxyz).double()
         self._next_due_s = float(state.time_s.min())
-        self.latency_s, self.iterations = [], []
-        self.counts = {"max_iter": 0, "stalled": 0, "non_finite": 0}
+        self._clear_stats(n)
 
     @torch.no_grad()
     def act(self, task: TrackingTask, state: TaskState, obs: Tensor) -> Tensor:  # noqa: ARG002
@@ -178,7 +193,8 @@ class PlannerPolicy:
         x0 = torch.where(warm.unsqueeze(-1), shifted_guess(plan, elapsed, cfg.num_pieces),
                          cold_guess(problem, cfg))
         old = plan.history
-        seed = History(*(_select(warm, h, torch.zeros_like(h)) for h in old))
+        seed = History(*(_select(warm, h, torch.zeros_like(h)) for h in old)) if cfg.seed_history else None
+        setup_s = time.perf_counter() - tic
         res = solve(problem, x0, cfg, seed)
         traj = trajectory_of(res.x, problem, cfg.num_pieces)
         ok = torch.isfinite(res.f) & torch.isfinite(traj.coeffs).flatten(1).all(-1) & torch.isfinite(res.x).all(-1)
@@ -191,19 +207,44 @@ class PlannerPolicy:
             History(*(_select(ok, new, h) for new, h in zip(res.history, old, strict=True))))
         self._warm = self._warm | ok
         self.latency_s.append(time.perf_counter() - tic)
+        self.agent_latency_s.append(setup_s + res.finished_s)
         self.iterations.append(res.iterations.cpu())
-        self.counts["non_finite"] += int((~ok).sum())
-        self.counts["max_iter"] += int((ok & ~res.converged & ~res.stalled).sum())
-        self.counts["stalled"] += int((ok & res.stalled & ~res.converged).sum())
+        self.agent_evaluations.append(res.agent_evaluations.cpu())
+        self.evaluations.append(res.evaluations)
+        self._agent_counts["non_finite"] += (~ok).long().cpu()
+        self._agent_counts["max_iter"] += (ok & ~res.converged & ~res.stalled).long().cpu()
+        self._agent_counts["stalled"] += (ok & res.stalled & ~res.converged).long().cpu()
 
     # ----------------------------------------------------------------- statistics
     def stats(self) -> dict:
         """Replanning figures of the last run: latency of each batched replan (all agents at once),
-        L-BFGS iterations per agent and solve, and solver failures (counted per agent and solve)."""
+        L-BFGS iterations per agent and solve, and solver failures (counted per agent and solve).
+        ``per_run`` has the same per agent (run order): iterations and cost evaluations per replan,
+        failure counts, and the latency from the start of the batched replan until that agent's
+        solve stopped (the agents are solved together, so this is the agent's time inside the
+        batch, an upper bound on what it would take alone; the batch's latency is its slowest's)."""
         lat = np.array(self.latency_s) * 1e3
-        its = torch.cat(self.iterations).numpy() if self.iterations else np.zeros(0)
+        its2 = torch.stack(self.iterations).numpy() if self.iterations else np.zeros((0, 0))
+        evs2 = torch.stack(self.agent_evaluations).numpy() if self.agent_evaluations else np.zeros((0, 0))
+        lat2 = torch.stack(self.agent_latency_s).numpy() * 1e3 if self.agent_latency_s else np.zeros((0, 0))
+        its = its2.reshape(-1)
         agents = int(self._warm.shape[0])
         pct = lambda a, q: float(np.percentile(a, q)) if a.size else float("nan")  # noqa: E731
+        counts = self.counts
+        per_run = [
+            {
+                "latency_ms": {"median": pct(lat2[:, i], 50), "p99": pct(lat2[:, i], 99), "max": pct(lat2[:, i], 100)},
+                "iterations_median": pct(its2[:, i], 50),
+                "iterations_p99": pct(its2[:, i], 99),
+                "iterations_max": pct(its2[:, i], 100),
+                "evaluations_median": pct(evs2[:, i], 50),
+                "evaluations_max": pct(evs2[:, i], 100),
+                "not_converged": int(self._agent_counts["max_iter"][i]),
+                "non_finite": int(self._agent_counts["non_finite"][i]),
+                "stalled": int(self._agent_counts["stalled"][i]),
+            }
+            for i in range(its2.shape[1] if its2.ndim == 2 else 0)
+        ]
         return {
             "replans": len(self.latency_s),
             "agents": agents,
@@ -211,8 +252,10 @@ class PlannerPolicy:
             "latency_ms": {"median": pct(lat, 50), "p99": pct(lat, 99), "max": pct(lat, 100)},
             "latency_per_agent_ms": pct(lat, 50) / max(agents, 1),
             "iterations": {"median": pct(its, 50), "p99": pct(its, 99), "max": pct(its, 100)},
-            "failures": {"not_converged": self.counts["max_iter"], "non_finite": self.counts["non_finite"]},
-            "stalled": self.counts["stalled"],
+            "evaluations_per_replan": float(np.mean(self.evaluations)) if self.evaluations else float("nan"),
+            "failures": {"not_converged": counts["max_iter"], "non_finite": counts["non_finite"]},
+            "stalled": counts["stalled"],
+            "per_run": per_run,
         }
 
 
@@ -260,7 +303,7 @@ def solve(problem: PlanProblem, x0: Tensor, cfg: PlannerConfig, history: History
     """Batched L-BFGS on the planning cost from ``x0`` (N, 4M - 3), optionally seeded with the
     curvature ``history`` of the previous solve."""
     def fun(x: Tensor, idx: Tensor) -> tuple[Tensor, Tensor]:
-        sub = PlanProblem(*(part[idx] for part in problem))
+        sub = problem if idx.shape[0] == x0.shape[0] else PlanProblem(*(part[idx] for part in problem))
         return cost_and_grad(x, sub, cfg.cost, cfg.num_pieces)
 
     threads = torch.get_num_threads()
