@@ -29,10 +29,8 @@ def load_policy(name: str) -> Policy:
 
     if name == "follower":
         return FollowerPolicy()
-    if name == "planner":
-        from stabletracker.baselines.planner import PlannerPolicy
-
-        return PlannerPolicy()
+    if name == "planner" or name.startswith("planner:"):
+        return _planner(name)
     path = Path(name)
     if path.exists() or name.endswith(".pt"):
         from stabletracker.algorithms.common.policy import LearnedPolicy
@@ -43,8 +41,25 @@ def load_policy(name: str) -> Policy:
             raise StableTrackerError(f"policy file not found: {path}")
         return LearnedPolicy.load(path)
     raise StableTrackerError(
-        f"unknown policy '{name}' (built-in: {', '.join(BUILTIN_POLICIES)}, or a checkpoint path)"
+        f"unknown policy '{name}' (built-in: {', '.join(BUILTIN_POLICIES)}, planner:key=value,..., "
+        "or a checkpoint path)"
     )
+
+
+def _planner(name: str) -> Policy:
+    """``planner`` or ``planner:key=value,key=value`` (PlannerConfig fields, dotted for nested ones),
+    e.g. ``planner:height_offset_m=0`` for the planner that flies level with the target."""
+    from stabletracker.baselines.planner import PlannerConfig, PlannerPolicy
+    from stabletracker.config import apply_overrides, replace_nested
+
+    items = [i for i in name.partition(":")[2].split(",") if i]
+    if not items:
+        return PlannerPolicy()
+    cfg = replace_nested(PlannerConfig(), apply_overrides({}, items))
+    policy = PlannerPolicy(cfg)
+    # An instance name (the label) that says what differs, e.g. planner_height_offset_m0.
+    policy.name = "planner_" + "_".join(i.replace("=", "").replace(".", "_") for i in items)
+    return policy
 
 
 def labels_for(names: list[str], policies: list[Policy]) -> list[str]:

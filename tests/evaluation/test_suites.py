@@ -132,3 +132,16 @@ def test_incompatible_checkpoints_are_refused() -> None:
     with pytest.raises(ConfigError, match=r"b.pt was trained with a different task.sim.ctrl_dt_s than a.pt"):
         task_config_for(["a.pt", "b.pt"], [_Trained(task), _Trained(other)])
     assert labels_for(["x/a.pt", "y/b.pt"], [_Trained(task), _Trained(task)]) == ["shac_x", "shac_y"]
+
+
+def test_planner_variants_by_name() -> None:
+    from stabletracker.evaluation.policies import load_policy
+    from stabletracker.errors import StableTrackerError
+
+    level = load_policy("planner:height_offset_m=0")
+    assert level.cfg.height_offset_m == 0.0 and level.name == "planner_height_offset_m0"
+    assert load_policy("planner").cfg.height_offset_m == 1.0
+    assert labels_for(["planner", "planner:height_offset_m=0"],
+                      [load_policy("planner"), level]) == ["planner", "planner_height_offset_m0"]
+    with pytest.raises(StableTrackerError, match="unknown config key 'no_such_key'"):
+        load_policy("planner:no_such_key=1")
