@@ -135,8 +135,8 @@ def test_incompatible_checkpoints_are_refused() -> None:
 
 
 def test_planner_variants_by_name() -> None:
-    from stabletracker.evaluation.policies import load_policy
     from stabletracker.errors import StableTrackerError
+    from stabletracker.evaluation.policies import load_policy
 
     level = load_policy("planner:height_offset_m=0")
     assert level.cfg.height_offset_m == 0.0 and level.name == "planner_height_offset_m0"
