@@ -26,15 +26,21 @@ HELDOUT_SEED = 987_654_321  # test-mode paths: random loops never used for train
 
 
 def git_commit() -> str:
+    """Short HEAD hash, with "-dirty" when tracked package files differ from it (then the run's
+    config.yaml, not the commit's presets, is the record of what ran)."""
+    here = Path(__file__).resolve().parent
     try:
         out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            cwd=Path(__file__).resolve().parent,
-            timeout=5,
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=here, timeout=5
         )
-        return out.stdout.strip() or "unknown"
+        head = out.stdout.strip()
+        if not head:
+            return "unknown"
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", str(here.parent)],
+            capture_output=True, text=True, cwd=here, timeout=5,
+        )
+        return head + ("-dirty" if dirty.stdout.strip() else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown"
 
