@@ -2,7 +2,8 @@
 
 A run is (trajectory, speed, distance, start perspective, duration). Runs go through the
 simulator together; given the seed, results are deterministic. A run whose drone terminates
-(crash, too far, non-finite) counts as lost from then on, with the worst image errors.
+(crash, too far, non-finite) counts as lost from then on, with the worst image errors, and its
+drone record and distance error stay at the terminal state.
 """
 
 from __future__ import annotations
@@ -186,26 +187,40 @@ def evaluate(
         # In a log file (not a terminal) a line every 30 s instead of a redraw every 0.1 s.
         bar = tqdm(total=steps, desc=f"eval {getattr(policy, 'name', '?')} ({n} runs)", unit="step",
                    leave=False, file=sys.stderr, mininterval=0.5 if sys.stderr.isatty() else 30.0)
+    frozen: tuple[Tensor, Tensor, Tensor, Tensor] | None = None
     with torch.no_grad():
         for _ in range(steps):
             action = policy.act(task, state, obs)
             res = task.step(state, action, auto_reset=False)
             state, obs = res.state, res.obs
+            was_dead = dead
             dead = dead | res.terminated
             e_h, e_v, e_d, lost = task.metrics(state)
             worst = torch.ones_like(e_h)
             tgt = task.target_state(state.time_s)
+            # A terminated run ended at its terminal state: its drone record (and e_d) stays there.
+            # (The simulator keeps stepping it, which would add e.g. a free fall through the floor.)
             q = state.quad
+            if frozen is None:
+                frozen = (q.pos_w, q.vel_w, q.quat_wxyz, e_d)
+            keep = was_dead.unsqueeze(-1)
+            frozen = (
+                torch.where(keep, frozen[0], q.pos_w),
+                torch.where(keep, frozen[1], q.vel_w),
+                torch.where(keep, frozen[2], q.quat_wxyz),
+                torch.where(was_dead, frozen[3], e_d),
+            )
+            pos_w, vel_w, quat_wxyz, e_d = frozen
             rec["e_h"].append(torch.where(dead, worst * e_h.sign().where(e_h != 0, worst), e_h))
             rec["e_v"].append(torch.where(dead, worst * e_v.sign().where(e_v != 0, worst), e_v))
             rec["e_d"].append(e_d)
             rec["lost"].append(lost | dead)
-            rec["pos"].append(q.pos_w)
-            rec["vel"].append(q.vel_w)
-            rec["quat"].append(q.quat_wxyz)
+            rec["pos"].append(pos_w)
+            rec["vel"].append(vel_w)
+            rec["quat"].append(quat_wxyz)
             rec["tpos"].append(tgt.pos_w)
             rec["tvel"].append(tgt.vel_w)
-            rec["tcam"].append(target_in_camera(cfg.camera, q.pos_w, q.quat_wxyz, tgt.pos_w))
+            rec["tcam"].append(target_in_camera(cfg.camera, pos_w, quat_wxyz, tgt.pos_w))
             rec["act"].append(action)
             rec["curv"].append(task.target.curvature(state.time_s))
             if bar is not None:

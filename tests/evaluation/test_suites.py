@@ -145,3 +145,26 @@ def test_planner_variants_by_name() -> None:
                       [load_policy("planner"), level]) == ["planner", "planner_height_offset_m0"]
     with pytest.raises(StableTrackerError, match="unknown config key 'no_such_key'"):
         load_policy("planner:no_such_key=1")
+
+
+class _Cut:
+    """Motors off: the drone falls and crashes (terminates) within about a second."""
+
+    name = "cut"
+
+    def reset(self, task, state) -> None:
+        pass
+
+    def act(self, task, state, obs):
+        return torch.tensor([[-1.0, 0.0, 0.0, 0.0]], dtype=obs.dtype).expand(obs.shape[0], 4)
+
+
+def test_a_terminated_run_stays_at_its_terminal_state() -> None:
+    res = evaluate(_Cut(), [RunSpec("8", 1.5, 3.0, 0.0, 3.0)], seed=0)
+    z = res.drone_pos_w[0, :, 2]
+    end = int(np.argmax(z < 0.0))  # the crash step (below the floor terminates)
+    assert 0 < end < 60
+    assert res.lost[0, end:].all() and (np.abs(res.e_h[0, end:]) == 1).all()
+    # No fall through the floor afterwards: pose and e_d are frozen at the terminal step.
+    assert (res.drone_pos_w[0, end:] == res.drone_pos_w[0, end]).all()
+    assert (res.e_d[0, end:] == res.e_d[0, end]).all() and z[end] > -0.5
