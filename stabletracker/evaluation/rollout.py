@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -42,6 +43,36 @@ class Policy(Protocol):
     def reset(self, task: TrackingTask, state: TaskState) -> None: ...
 
     def act(self, task: TrackingTask, state: TaskState, obs: Tensor) -> Tensor: ...
+
+
+class _Progress:
+    """A tqdm bar in a terminal; in a log file a flushed line every 30 s (a bar's carriage
+    returns would sit in the line buffer until the end)."""
+
+    def __init__(self, desc: str, total: int) -> None:
+        self.desc, self.total, self.done = desc, total, 0
+        self.t0 = self.last = time.perf_counter()
+        self.bar = None
+        if sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=desc, unit="step", leave=False, file=sys.stderr)
+
+    def update(self, k: int) -> None:
+        self.done += k
+        if self.bar is not None:
+            self.bar.update(k)
+            return
+        now = time.perf_counter()
+        if now - self.last >= 30.0:
+            self.last = now
+            eta = (now - self.t0) / self.done * (self.total - self.done)
+            print(f"{self.desc}: {self.done}/{self.total} steps, {now - self.t0:.0f} s, ETA {eta:.0f} s",
+                  file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 @dataclass(frozen=True)
@@ -180,13 +211,7 @@ def evaluate(
     dead = torch.zeros(n, dtype=torch.bool, device=task.device)
     keys = ("e_h", "e_v", "e_d", "lost", "pos", "vel", "quat", "tpos", "tvel", "tcam", "act", "curv")
     rec: dict[str, list[Tensor]] = {k: [] for k in keys}
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        # In a log file (not a terminal) a line every 30 s instead of a redraw every 0.1 s.
-        bar = tqdm(total=steps, desc=f"eval {getattr(policy, 'name', '?')} ({n} runs)", unit="step",
-                   leave=False, file=sys.stderr, mininterval=0.5 if sys.stderr.isatty() else 30.0)
+    bar = _Progress(f"eval {getattr(policy, 'name', '?')} ({n} runs)", steps) if progress else None
     frozen: tuple[Tensor, Tensor, Tensor, Tensor] | None = None
     with torch.no_grad():
         for _ in range(steps):
