@@ -224,7 +224,8 @@ def test_quick_presets_share_shacs_task_and_budget() -> None:
     assert ppo.hidden == sac.hidden == (512, 512, 512)
     assert ppo.rollout_steps == 25_600 and ppo.rollout_steps // ppo.batch_size == 4
     assert sac.updates_per_agent_step == pytest.approx(1 / 256)
-    assert sac.replay_ratio == pytest.approx(8.0)  # 2048 samples per 256 new transitions
+    assert sac.batch_size == 512 and preset("sac", "paper").batch_size == 2048  # quick: CPU budget
+    assert sac.replay_ratio == pytest.approx(2.0)  # 512 samples per 256 new transitions
     with pytest.raises(ConfigError, match="must divide"):
         dataclasses.replace(ppo, batch_size=1000)
     with pytest.raises(ConfigError, match="unknown config key 'lr'"):
