@@ -425,7 +425,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         if (run / "summary.json").is_file():
             print(f"[train {algo}] already finished: {run}", file=sys.stderr)
             continue
-        cmd = [sys.executable, "-m", "stabletracker", "train", "--algo", algo]
+        cmd = [sys.executable, "-m", "stabletracker", "train", "--algo", algo, "--device", args.device]
         if (run / "checkpoint.pt").is_file():
             cmd += ["--resume", str(run)]
         else:
@@ -546,6 +546,7 @@ def build_parser() -> argparse.ArgumentParser:
     _suite_args(r, default_suites=["paper", "accel", "maneuver"], default_out="runs/reproduce")
     r.add_argument("--preset", default="quick", help="training preset for all three methods")
     r.add_argument("--algos", nargs="+", default=["shac", "ppo", "sac"], choices=("shac", "ppo", "sac"))
+    r.add_argument("--device", default="cpu", help="training device, e.g. cuda (evaluation runs on the CPU)")
     r.set_defaults(func=cmd_reproduce)
 
     rp = sub.add_parser("report", help="figures and report.md from eval outputs and training runs")

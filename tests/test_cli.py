@@ -172,3 +172,20 @@ def test_demo_on_a_reduced_suite_writes_report(tmp_path, capsys) -> None:
 def test_report_on_a_missing_folder_is_one_line(tmp_path, capsys) -> None:
     code, out, err = _run(["report", str(tmp_path / "nope"), "--out", str(tmp_path / "r")], capsys)
     _assert_one_error_line(code, out, err, "nope")
+
+
+def test_reproduce_tiny_end_to_end(tmp_path) -> None:
+    """Train all three methods at the tiny preset, evaluate one short run, write the report; a
+    second call finds the trainings finished and only re-evaluates."""
+    exe = Path(sys.executable).with_name("stabletracker")
+    cmd = [str(exe), "reproduce", "--preset", "tiny", "--out", str(tmp_path), "--suite", "quick",
+           "--max-runs", "1", "--duration", "1"]
+    first = subprocess.run(cmd, capture_output=True, text=True, timeout=600, check=False)
+    assert first.returncode == 0, first.stderr[-2000:]
+    for algo in ("shac", "ppo", "sac"):
+        assert (tmp_path / "train" / algo / "summary.json").is_file()
+    doc = json.loads((tmp_path / "eval" / "quick" / "eval.json").read_text())
+    assert [p["label"] for p in doc["policies"]] == ["shac", "ppo", "sac", "planner", "follower"]
+    assert (tmp_path / "eval" / "report" / "figures" / "training_curves.png").is_file()
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=600, check=False)
+    assert again.returncode == 0 and again.stderr.count("already finished") == 3
