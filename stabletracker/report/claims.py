@@ -157,9 +157,14 @@ def c5_curvature(value: dict[tuple[str, float], float]) -> Verdict:
     return Verdict("C5", TITLES["C5"], verdict, detail)
 
 
-def c6_best_distance(value_by_distance: dict[float, float]) -> Verdict:
+def c6_best_distance(value_by_distance: dict[float, float], ed_by_distance: dict[float, float] | None = None) -> Verdict:
     """C6: ours' mean (|e_H| + |e_V|) at d = 3.0 m is the lowest of all distances -> holds; lower
     than some but not all -> partly; lower than none -> does not hold. Needs 3.0 m and another.
+
+    With ``ed_by_distance`` (ours' mean |e_d| per distance): if at every d != 3 m the mean |e_d|
+    is at least half of |d - 3|, the policy does not fly the distance asked for (our policies are
+    trained at 3 m and do not observe d), so the comparison only varies the start distance and a
+    "holds" becomes "partly", with the numbers.
     """
     if 3.0 not in value_by_distance or len(value_by_distance) < 2:
         return untestable("C6", f"needs d = 3.0 m and another distance, have {sorted(value_by_distance)}")
@@ -168,7 +173,15 @@ def c6_best_distance(value_by_distance: dict[float, float]) -> Verdict:
     beats = sum(v3 < v for v in others)
     verdict = HOLDS if beats == len(others) else PARTLY if beats else FAILS
     nums = ", ".join(f"{d:g} m: {f3(v)}" for d, v in sorted(value_by_distance.items()))
-    return Verdict("C6", TITLES["C6"], verdict, f"mean |e_H|+|e_V| by distance {nums}")
+    detail = f"mean |e_H|+|e_V| by distance {nums}"
+    if ed_by_distance:
+        off = {d: e for d, e in ed_by_distance.items() if d != 3.0}
+        if off and all(e >= 0.5 * abs(d - 3.0) for d, e in off.items()):
+            verdict = PARTLY if verdict == HOLDS else verdict
+            eds = ", ".join(f"{d:g} m: {f3(e)}" for d, e in sorted(ed_by_distance.items()))
+            detail += (f"; but ours does not fly the asked distance (mean |e_d| {eds}): trained at 3 m "
+                       "without d in its observation, it keeps ~3 m, so only the start distance varied")
+    return Verdict("C6", TITLES["C6"], verdict, detail)
 
 
 def c7_accel(lost_fraction: float, max_eh: float, max_ev: float, max_ed_m: float, limit_m: float = 1.0) -> Verdict:

@@ -101,7 +101,9 @@ def check_c6(grid: list[Entry]) -> C.Verdict:
     me = ours(grid)
     if me is None:
         return C.untestable("C6", NO_OURS)
-    return C.c6_best_distance({d: _hv(r) for d, r in group(me.result.runs, "distance").items()})
+    by_d = group(me.result.runs, "distance")
+    ed = {d: sum(r["mae"]["e_d"] for r in rs) / len(rs) for d, rs in by_d.items()}
+    return C.c6_best_distance({d: _hv(r) for d, r in by_d.items()}, ed)
 
 
 def _accel_run(evals: list[EvalInput]) -> tuple[Entry, int] | None:

@@ -235,6 +235,11 @@ def test_c6_rule() -> None:
     assert C.c6_best_distance({1.5: 0.2, 3.0: 0.17, 4.5: 0.15}).verdict == C.PARTLY
     assert C.c6_best_distance({1.5: 0.05, 3.0: 0.1, 4.5: 0.08}).verdict == C.FAILS
     assert C.c6_best_distance({3.0: 0.1}).verdict == C.UNTESTABLE
+    # A policy that keeps 3 m whatever d is asked (|e_d| = |d - 3|) only tested the start distance.
+    blind = C.c6_best_distance({1.5: 0.2, 3.0: 0.1, 4.5: 0.15}, {1.5: 1.5, 3.0: 0.2, 4.5: 1.5})
+    assert blind.verdict == C.PARTLY and "does not fly the asked distance" in blind.detail
+    tracks = C.c6_best_distance({1.5: 0.2, 3.0: 0.1, 4.5: 0.15}, {1.5: 0.2, 3.0: 0.2, 4.5: 0.3})
+    assert tracks.verdict == C.HOLDS
 
 
 def test_c7_c8_rules() -> None:
