@@ -209,7 +209,7 @@ def evaluate(
     policy.reset(task, state)
     n = len(specs)
     dead = torch.zeros(n, dtype=torch.bool, device=task.device)
-    keys = ("e_h", "e_v", "e_d", "lost", "pos", "vel", "quat", "tpos", "tvel", "tcam", "act", "curv")
+    keys = [f.name for f in dataclasses.fields(EvalResult) if f.name not in ("specs", "dt_s")]
     rec: dict[str, list[Tensor]] = {k: [] for k in keys}
     bar = _Progress(f"eval {getattr(policy, 'name', '?')} ({n} runs)", steps) if progress else None
     frozen: tuple[Tensor, Tensor, Tensor, Tensor] | None = None
@@ -240,14 +240,14 @@ def evaluate(
             rec["e_v"].append(torch.where(dead, worst * e_v.sign().where(e_v != 0, worst), e_v))
             rec["e_d"].append(e_d)
             rec["lost"].append(lost | dead)
-            rec["pos"].append(pos_w)
-            rec["vel"].append(vel_w)
-            rec["quat"].append(quat_wxyz)
-            rec["tpos"].append(tgt.pos_w)
-            rec["tvel"].append(tgt.vel_w)
-            rec["tcam"].append(target_in_camera(cfg.camera, pos_w, quat_wxyz, tgt.pos_w))
-            rec["act"].append(action)
-            rec["curv"].append(task.target.curvature(state.time_s))
+            rec["drone_pos_w"].append(pos_w)
+            rec["drone_vel_w"].append(vel_w)
+            rec["drone_quat_wxyz"].append(quat_wxyz)
+            rec["target_pos_w"].append(tgt.pos_w)
+            rec["target_vel_w"].append(tgt.vel_w)
+            rec["target_cam"].append(target_in_camera(cfg.camera, pos_w, quat_wxyz, tgt.pos_w))
+            rec["actions"].append(action)
+            rec["curvature_inv_m"].append(task.target.curvature(state.time_s))
             if bar is not None:
                 bar.update(1)
     if bar is not None:
@@ -256,19 +256,4 @@ def evaluate(
         k: torch.stack(v, dim=1).double().cpu().numpy() if k != "lost" else torch.stack(v, 1).cpu().numpy()
         for k, v in rec.items()
     }
-    return EvalResult(
-        specs=specs,
-        dt_s=task.dt_s,
-        e_h=stack["e_h"],
-        e_v=stack["e_v"],
-        e_d=stack["e_d"],
-        lost=stack["lost"],
-        drone_pos_w=stack["pos"],
-        drone_vel_w=stack["vel"],
-        drone_quat_wxyz=stack["quat"],
-        target_pos_w=stack["tpos"],
-        target_vel_w=stack["tvel"],
-        target_cam=stack["tcam"],
-        actions=stack["act"],
-        curvature_inv_m=stack["curv"],
-    )
+    return EvalResult(specs=specs, dt_s=task.dt_s, **stack)
