@@ -157,7 +157,9 @@ def c5_curvature(value: dict[tuple[str, float], float]) -> Verdict:
     return Verdict("C5", TITLES["C5"], verdict, detail)
 
 
-def c6_best_distance(value_by_distance: dict[float, float], ed_by_distance: dict[float, float] | None = None) -> Verdict:
+def c6_best_distance(
+    value_by_distance: dict[float, float], ed_by_distance: dict[float, float] | None = None
+) -> Verdict:
     """C6: ours' mean (|e_H| + |e_V|) at d = 3.0 m is the lowest of all distances -> holds; lower
     than some but not all -> partly; lower than none -> does not hold. Needs 3.0 m and another.
 
