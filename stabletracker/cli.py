@@ -443,7 +443,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
     from stabletracker.report import build_report
 
-    path = build_report([Path(p) for p in args.inputs], Path(args.out))
+    path = build_report([Path(p) for p in args.inputs], Path(args.out), gif=args.gif)
     print(f"report: {path}")
     return 0
 
@@ -552,6 +552,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("report", help="figures and report.md from eval outputs and training runs")
     rp.add_argument("inputs", nargs="+", help="eval --out folders and training run folders")
     rp.add_argument("--out", required=True, help="report folder")
+    rp.add_argument("--gif", action="store_true", help="also an animated GIF of one run (top + camera view)")
     rp.set_defaults(func=cmd_report)
     return p
 
