@@ -470,8 +470,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     e.add_argument(
         "--suite",
-        choices=("paper", "quick", "accel", "maneuver"),
-        help="a named set of runs: paper (216 runs), quick (12), accel (0.5 -> 4 m/s and back), maneuver",
+        choices=("paper", "quick", "accel", "maneuver", "validation"),
+        help="a named set of runs: paper (216 runs), quick (12), accel (0.5 -> 4 m/s and back), maneuver, "
+        "validation (192 runs on held-out random loops val0-val15 at 1/2/3 m/s: for model selection)",
     )
     e.add_argument(
         "--trajectory",

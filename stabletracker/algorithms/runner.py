@@ -128,6 +128,7 @@ def train(
             mininterval=2.0,
         )
     scalars: dict[str, float] = {}
+    last_test = float("nan")  # shown until the next test-mode evaluation
     try:
         while algo.global_steps < end_steps:
             before = algo.global_steps
@@ -136,6 +137,7 @@ def train(
             scalars["charts/agent_steps_per_s"] = sps
             if lead and (algo.global_steps >= next_test or algo.global_steps >= end_steps):
                 scalars.update(test_mode(algo.actor, cfg.task, cfg.test_steps, algo.device))
+                last_test = scalars["eval/reward_per_step"]
                 next_test += cfg.test_every_steps
             if logger is not None:
                 logger.log(algo.global_steps, scalars)
@@ -143,7 +145,7 @@ def train(
                 bar.update(algo.global_steps - before)
                 bar.set_postfix(
                     reward=f"{scalars['reward/mean_per_step']:.4f}",
-                    test=f"{scalars.get('eval/reward_per_step', float('nan')):.4f}",
+                    test=f"{last_test:.4f}",
                 )
             if algo.global_steps >= next_ckpt:
                 algo.save(run_dir, {**meta, "wall_time_s": time.perf_counter() - t_start})

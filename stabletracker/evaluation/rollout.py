@@ -24,11 +24,13 @@ from stabletracker.errors import ConfigError
 from stabletracker.evaluation.metrics import summarize
 from stabletracker.targets import (
     SHAPE_NAMES,
+    VALIDATION_PREFIX,
     SampledTrajectory,
     accel_decel,
     builtin_shape,
     load_csv_path,
     maneuver_sequence,
+    validation_loop,
 )
 from stabletracker.task import TaskConfig, TaskState, TrackingTask, target_in_camera
 
@@ -77,7 +79,7 @@ class _Progress:
 
 @dataclass(frozen=True)
 class RunSpec:
-    trajectory: str  # "8", "B", "D", "circle" or a CSV path
+    trajectory: str  # "8", "B", "D", "circle", "accel", "maneuver", "valK" or a CSV path
     speed_mps: float
     distance_m: float = 3.0
     perspective_deg: float = 0.0
@@ -95,6 +97,12 @@ class RunSpec:
             raise ConfigError(f"perspective must be a finite angle in deg, got {self.perspective_deg}")
 
 
+def _validation_index(name: str) -> int | None:
+    """K for a validation loop name "valK", else None."""
+    digits = name[len(VALIDATION_PREFIX) :]
+    return int(digits) if name.startswith(VALIDATION_PREFIX) and digits.isdigit() else None
+
+
 def build_target(spec: RunSpec) -> SampledTrajectory:
     """One-scene target of a run: a built-in shape at the run's speed, or a recorded CSV path
     (flown as recorded; its speed comes from the file)."""
@@ -102,11 +110,14 @@ def build_target(spec: RunSpec) -> SampledTrajectory:
         return builtin_shape(spec.trajectory, spec.speed_mps)
     if spec.trajectory in SCENARIOS:  # fixed speed profiles; the spec's speed is nominal
         return SCENARIOS[spec.trajectory]()
+    index = _validation_index(spec.trajectory)
+    if index is not None:
+        return validation_loop(index, spec.speed_mps)
     if spec.trajectory.lower().endswith(".csv") or Path(spec.trajectory).exists():
         return load_csv_path(spec.trajectory)
     raise ConfigError(
         f"unknown trajectory '{spec.trajectory}' (built-in: {', '.join(SHAPE_NAMES + tuple(SCENARIOS))}, "
-        "or a .csv path)"
+        f"{VALIDATION_PREFIX}0, {VALIDATION_PREFIX}1, ... (held-out random loops) or a .csv path)"
     )
 
 

@@ -1,4 +1,5 @@
-"""Named evaluation suites: the paper's grid, a quick subset, and the two scenario tests.
+"""Named evaluation suites: the paper's grid, a quick subset, the two scenario tests, and a
+validation suite of held-out random loops (for model selection without the test shapes).
 
 Each suite is a list of :class:`RunSpec` of one duration, so that it runs as one batch (one agent
 per run). The paper's grid follows its Experiments section (REFERENCE.md §1): trajectories D, B, 8
@@ -55,7 +56,22 @@ def _maneuver() -> list[RunSpec]:
     return [RunSpec("maneuver", 1.5, 3.0, p, dur) for p in (0.0, 180.0)]
 
 
-SUITES = {"paper": _paper, "quick": _quick, "accel": _accel, "maneuver": _maneuver}
+VALIDATION_LOOPS = 16
+VALIDATION_SPEEDS_MPS = (1.0, 2.0, 3.0)
+
+
+def _validation() -> list[RunSpec]:
+    # Held-out random loops (never trained on, never the test shapes) for choosing models and
+    # hyperparameters: 16 loops x 3 speeds x the 4 perspectives, d = 3 m, 30 s; 192 runs.
+    return [
+        RunSpec(f"val{k}", v, 3.0, p, PAPER_DURATION_S)
+        for k in range(VALIDATION_LOOPS)
+        for v in VALIDATION_SPEEDS_MPS
+        for p in PAPER_PERSPECTIVES_DEG
+    ]
+
+
+SUITES = {"paper": _paper, "quick": _quick, "accel": _accel, "maneuver": _maneuver, "validation": _validation}
 
 
 def suite_specs(name: str) -> list[RunSpec]:

@@ -3,7 +3,7 @@
 * :mod:`base` - ``TargetState`` and the ``Target`` protocol (state at time t, per scene).
 * :mod:`sampled` - ``SampledTrajectory``, the one concrete Target (tabulated, torch lookups).
 * :mod:`shapes` - the evaluation loops "8", "B", "D" and a circle.
-* :mod:`random_paths` - random closed training loops.
+* :mod:`random_paths` - random closed training loops and held-out validation loops.
 * :mod:`scenarios` - sudden acceleration/deceleration and the maneuver sequence.
 * :mod:`csv_path` - recorded paths from CSV files.
 * :mod:`plot` - the top-view figure of the evaluation shapes.
@@ -11,7 +11,12 @@
 
 from stabletracker.targets.base import Target, TargetState
 from stabletracker.targets.csv_path import load_csv_path
-from stabletracker.targets.random_paths import RandomPathConfig, random_closed_splines
+from stabletracker.targets.random_paths import (
+    VALIDATION_PREFIX,
+    RandomPathConfig,
+    random_closed_splines,
+    validation_loop,
+)
 from stabletracker.targets.sampled import SampledTrajectory
 from stabletracker.targets.scenarios import (
     accel_decel,
@@ -23,6 +28,7 @@ from stabletracker.targets.shapes import SHAPE_NAMES, builtin_shape, circle, sha
 
 __all__ = [
     "SHAPE_NAMES",
+    "VALIDATION_PREFIX",
     "RandomPathConfig",
     "SampledTrajectory",
     "Target",
@@ -36,4 +42,5 @@ __all__ = [
     "maneuver_sequence",
     "random_closed_splines",
     "shape_geometry",
+    "validation_loop",
 ]

@@ -29,6 +29,7 @@ from stabletracker.targets.shapes import (
     SplineLoop,
     arc_length_table,
     shape_curve,
+    smooth_outline,
     tabulate_loop,
 )
 
@@ -45,6 +46,16 @@ class RandomPathConfig:
     """smallest control point distance from the loop centre, m"""
     radius_max_m: float = 6.0
     """largest control point distance from the loop centre, m"""
+    corner_fraction: float = 0.0
+    """share of loops drawn as rounded polygons (straight edges, circular corners) instead of
+    splines through the control points: long straights into sustained tight turns"""
+    corner_radius_min_m: float = 0.5
+    """smallest corner radius of a rounded polygon, m"""
+    corner_radius_max_m: float = 2.5
+    """largest corner radius of a rounded polygon (shrunk where the edges are short), m"""
+    stretch_max: float = 1.0
+    """loops are stretched along a random horizontal axis by a factor drawn from [1, stretch_max]:
+    elongated loops make the drone fly at the target's speed instead of circling inside the loop"""
     angle_jitter: float = 0.35
     """control angles move by up to this fraction of the mean angular gap (< 0.5 keeps order)"""
     speed_min_mps: float = 0.0
@@ -90,6 +101,12 @@ class RandomPathConfig:
             raise ConfigError("speed_floor_mps and dt_s must be > 0")
         if not 0.0 <= self.angle_jitter < 0.5:
             raise ConfigError(f"angle_jitter must lie in [0, 0.5), got {self.angle_jitter}")
+        if not 0.0 <= self.corner_fraction <= 1.0:
+            raise ConfigError(f"corner_fraction must lie in [0, 1], got {self.corner_fraction}")
+        if not 0.0 < self.corner_radius_min_m <= self.corner_radius_max_m:
+            raise ConfigError("need 0 < corner_radius_min_m <= corner_radius_max_m")
+        if not self.stretch_max >= 1.0:
+            raise ConfigError(f"stretch_max must be >= 1, got {self.stretch_max}")
         if self.max_tries < 1:
             raise ConfigError(f"max_tries must be >= 1, got {self.max_tries}")
 
@@ -178,14 +195,44 @@ def _draw(rand: torch.Generator, cfg: RandomPathConfig) -> tuple[np.ndarray, np.
     alt_m = cfg.altitude_min_m + (cfg.altitude_max_m - cfg.altitude_min_m) * u(n)
     speed = cfg.speed_min_mps + (cfg.speed_max_mps - cfg.speed_min_mps) * u(n)
     points = np.column_stack([radius_m * np.cos(angle), radius_m * np.sin(angle), alt_m])
+    if cfg.stretch_max > 1.0:  # drawn last, so configs without stretch keep their loops
+        points[:, 0] *= 1.0 + (cfg.stretch_max - 1.0) * u(1)[0]
     return points, speed
 
 
-def _speed_profile(loop: SplineLoop, speed_mps: np.ndarray) -> SpeedProfile:
-    """v(s), dv/ds along the arc through the control speeds, periodic monotone (PCHIP)."""
+def _rounded_polygon(vertices: np.ndarray, radius_m: float) -> SplineLoop:
+    """Closed loop through star-shaped ``vertices`` (n, 3) m: straight edges joined by circular
+    arcs of ``radius_m`` (smaller where an edge is too short for it), at their mean height."""
+    xy = vertices[:, :2]
+    prev, nxt = np.roll(xy, 1, axis=0), np.roll(xy, -1, axis=0)
+    to_prev, to_next = prev - xy, nxt - xy
+    len_prev, len_next = np.linalg.norm(to_prev, axis=1), np.linalg.norm(to_next, axis=1)
+    a, b = to_prev / len_prev[:, None], to_next / len_next[:, None]
+    half = 0.5 * np.arccos(np.clip(np.sum(a * b, axis=1), -1.0, 1.0))  # half the inner angle
+    # The tangent points of both neighbouring corners must fit on each edge: t_i <= 0.45 |edge|.
+    t_max = 0.45 * np.minimum(len_prev, len_next)
+    r = np.minimum(radius_m, t_max * np.tan(half))
+    t = r / np.tan(half)
+    pieces = []
+    for i in range(len(xy)):
+        p1, p2 = xy[i] + a[i] * t[i], xy[i] + b[i] * t[i]
+        bis = (a[i] + b[i]) / np.linalg.norm(a[i] + b[i])
+        centre = xy[i] + bis * r[i] / np.sin(half[i])
+        ang1, ang2 = (np.arctan2(*(p - centre)[::-1]) for p in (p1, p2))
+        sweep = (ang2 - ang1 + np.pi) % (2 * np.pi) - np.pi  # the short way round
+        ang = ang1 + sweep * np.linspace(0.0, 1.0, max(int(np.ceil(r[i] * abs(sweep) / 0.02)), 2))
+        pieces.append(centre + r[i] * np.column_stack([np.cos(ang), np.sin(ang)]))
+    control = smooth_outline(np.vstack(pieces))  # the straights are the gaps between the arcs
+    height = np.full(len(control), float(vertices[:, 2].mean()))
+    return SplineLoop(np.column_stack([control, height]), degree=5)
+
+
+def _speed_profile(loop: SplineLoop, speed_mps: np.ndarray, knots_u: np.ndarray | None = None) -> SpeedProfile:
+    """v(s), dv/ds along the arc through the speeds at ``knots_u`` (default: the control points),
+    periodic monotone (PCHIP)."""
     u_tab, s_tab = arc_length_table(loop)
     length_m = float(s_tab[-1])
-    knots_u = loop.knots[:-1]
+    knots_u = loop.knots[:-1] if knots_u is None else knots_u
     s_knot = np.interp(knots_u, u_tab, s_tab)
     # Two wrapped knots on each side make the PCHIP slopes at s = 0 and s = L identical.
     s_ext = np.concatenate([s_knot[-2:] - length_m, s_knot, s_knot[:2] + length_m])
@@ -222,20 +269,11 @@ def random_closed_splines(
         raise ConfigError(f"num_scenes must be >= 1, got {num_scenes}")
     scenes = []
     for index in range(num_scenes):
-        for _ in range(cfg.max_tries):
-            points, speed = _draw(generator, cfg)
-            loop = SplineLoop(points)
-            if _acceptable(loop, cfg):
-                break
-        else:
-            raise ConfigError(
-                f"no acceptable random loop in {cfg.max_tries} draws: widen the radius range "
-                "or lower min_turn_radius_m"
-            )
+        loop, profile = _draw_loop(generator, cfg)
         scenes.append(
             tabulate_loop(
                 loop,
-                _speed_profile(loop, speed),
+                profile,
                 dt_s=cfg.dt_s,
                 name=f"random{index}",
                 speed_floor_mps=cfg.speed_floor_mps,
@@ -243,3 +281,55 @@ def random_closed_splines(
             )  # fmt: skip
         )
     return SampledTrajectory.stack(scenes)
+
+
+def _draw_loop(generator: torch.Generator, cfg: RandomPathConfig) -> tuple[SplineLoop, SpeedProfile]:
+    """One acceptable loop and its speed profile, drawn through ``generator``."""
+    for _ in range(cfg.max_tries):
+        points, speed = _draw(generator, cfg)
+        corner = False
+        if cfg.corner_fraction > 0.0:  # drawn only then, so that configs without corners keep their loops
+            pick, frac = torch.rand(2, generator=generator, dtype=torch.float64).tolist()
+            corner = pick < cfg.corner_fraction
+        if corner:
+            r_m = cfg.corner_radius_min_m + (cfg.corner_radius_max_m - cfg.corner_radius_min_m) * frac
+            loop = _rounded_polygon(points, r_m)
+            # Speeds at evenly spaced curve parameters, as many as there are corners.
+            profile = _speed_profile(loop, speed, np.arange(len(speed)) * loop.period / len(speed))
+        else:
+            loop = SplineLoop(points)
+            profile = _speed_profile(loop, speed)
+        if _acceptable(loop, cfg):
+            return loop, profile
+    raise ConfigError(
+        f"no acceptable random loop in {cfg.max_tries} draws: widen the radius range "
+        "or lower min_turn_radius_m"
+    )
+
+
+# Validation loops: drawn from their own seed, which no training run uses (training draws
+# from the run seed's generator, test-mode from stabletracker.algorithms.runner.HELDOUT_SEED),
+# so they can select models and hyperparameters without touching the evaluation shapes.
+VALIDATION_SEED = 20_261_214
+VALIDATION_PREFIX = "val"
+# The default training geometry plus elongated loops (up to 2.5x, ~30 m long), where the drone
+# has to fly at the target's speed rather than turn on the spot inside a compact loop, and half
+# of them rounded polygons: straights at full speed into sustained tight corners.
+VALIDATION_PATHS = RandomPathConfig(stretch_max=2.5, corner_fraction=0.5)
+
+
+def validation_loop(
+    index: int,
+    speed_mps: float,
+    cfg: RandomPathConfig = VALIDATION_PATHS,
+    *,
+    dtype: torch.dtype = torch.float32,
+) -> SampledTrajectory:
+    """Held-out random loop number ``index`` (>= 0) of geometry ``cfg`` (its speed ranges are
+    ignored), flown at the constant ``speed_mps``; named "val<index>". The same loop every call."""
+    if index < 0:
+        raise ConfigError(f"validation loop index must be >= 0, got {index}")
+    if not speed_mps > 0.0:
+        raise ConfigError(f"target speed_mps must be > 0, got {speed_mps}")
+    loop, _ = _draw_loop(torch.Generator().manual_seed(VALIDATION_SEED + index), cfg)
+    return tabulate_loop(loop, speed_mps, dt_s=cfg.dt_s, name=f"{VALIDATION_PREFIX}{index}", dtype=dtype)

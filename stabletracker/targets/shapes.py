@@ -243,13 +243,19 @@ def _resample_closed(xy: np.ndarray, spacing_m: float) -> np.ndarray:
     return np.column_stack([np.interp(s_new, s_m, loop[:, i]) for i in (0, 1)])
 
 
+def smooth_outline(xy: np.ndarray) -> np.ndarray:
+    """Spline control points (N, 2) m of a closed polyline of lines and arcs (M, 2) m: resampled,
+    Gaussian-smoothed along the arc (continuous curvature) and spaced for a degree-5 SplineLoop."""
+    dense = _resample_closed(xy, _OUTLINE_STEP_M)
+    step_m = np.linalg.norm(dense[1] - dense[0])
+    smooth = gaussian_filter1d(dense, _SMOOTH_SIGMA_M / step_m, axis=0, mode="wrap")
+    return _resample_closed(smooth, _CONTROL_SPACING_M)
+
+
 def _outline(name: str) -> np.ndarray:
     """Centred, smoothed top-view spline control points (N, 2) m of a built-in letter shape."""
     heading_deg, cmds = {"8": _eight_outline, "B": _b_outline, "D": _d_outline}[name]()
-    dense = _resample_closed(_turtle(heading_deg, cmds)[0][:-1], _OUTLINE_STEP_M)
-    step_m = np.linalg.norm(dense[1] - dense[0])
-    smooth = gaussian_filter1d(dense, _SMOOTH_SIGMA_M / step_m, axis=0, mode="wrap")
-    xy = _resample_closed(smooth, _CONTROL_SPACING_M)
+    xy = smooth_outline(_turtle(heading_deg, cmds)[0][:-1])
     return xy - 0.5 * (xy.min(axis=0) + xy.max(axis=0))
 
 

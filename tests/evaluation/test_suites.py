@@ -11,7 +11,7 @@ from stabletracker.errors import ConfigError
 from stabletracker.evaluation.compare import evaluate_policies
 from stabletracker.evaluation.output import aggregate, group_stats
 from stabletracker.evaluation.policies import labels_for, task_config_for
-from stabletracker.evaluation.rollout import RunSpec, evaluate
+from stabletracker.evaluation.rollout import RunSpec, build_target, evaluate
 from stabletracker.evaluation.suites import suite_specs
 
 
@@ -40,6 +40,17 @@ def test_quick_and_scenario_suites() -> None:
         assert abs(specs[0].duration_s - duration) < 0.5
     with pytest.raises(ConfigError, match="unknown suite 'nope'"):
         suite_specs("nope")
+
+
+def test_validation_suite_uses_held_out_loops_only() -> None:
+    specs = suite_specs("validation")
+    assert len(specs) == 16 * 3 * 4 and len(set(specs)) == len(specs)
+    assert {s.trajectory for s in specs} == {f"val{k}" for k in range(16)}  # never 8, B or D
+    assert {s.speed_mps for s in specs} == {1.0, 2.0, 3.0} and {s.distance_m for s in specs} == {3.0}
+    target = build_target(specs[0])
+    assert target.names == ("val0",)
+    with pytest.raises(ConfigError, match="unknown trajectory 'valx'"):
+        build_target(RunSpec("valx", 1.0))
 
 
 def _run(traj, speed, dist, persp, mae, std, lost):

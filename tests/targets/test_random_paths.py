@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from stabletracker.errors import ConfigError
-from stabletracker.targets import RandomPathConfig, random_closed_splines
-from stabletracker.targets.random_paths import polyline_self_intersects
+from stabletracker.targets import RandomPathConfig, random_closed_splines, validation_loop
+from stabletracker.targets.random_paths import VALIDATION_PATHS, _rounded_polygon, polyline_self_intersects
 from stabletracker.targets.shapes import shape_curve
 
 FAST = RandomPathConfig(dt_s=0.1)  # coarse grid: the geometry checks do not need 0.01 s
@@ -136,6 +136,9 @@ def test_ranges_tight_turns_and_speed_changes():
         ("n_points_min", 2, "n_points_min must be >= 3"),
         ("angle_jitter", 0.5, "angle_jitter must lie in"),
         ("holdout_min_distance", -0.1, "holdout_min_distance must be >= 0"),
+        ("corner_fraction", 1.5, "corner_fraction must lie in"),
+        ("corner_radius_min_m", 0.0, "need 0 < corner_radius_min_m <= corner_radius_max_m"),
+        ("stretch_max", 0.5, "stretch_max must be >= 1"),
     ],
 )
 def test_config_validation(field, value, message):
@@ -149,3 +152,58 @@ def test_impossible_config_reports_instead_of_looping():
         random_closed_splines(1, torch.Generator().manual_seed(0), cfg)
     with pytest.raises(ConfigError, match="num_scenes must be >= 1"):
         random_closed_splines(0, torch.Generator().manual_seed(0), cfg)
+
+
+def test_rounded_polygon_is_straights_and_arcs_of_the_corner_radius():
+    # A 10 m square with 2 m corners: length 4 (10 - 2 r) + 2 pi r, curvature 0 on the straights
+    # and 1/r on the arcs (the 0.2 m smoothing blurs only the arc ends).
+    square = np.array([[5.0, 5.0, 1.5], [-5.0, 5.0, 1.5], [-5.0, -5.0, 1.5], [5.0, -5.0, 1.5]])
+    loop = _rounded_polygon(square, 2.0)
+    u = np.linspace(0.0, loop.period, 4001)[:-1]
+    xy, c1, c2 = loop(u)[:, :2], loop(u, 1), loop(u, 2)
+    kappa = np.linalg.norm(np.cross(c1, c2), axis=1) / np.linalg.norm(c1, axis=1) ** 3
+    length = np.linalg.norm(np.diff(np.vstack([xy, xy[:1]]), axis=0), axis=1).sum()
+    assert length == pytest.approx(4 * (10 - 4) + 2 * np.pi * 2, rel=2e-3)
+    assert np.percentile(kappa, 99) == pytest.approx(0.5, rel=0.03)
+    mid_edge = np.abs(xy[:, 0]) < 2.0  # the middle of the top and bottom straights
+    assert kappa[mid_edge].max() < 1e-3
+    assert np.allclose(loop(u)[:, 2], 1.5)
+    # A corner radius too large for the edges is shrunk so that the straights remain.
+    assert _rounded_polygon(square, 50.0).period > 0
+
+
+def test_corner_and_stretch_options_draw_elongated_polygons():
+    cfg = dataclasses.replace(FAST, corner_fraction=1.0, stretch_max=2.5)
+    tr = random_closed_splines(12, torch.Generator().manual_seed(0), cfg, dtype=torch.float64)
+    plain = random_closed_splines(12, torch.Generator().manual_seed(0), FAST, dtype=torch.float64)
+    kappa = tr.curvature_inv_m
+    # Straights: a good part of every polygon loop is (nearly) straight; spline loops never are.
+    straight = [(kappa[i, : int(tr.n_samples[i])] < 0.02).double().mean() for i in range(12)]
+    assert min(straight) > 0.2
+    plain_kappa = plain.curvature_inv_m
+    assert max((plain_kappa[i, : int(plain.n_samples[i])] < 0.02).double().mean() for i in range(12)) < 0.2
+    aspect = []
+    for i in range(12):
+        xy = _xy(tr, i)
+        ev = np.linalg.eigvalsh(np.cov(xy.T))
+        aspect.append(np.sqrt(ev[1] / ev[0]))
+    assert max(aspect) > 1.8  # stretched up to 2.5x
+
+
+def test_validation_loops_are_fixed_held_out_and_at_constant_speed():
+    a, b = validation_loop(3, 2.0), validation_loop(3, 2.0)
+    assert torch.equal(a.pos_w, b.pos_w) and a.names == ("val3",)
+    speed = a.vel_w[0, : int(a.n_samples[0])].norm(dim=-1)
+    assert float(speed.min()) == pytest.approx(2.0, rel=2e-3) and float(speed.max()) == pytest.approx(2.0, rel=2e-3)
+    assert not torch.equal(validation_loop(4, 2.0).pos_w[:, :10], a.pos_w[:, :10])
+    # They come from their own seed: none is among the first training draws of seeds 0-3.
+    train_starts = [
+        random_closed_splines(8, torch.Generator().manual_seed(s), VALIDATION_PATHS).pos_w[:, 0] for s in range(4)
+    ]
+    starts = torch.cat(train_starts)
+    for k in range(8):
+        assert torch.cdist(validation_loop(k, 2.0).pos_w[:, 0], starts).min() > 1e-3
+    with pytest.raises(ConfigError, match="index must be >= 0"):
+        validation_loop(-1, 2.0)
+    with pytest.raises(ConfigError, match="speed_mps must be > 0"):
+        validation_loop(0, 0.0)
