@@ -98,15 +98,58 @@ def matmul_gflops(size: int = 512, batch: int = 256, reps: int = 200) -> float:
     return 2 * batch * size * size * reps / (time.perf_counter() - t0) / 1e9
 
 
+def mlp_forward_flops(dims: tuple[int, ...]) -> float:
+    """FLOPs of one forward pass of an MLP with layer widths ``dims`` (2 per multiply-add)."""
+    return float(sum(2 * a * b for a, b in zip(dims[:-1], dims[1:], strict=True)))
+
+
 def actor_flops_per_agent_step(hidden: tuple[int, ...], obs_dim: int = 16, act_dim: int = 4) -> float:
-    """Forward + backward multiply-adds of the actor MLP, x2 for FLOPs: backward ~ 2x forward."""
-    dims = (obs_dim, *hidden, act_dim)
-    forward = sum(2 * a * b for a, b in zip(dims[:-1], dims[1:], strict=True))
-    return 3 * forward
+    """Forward + backward FLOPs of the actor MLP per agent-step: backward ~ 2x forward."""
+    return 3 * mlp_forward_flops((obs_dim, *hidden, act_dim))
+
+
+def network_flops_per_agent_step(cfg, obs_dim: int = 16, act_dim: int = 4) -> float:
+    """All matmul FLOPs one SHAC agent-step costs: the actor forward + backward, the target
+    critic on the live next observation (forward + input gradient, ~2x forward) and the critic
+    regression (``critic_iterations`` forward + backward passes over every sample)."""
+    total = actor_flops_per_agent_step(cfg.actor_hidden, obs_dim, act_dim)
+    if cfg.use_critic:
+        critic = mlp_forward_flops((obs_dim, *cfg.critic_hidden, 1))
+        total += 2 * critic + cfg.critic_iterations * 3 * critic
+    return total
+
+
+def _timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def _window_phases(algo) -> dict[str, float]:
+    """Seconds of one window by phase: rollout (actor + simulator + target critic forward),
+    backward through it, critic regression; and the actor's own forward + backward over the
+    same number of steps (no simulator), the ceiling the actor alone allows."""
+    out: dict[str, float] = {}
+    t0 = time.perf_counter()
+    loss, buf = algo.rollout_loss()
+    out["rollout"] = time.perf_counter() - t0
+    algo.actor_opt.zero_grad(set_to_none=True)
+    out["backward"] = _timed(loss.backward)
+    obs, rew, val, cut = (torch.stack(buf[k]) for k in ("obs", "rew", "val", "cut"))
+    out["critic"] = _timed(lambda: algo._update_critic(obs, rew, val, cut)) if algo.cfg.use_critic else 0.0
+
+    def actor_only() -> None:
+        total = sum(algo.actor.sample(o, algo.policy_gen).sum() for o in obs)
+        total.backward()
+
+    out["actor_alone"] = _timed(actor_only)
+    algo.actor_opt.zero_grad(set_to_none=True)
+    return out
 
 
 def run_training_benchmark(presets: Iterable[str] = ("quick", "paper"), windows: int = 3) -> list[dict]:
-    """Agent-steps/s of SHAC training per preset, and the fraction of the actor's matmul bound."""
+    """Agent-steps/s of SHAC training per preset, the fraction of the actor's matmul bound
+    (REFERENCE.md section 6) and of all networks' matmul bound, and where a window's time goes."""
     from stabletracker.algorithms.shac import SHAC, preset
 
     gflops = matmul_gflops()
@@ -120,13 +163,26 @@ def run_training_benchmark(presets: Iterable[str] = ("quick", "paper"), windows:
         t0 = time.perf_counter()
         for _ in range(windows):
             algo.window()
-        sps = windows * cfg.steps_per_window / (time.perf_counter() - t0)
+        window_s = (time.perf_counter() - t0) / windows
+        sps = cfg.steps_per_window / window_s
         bound = gflops * 1e9 / actor_flops_per_agent_step(cfg.actor_hidden)
-        rows.append({"preset": name, "agent_steps_per_s": sps, "actor_bound": bound})
+        net_bound = gflops * 1e9 / network_flops_per_agent_step(cfg)
+        phases = _window_phases(algo)
+        row = {"preset": name, "agent_steps_per_s": sps, "actor_bound": bound, "network_bound": net_bound}
+        rows.append({**row, "window_s": window_s, **{f"{k}_s": v for k, v in phases.items()}})
         print(
             f"{name:>6}: {sps:9.0f} agent-steps/s ({cfg.task.num_agents} agents, actor "
             f"{'x'.join(map(str, cfg.actor_hidden))}); actor-matmul bound {bound:9.0f} -> "
-            f"{100 * sps / bound:4.1f} % of it",
+            f"{100 * sps / bound:4.1f} % of it; bound of all networks (actor + critics) "
+            f"{net_bound:9.0f} -> {100 * sps / net_bound:4.1f} %",
+            flush=True,
+        )
+        print(
+            f"        one window {window_s:.3f} s: rollout {phases['rollout']:.3f} s, backward "
+            f"{phases['backward']:.3f} s, critic regression {phases['critic']:.3f} s, rest "
+            f"{max(window_s - phases['rollout'] - phases['backward'] - phases['critic'], 0.0):.3f} s; "
+            f"the actor alone (forward + backward, no simulator) {phases['actor_alone']:.3f} s = "
+            f"{100 * cfg.steps_per_window / phases['actor_alone'] / bound:.0f} % of its bound",
             flush=True,
         )
     return rows

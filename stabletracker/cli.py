@@ -1,4 +1,4 @@
-"""Command line: ``stabletracker eval | bench | demo``.
+"""Command line: ``stabletracker eval | train | select | ship | export | bench | demo | reproduce | report``.
 
 Every user mistake (bad argument, missing or malformed file, invalid config) prints one line
 ``error: ...`` and exits with code 2; no traceback.
@@ -39,7 +39,8 @@ def _print_table(doc: dict) -> None:
 
 def _print_groups(doc: dict) -> None:
     """Per-policy means by speed and by trajectory: the readable view of a large suite."""
-    head = f"{'policy':>10} {'group':>10} {'runs':>4} | {'|e_H|':>6} {'|e_V|':>6} {'|e_d|':>6} | " \
+    width = max([10] + [len(e["label"]) for e in doc["policies"]])  # labels in full: they tell policies apart
+    head = f"{'policy':>{width}} {'group':>10} {'runs':>4} | {'|e_H|':>6} {'|e_V|':>6} {'|e_d|':>6} | " \
         f"{'sd e_H':>6} {'sd e_V':>6} {'sd e_d':>6} | {'lost':>6}"
     print(head)
     print("-" * len(head))
@@ -52,7 +53,7 @@ def _print_groups(doc: dict) -> None:
         for group, g in rows:
             m, sd = g["mae"], g["std"]
             print(
-                f"{entry['label'][:10]:>10} {group[:10]:>10} {g['runs']:>4} | {m['e_H']:>6.3f} {m['e_V']:>6.3f} "
+                f"{entry['label']:>{width}} {group[:10]:>10} {g['runs']:>4} | {m['e_H']:>6.3f} {m['e_V']:>6.3f} "
                 f"{m['e_d']:>6.3f} | {sd['e_H']:>6.3f} {sd['e_V']:>6.3f} {sd['e_d']:>6.3f} | "
                 f"{100 * g['lost_fraction']:>5.1f}%"
             )
@@ -174,6 +175,28 @@ BAR_SPEEDS = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
 BAR_PERSPECTIVES = (0.0, 90.0, 180.0, 270.0)
 
 
+def cmd_select(args: argparse.Namespace) -> int:
+    """Evaluate a run's snapshots on the validation suite; copy the best to best_policy.pt."""
+    from pathlib import Path
+
+    from stabletracker.evaluation.select import list_snapshots, select_snapshot
+
+    run = Path(args.run_dir)
+    if not run.is_dir():
+        raise StableTrackerError(f"run folder not found: {run}")
+    list_snapshots(run)  # fail before the first evaluation
+    # Always the validation suite: choosing on a suite with 8/B/D would tune on the test shapes.
+    specs = _suite_runs("validation", args)
+    print(f"selecting on the validation suite ({len(specs)} runs x {specs[0].duration_s:g} s per snapshot)",
+          file=sys.stderr)  # fmt: skip
+    record = select_snapshot(run, specs, suite="validation", seed=args.seed)
+    best = record["best"]
+    print(f"best: {best['snapshot']} ({best['global_steps']:,} agent-steps): lost "
+          f"{100 * best['lost_fraction']:.2f} %, |e_H| {best['abs_e_h']:.3f}, |e_V| {best['abs_e_v']:.3f}")  # fmt: skip
+    print(f"wrote {run / 'best_policy.pt'} and {run / 'selection.json'}")
+    return 0
+
+
 def cmd_ship(args: argparse.Namespace) -> int:
     """Copy a run's policy into a shippable folder with a model card and its measured bar."""
     import shutil
@@ -187,8 +210,11 @@ def cmd_ship(args: argparse.Namespace) -> int:
     from stabletracker.evaluation.rollout import RunSpec, evaluate
 
     run = Path(args.run_dir)
-    policy_path = run / "policy.pt"
+    policy_path = Path(args.policy) if args.policy else run / "policy.pt"
     data = load_checkpoint(policy_path, expect_kind="policy")
+    selection = None  # a policy chosen by `stabletracker select` carries its record
+    if policy_path.name == "best_policy.pt" and (policy_path.parent / "selection.json").is_file():
+        selection = json.loads((policy_path.parent / "selection.json").read_text())
     summary = json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() else {}
     config = yaml.safe_load((run / "config.yaml").read_text())
     specs = [
@@ -207,6 +233,8 @@ def cmd_ship(args: argparse.Namespace) -> int:
     for name in ("metrics.csv", "config.yaml"):
         if (run / name).is_file():
             shutil.copyfile(run / name, out / name)
+    if selection is not None:
+        (out / "selection.json").write_text(json.dumps(selection, indent=1))
     (out / "bar_eval.json").write_text(
         json.dumps({"policy": str(out / "policy.pt"), "runs": runs, "bar": bar}, indent=1)
     )
@@ -227,6 +255,16 @@ def cmd_ship(args: argparse.Namespace) -> int:
         f"{'tanh-squashed' if data.get('squash', 'tanh') == 'tanh' else 'clipped'} CTBR output",
         f"- produced by: `{meta.get('command', '?')}`",
         f"- seed: {meta.get('seed', '?')}, git commit: {meta.get('git_commit', '?')}",
+        *(
+            [
+                f"- policy: snapshot `{selection['best']['snapshot']}` of the run, chosen by `stabletracker select` "
+                f"on the validation suite ({selection['runs']} runs on held-out random loops, never 8/B/D): "
+                f"{selection['criterion']}; its validation lost fraction "
+                f"{100 * selection['best']['lost_fraction']:.2f} % (all snapshots: `selection.json`)"
+            ]
+            if selection is not None
+            else []
+        ),
         f"- agent-steps: {meta.get('global_steps', summary.get('global_steps', '?')):,}"
         if isinstance(meta.get("global_steps"), int)
         else f"- agent-steps: {summary.get('global_steps', '?')}",
@@ -472,7 +510,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--suite",
         choices=("paper", "quick", "accel", "maneuver", "validation"),
         help="a named set of runs: paper (216 runs), quick (12), accel (0.5 -> 4 m/s and back), maneuver, "
-        "validation (192 runs on held-out random loops val0-val15 at 1/2/3 m/s: for model selection)",
+        "validation (256 runs on held-out random loops val0-val15 at 1-4 m/s: for model selection)",
     )
     e.add_argument(
         "--trajectory",
@@ -526,9 +564,18 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--policy", help="policy file for --what export/all")
     b.set_defaults(func=cmd_bench)
 
+    se = sub.add_parser("select", help="choose a run's best snapshot on the validation suite (never 8/B/D)")
+    se.add_argument("run_dir")
+    se.add_argument("--seed", type=int, default=0)
+    se.add_argument("--max-runs", type=int, help="only the first N runs of the suite (smoke tests)")
+    se.add_argument("--duration", type=float, help="cut every run to this many seconds (smoke tests)")
+    se.set_defaults(func=cmd_select)
+
     sh = sub.add_parser("ship", help="package a run's policy with a model card and its measured bar")
     sh.add_argument("run_dir")
     sh.add_argument("--out", required=True, help="e.g. checkpoints/shac_quick")
+    sh.add_argument("--policy", help="policy file to ship (default RUN_DIR/policy.pt; e.g. RUN_DIR/best_policy.pt "
+                    "from `stabletracker select`)")  # fmt: skip
     sh.add_argument("--duration", type=float, default=30.0, help="length of each bar run, s (default 30)")
     sh.set_defaults(func=cmd_ship)
 

@@ -16,7 +16,7 @@ from typing import Any
 import torch
 import yaml
 
-from stabletracker.algorithms.common.checkpoint import load_checkpoint
+from stabletracker.algorithms.common.checkpoint import load_checkpoint, snapshot_policy
 from stabletracker.algorithms.common.logger import ScalarLogger
 from stabletracker.config import to_dict
 from stabletracker.errors import StableTrackerError
@@ -149,6 +149,8 @@ def train(
                 )
             if algo.global_steps >= next_ckpt:
                 algo.save(run_dir, {**meta, "wall_time_s": time.perf_counter() - t_start})
+                if lead:
+                    snapshot_policy(run_dir, algo.global_steps)
                 next_ckpt += cfg.checkpoint_every_steps
     finally:
         if bar is not None:
@@ -157,6 +159,8 @@ def train(
             logger.close()
     wall = time.perf_counter() - t_start
     algo.save(run_dir, {**meta, "wall_time_s": wall})
+    if lead:
+        snapshot_policy(run_dir, algo.global_steps)
     summary = {
         "global_steps": algo.global_steps,
         "wall_time_s": wall,

@@ -57,12 +57,14 @@ def _maneuver() -> list[RunSpec]:
 
 
 VALIDATION_LOOPS = 16
-VALIDATION_SPEEDS_MPS = (1.0, 2.0, 3.0)
+VALIDATION_SPEEDS_MPS = (1.0, 2.0, 3.0, 4.0)
 
 
 def _validation() -> list[RunSpec]:
     # Held-out random loops (never trained on, never the test shapes) for choosing models and
-    # hyperparameters: 16 loops x 3 speeds x the 4 perspectives, d = 3 m, 30 s; 192 runs.
+    # hyperparameters: 16 loops x 4 speeds x the 4 perspectives, d = 3 m, 30 s; 256 runs. The
+    # speeds go to 4 m/s, beyond the test grid, so that the suite still separates policies that
+    # all hold 3 m/s on these loops.
     return [
         RunSpec(f"val{k}", v, 3.0, p, PAPER_DURATION_S)
         for k in range(VALIDATION_LOOPS)

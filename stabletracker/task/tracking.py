@@ -93,6 +93,21 @@ class StepResult(NamedTuple):
     final_obs: Tensor  # (N, 16) observation before the reset (== obs where not done)
 
 
+def observation(
+    quad: QuadState, tgt_pos_w: Tensor, tgt_vel_w: Tensor, noise: tuple[Tensor, Tensor] | None = None
+) -> Tensor:
+    """(N, 16) observation of ``quad`` for targets at (N, 3) m, (N, 3) m/s, with ``noise`` added
+    to the relative position and velocity (pure; differentiable w.r.t. the state)."""
+    r_wh = heading_rotation(yaw_of(quad.quat_wxyz))
+    rel_p, rel_v = tgt_pos_w - quad.pos_w, tgt_vel_w - quad.vel_w
+    if noise is not None:
+        rel_p, rel_v = rel_p + noise[0], rel_v + noise[1]
+    return torch.cat(
+        (rotate(r_wh, quad.vel_w), quad.quat_wxyz, quad.omega_b, rotate(r_wh, rel_p), rotate(r_wh, rel_v)),
+        dim=-1,
+    )
+
+
 class TrackingTask:
     """Batched tracking environment. See the module docstring."""
 
@@ -110,8 +125,12 @@ class TrackingTask:
         self.dtype = dtype
         self.generator = generator or torch.Generator(device=self.device).manual_seed(0)
         self.quad = Quadrotor(Airframe.builtin(cfg.airframe), cfg.sim, self.device, dtype)
+        # The step's pure tensor math after the dynamics (reward, termination, observation) and
+        # of the resets; eager unless compiled below. Random draws stay outside (generators).
+        self._outcome, self._reset_mix = self._outcome_eager, self._reset_mix_eager
         if compile_dynamics:  # sub-step granularity: quick to compile with autograd (training)
             self.quad.compile(granularity="substep")
+            self._compile_task_math()
         self.dt_s = cfg.sim.ctrl_dt_s
         self._random_targets = target is None
         self.target = target if target is not None else self._draw_targets()
@@ -147,12 +166,13 @@ class TrackingTask:
 
     # ----------------------------------------------------------------- resets
     def _start_state(
-        self, tgt: TargetState, bearing_rad: Tensor, dist_m: Tensor, dz_m: Tensor, drag_scale: Tensor
-    ) -> QuadState:
+        self, tgt_pos_w: Tensor, tgt_vel_w: Tensor, bearing_rad: Tensor, dist_m: Tensor, dz_m: Tensor,
+        drag_scale: Tensor,
+    ) -> QuadState:  # fmt: skip
         """Drones at ``dist_m`` from the target at world bearing ``bearing_rad``, with the
         target's velocity, yawed to face it (paper Sec. III-D)."""
         offset = torch.stack((torch.cos(bearing_rad), torch.sin(bearing_rad), torch.zeros_like(dist_m)), -1)
-        pos = tgt.pos_w + dist_m.unsqueeze(-1) * offset
+        pos = tgt_pos_w + dist_m.unsqueeze(-1) * offset
         z = (pos[:, 2] + dz_m).clamp(min=self.cfg.min_start_height_m)
         pos = torch.stack((pos[:, 0], pos[:, 1], z), -1)
         yaw = bearing_rad + math.pi  # look back at the target
@@ -160,7 +180,7 @@ class TrackingTask:
             pos.shape[0],
             pos_w=pos,
             quat_wxyz=quat_from_yaw(yaw),
-            vel_w=tgt.vel_w,
+            vel_w=tgt_vel_w,
             drag_scale=drag_scale.unsqueeze(-1),
         )
 
@@ -168,15 +188,20 @@ class TrackingTask:
         u = torch.rand(n, generator=self.generator, device=self.device, dtype=self.dtype)
         return lo + (hi - lo) * u
 
-    def _random_quad(self, time_s: Tensor) -> QuadState:
+    def _random_start(self) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Random start parameters (N,) each: bearing rad, distance m, height offset m, drag scale;
+        always drawn in this order."""
         c, n = self.cfg, self.num_agents
-        return self._start_state(
-            self.target_state(time_s),
-            bearing_rad=self._uniform(n, 0.0, 2 * math.pi),
-            dist_m=self._uniform(n, c.start_distance_min_m, c.start_distance_max_m),
-            dz_m=self._uniform(n, c.start_height_offset_min_m, c.start_height_offset_max_m),
-            drag_scale=self._uniform(n, c.drag_scale_min, c.drag_scale_max),
+        return (
+            self._uniform(n, 0.0, 2 * math.pi),
+            self._uniform(n, c.start_distance_min_m, c.start_distance_max_m),
+            self._uniform(n, c.start_height_offset_min_m, c.start_height_offset_max_m),
+            self._uniform(n, c.drag_scale_min, c.drag_scale_max),
         )
+
+    def _random_quad(self, time_s: Tensor) -> QuadState:
+        tgt = self.target_state(time_s)
+        return self._start_state(tgt.pos_w, tgt.vel_w, *self._random_start())
 
     def _fresh(self, quad: QuadState, time_s: Tensor) -> TaskState:
         n = self.num_agents
@@ -206,7 +231,8 @@ class TrackingTask:
         n = self.num_agents
         scale = drag_scale if drag_scale is not None else torch.ones(n, device=self.device, dtype=self.dtype)
         quad = self._start_state(
-            tgt,
+            tgt.pos_w,
+            tgt.vel_w,
             bearing,
             distance_m.to(self.device, self.dtype),
             torch.zeros(n, device=self.device, dtype=self.dtype),
@@ -216,24 +242,20 @@ class TrackingTask:
         return state, self.observe(state)
 
     # ----------------------------------------------------------------- observation, metrics
+    def _noise(self, n: int) -> tuple[Tensor, Tensor] | None:
+        """Observation noise for ``n`` agents: relative position (n, 3) m, then relative
+        velocity (n, 3) m/s, in that draw order; None when the task has no noise."""
+        c, g = self.cfg, self.generator
+        if not (c.obs_noise_pos_m > 0 or c.obs_noise_vel_mps > 0):
+            return None
+        kw = {"generator": g, "device": self.device, "dtype": self.dtype}
+        return c.obs_noise_pos_m * torch.randn((n, 3), **kw), c.obs_noise_vel_mps * torch.randn((n, 3), **kw)
+
     def observe(self, state: TaskState, noise: bool = True) -> Tensor:
         """(N, 16) observation; differentiable w.r.t. the state."""
         q = state.quad
         tgt = self.target_state(state.time_s)
-        r_wh = heading_rotation(yaw_of(q.quat_wxyz))
-        rel_p, rel_v = tgt.pos_w - q.pos_w, tgt.vel_w - q.vel_w
-        if noise and (self.cfg.obs_noise_pos_m > 0 or self.cfg.obs_noise_vel_mps > 0):
-            g = self.generator
-            rel_p = rel_p + self.cfg.obs_noise_pos_m * torch.randn(
-                rel_p.shape, generator=g, device=self.device, dtype=self.dtype
-            )
-            rel_v = rel_v + self.cfg.obs_noise_vel_mps * torch.randn(
-                rel_v.shape, generator=g, device=self.device, dtype=self.dtype
-            )
-        return torch.cat(
-            (rotate(r_wh, q.vel_w), q.quat_wxyz, q.omega_b, rotate(r_wh, rel_p), rotate(r_wh, rel_v)),
-            dim=-1,
-        )
+        return observation(q, tgt.pos_w, tgt.vel_w, self._noise(q.pos_w.shape[0]) if noise else None)
 
     def metrics(self, state: TaskState) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Image-plane metrics of the paper's Eq. (metric): (e_h, e_v, e_d m, lost), each (N,)."""
@@ -250,26 +272,13 @@ class TrackingTask:
         quad = self.quad.step_ctbr(state.quad, action)
         time_s = state.time_s + self.dt_s
         tgt = self.target_state(time_s)
-        terms = reward_terms(
-            c.reward,
-            self.distance_m,
-            quad.pos_w,
-            quad.quat_wxyz,
-            quad.vel_w,
-            quad.omega_b,
-            tgt.pos_w,
-            action,
-            state.prev_action,
+        noise = self._noise(quad.pos_w.shape[0])
+        terms, reward, terminated, obs = self._outcome(
+            quad, action, state.prev_action, tgt.pos_w, tgt.vel_w, self.distance_m, noise
         )
-        finite = quad.is_finite() & torch.isfinite(action).all(-1)
-        dist = (tgt.pos_w - quad.pos_w).detach().norm(dim=-1)
-        terminated = (~finite) | (quad.pos_w[:, 2].detach() < c.min_height_m) | (dist > c.max_distance_m)
         episode_step = state.episode_step + 1
         truncated = (episode_step >= c.episode_steps) & ~terminated
-        # A non-finite agent contributes nothing; its next state is a reset (NaNs never propagate).
-        reward = torch.where(finite, terms.total(), torch.zeros_like(dist))
         nxt = TaskState(quad, time_s, action, episode_step)
-        obs = self.observe(nxt)
 
         if c.redraw_every_steps and self._random_targets:
             self._steps_since_redraw += 1
@@ -277,21 +286,58 @@ class TrackingTask:
                 self._steps_since_redraw = 0
                 self.target = self._draw_targets()
                 truncated = ~terminated  # every agent starts over on its new path
-                if auto_reset:
-                    tgt = self.target_state(time_s)
 
         if not auto_reset:
             return StepResult(nxt, obs, reward, terms, terminated, truncated, obs)
         done = terminated | truncated
-        fresh = self._fresh(self._random_quad(time_s), time_s)
-        reset_state = TaskState(
-            quad=nxt.quad.where(done, fresh.quad),
-            time_s=time_s,
-            prev_action=torch.where(done.unsqueeze(-1), fresh.prev_action, action),
-            episode_step=torch.where(done, fresh.episode_step, episode_step),
+        tgt = self.target_state(time_s)  # the new paths' after a re-draw
+        start = self._random_start()
+        quad_r, prev_action, episode_step_r, new_obs = self._reset_mix(
+            quad, action, episode_step, obs, done, tgt.pos_w, tgt.vel_w, start, self._noise(quad.pos_w.shape[0])
         )
-        new_obs = torch.where(done.unsqueeze(-1), self.observe(reset_state), obs)
+        reset_state = TaskState(quad_r, time_s, prev_action, episode_step_r)
         return StepResult(reset_state, new_obs, reward, terms, terminated, truncated, obs)
+
+    def _outcome_eager(
+        self, quad: QuadState, action: Tensor, prev_action: Tensor, tgt_pos_w: Tensor, tgt_vel_w: Tensor,
+        distance_m: Tensor, noise: tuple[Tensor, Tensor] | None,
+    ) -> tuple[RewardTerms, Tensor, Tensor, Tensor]:  # fmt: skip
+        """Reward terms, reward, termination and observation after the dynamics (pure)."""
+        c = self.cfg
+        terms = reward_terms(
+            c.reward, distance_m, quad.pos_w, quad.quat_wxyz, quad.vel_w, quad.omega_b, tgt_pos_w, action, prev_action
+        )
+        finite = quad.is_finite() & torch.isfinite(action).all(-1)
+        dist = (tgt_pos_w - quad.pos_w).detach().norm(dim=-1)
+        terminated = (~finite) | (quad.pos_w[:, 2].detach() < c.min_height_m) | (dist > c.max_distance_m)
+        # A non-finite agent contributes nothing; its next state is a reset (NaNs never propagate).
+        reward = torch.where(finite, terms.total(), torch.zeros_like(dist))
+        return terms, reward, terminated, observation(quad, tgt_pos_w, tgt_vel_w, noise)
+
+    def _reset_mix_eager(
+        self, quad: QuadState, action: Tensor, episode_step: Tensor, obs: Tensor, done: Tensor,
+        tgt_pos_w: Tensor, tgt_vel_w: Tensor, start: tuple[Tensor, Tensor, Tensor, Tensor],
+        noise: tuple[Tensor, Tensor] | None,
+    ) -> tuple[QuadState, Tensor, Tensor, Tensor]:  # fmt: skip
+        """Done agents replaced by fresh starts (masked selects, pure): quad state, previous
+        action, episode step and observation; the others keep theirs."""
+        fresh = self._start_state(tgt_pos_w, tgt_vel_w, *start)
+        quad_r = quad.where(done, fresh)
+        hover = self.quad.hover_action.expand_as(action)
+        prev_action = torch.where(done.unsqueeze(-1), hover, action)
+        episode_step_r = torch.where(done, torch.zeros_like(episode_step), episode_step)
+        reset_obs = observation(quad_r, tgt_pos_w, tgt_vel_w, noise)
+        return quad_r, prev_action, episode_step_r, torch.where(done.unsqueeze(-1), reset_obs, obs)
+
+    def _compile_task_math(self) -> None:
+        """torch.compile the pure step math (eager fallback with a warning, like the dynamics)."""
+        try:
+            self._outcome = torch.compile(self._outcome_eager, dynamic=False)
+            self._reset_mix = torch.compile(self._reset_mix_eager, dynamic=False)
+        except Exception as exc:  # pragma: no cover - platform dependent
+            import warnings
+
+            warnings.warn(f"torch.compile unavailable, using eager task math: {exc}", stacklevel=2)
 
     @staticmethod
     def cut(state: TaskState) -> TaskState:

@@ -98,6 +98,28 @@ def test_resume_halfway_ends_with_the_same_parameters(tmp_path: Path) -> None:
     assert torch.equal(_params(resumed), _params(straight))
 
 
+def test_gradient_spike_rejection_skips_outliers_and_adapts_to_a_new_scale() -> None:
+    algo = _tiny(grad_spike_factor=5.0, spike_max_skips=3)
+    assert not any(algo._is_spike(1.0) for _ in range(20))  # warm-up: the mean becomes 1
+    assert algo.grad_norm_mean == pytest.approx(1.0)
+    assert not algo._is_spike(4.9)  # below 5x the mean: taken, the mean moves by 1/20 of 3.9
+    assert algo.grad_norm_mean == pytest.approx(1.0 + 3.9 / 20)
+    assert algo._is_spike(100.0) and algo._is_spike(100.0)  # skipped, mean unchanged
+    assert algo.grad_norm_mean == pytest.approx(1.0 + 3.9 / 20)
+    assert not algo._is_spike(100.0)  # the 3rd in a row is taken: the scale has changed
+    assert algo.grad_norm_mean == pytest.approx(100.0) and algo.spike_skips == 0
+    # Off by default: nothing is ever skipped, and a spiking window still updates the actor.
+    off = _tiny()
+    assert not any(off._is_spike(x) for x in [1.0] * 25 + [1e6])
+    spiky = _tiny(grad_spike_factor=5.0)
+    spiky.grad_norm_mean, spiky.accepted_updates = 1e-12, 50  # any real gradient is a "spike"
+    actor = lambda: torch.cat([p.detach().flatten() for p in spiky.actor.parameters()])  # noqa: E731
+    before = actor()
+    out = spiky.window()
+    assert out["charts/spike_skipped_update"] == 1.0 and torch.equal(actor(), before)  # the critic still learns
+    assert spiky.state_dict()["counters"]["spike_skips"] == 1
+
+
 def test_corrupt_and_mismatched_checkpoints_give_one_line_errors(tmp_path: Path) -> None:
     bad = tmp_path / "checkpoint.pt"
     bad.write_bytes(b"not a checkpoint at all")
@@ -181,3 +203,22 @@ def test_cli_tiny_preset_end_to_end(tmp_path: Path) -> None:
     card = (shipped / "MODEL_CARD.md").read_text()
     assert "## Training curve" in card and "## Acceptance bar" in card and "stabletracker train --preset tiny" in card
     assert len(json.loads((shipped / "bar_eval.json").read_text())["runs"]) == 72
+    # Snapshots at every checkpoint (tiny: every 32 agent-steps of 64) and selection on them.
+    snaps = sorted(p.name for p in (run / "snapshots").glob("policy_*.pt"))
+    assert snaps == ["policy_0000000032.pt", "policy_0000000064.pt"]
+    sel = subprocess.run([str(exe), "select", str(run), "--max-runs", "3", "--duration", "1"],
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert sel.returncode == 0, sel.stderr
+    record = json.loads((run / "selection.json").read_text())
+    assert [r["snapshot"] for r in record["snapshots"]] == snaps and record["runs"] == 3
+    best = min(record["snapshots"], key=lambda r: (round(r["lost_fraction"], 4), r["abs_e_h"] + r["abs_e_v"]))
+    assert record["best"] == best
+    assert (run / "best_policy.pt").read_bytes() == (run / "snapshots" / best["snapshot"]).read_bytes()
+    ship_cmd = [str(exe), "ship", str(run), "--policy", str(run / "best_policy.pt"), "--out",
+                str(tmp_path / "shipped2"), "--duration", "1"]  # fmt: skip
+    ship2 = subprocess.run(ship_cmd, capture_output=True, text=True, timeout=120)
+    assert ship2.returncode == 0, ship2.stderr
+    assert "chosen by `stabletracker select`" in (tmp_path / "shipped2" / "MODEL_CARD.md").read_text()
+    assert (tmp_path / "shipped2" / "selection.json").is_file()
+    empty = subprocess.run([str(exe), "select", str(tmp_path)], capture_output=True, text=True, timeout=60)
+    assert empty.returncode == 2 and empty.stderr.startswith("error: no snapshots in")

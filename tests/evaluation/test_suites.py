@@ -44,9 +44,9 @@ def test_quick_and_scenario_suites() -> None:
 
 def test_validation_suite_uses_held_out_loops_only() -> None:
     specs = suite_specs("validation")
-    assert len(specs) == 16 * 3 * 4 and len(set(specs)) == len(specs)
+    assert len(specs) == 16 * 4 * 4 and len(set(specs)) == len(specs)
     assert {s.trajectory for s in specs} == {f"val{k}" for k in range(16)}  # never 8, B or D
-    assert {s.speed_mps for s in specs} == {1.0, 2.0, 3.0} and {s.distance_m for s in specs} == {3.0}
+    assert {s.speed_mps for s in specs} == {1.0, 2.0, 3.0, 4.0} and {s.distance_m for s in specs} == {3.0}
     target = build_target(specs[0])
     assert target.names == ("val0",)
     with pytest.raises(ConfigError, match="unknown trajectory 'valx'"):

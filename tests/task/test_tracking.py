@@ -405,3 +405,30 @@ def test_step_advances_the_scene_clock() -> None:
     res = task.step(_state(task, [[3.0, 0.0, H]], yaw=[math.pi]), _hover(1, task))
     assert torch.allclose(res.state.time_s, torch.tensor([0.03]))
     assert abs(res.obs[0, 10:13].norm().item() - 2.94) < 1e-3
+
+
+@pytest.mark.slow  # compiles the dynamics and the task math with autograd: ~1 min on 2 cores
+def test_compiled_task_step_equals_eager_with_resets_and_gradients() -> None:
+    cfg = TaskConfig(num_scenes=2, agents_per_scene=4, episode_steps=15, max_distance_m=6.0)
+    eager = TrackingTask(cfg, generator=torch.Generator().manual_seed(5))
+    comp = TrackingTask(cfg, generator=torch.Generator().manual_seed(5), compile_dynamics=True)
+    (se, obs_e), (sc, obs_c) = eager.reset(), comp.reset()
+    assert torch.equal(obs_e, obs_c)  # resets run eager in both
+    g = torch.Generator().manual_seed(2)
+    a0 = torch.zeros(8, 4, requires_grad=True)
+    loss_e = loss_c = 0.0
+    resets = 0
+    for _ in range(40):
+        action = torch.tanh(a0 + 0.5 * torch.randn(8, 4, generator=g))
+        re, rc = eager.step(se, action), comp.step(sc, action)
+        assert torch.equal(re.terminated, rc.terminated) and torch.equal(re.truncated, rc.truncated)
+        torch.testing.assert_close(rc.obs, re.obs, rtol=1e-4, atol=1e-4)
+        torch.testing.assert_close(rc.reward, re.reward, rtol=1e-4, atol=1e-5)
+        loss_e, loss_c = loss_e + re.reward.sum(), loss_c + rc.reward.sum()
+        resets += int((re.terminated | re.truncated).sum())
+        se, sc = re.state, rc.state
+    assert resets >= 8  # the time limit alone resets every agent twice
+    (grad_e,) = torch.autograd.grad(loss_e, a0, retain_graph=True)  # the actions are shared
+    (grad_c,) = torch.autograd.grad(loss_c, a0)
+    assert float(grad_e.abs().sum()) > 0
+    torch.testing.assert_close(grad_c, grad_e, rtol=1e-3, atol=1e-5)

@@ -31,6 +31,30 @@ def save_atomic(obj: dict[str, Any], path: str | Path) -> None:
         raise
 
 
+def copy_atomic(src: str | Path, dst: str | Path) -> Path:
+    """Copy ``src`` to ``dst`` through a temporary file in ``dst``'s folder, fsync, rename."""
+    src, dst = Path(src), Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=dst.parent, prefix=dst.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(src.read_bytes())
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, dst)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return dst
+
+
+def snapshot_policy(run_dir: str | Path, global_steps: int) -> Path:
+    """Copy the run's current ``policy.pt`` to ``snapshots/policy_<steps>.pt``, so that a policy
+    from any point of training can be evaluated and chosen later (``stabletracker select``)."""
+    run = Path(run_dir)
+    return copy_atomic(run / "policy.pt", run / "snapshots" / f"policy_{global_steps:010d}.pt")
+
+
 def load_checkpoint(path: str | Path, expect_kind: str | None = None) -> dict[str, Any]:
     """Load a checkpoint safely; any problem is one StableTrackerError line naming the file."""
     path = Path(path)

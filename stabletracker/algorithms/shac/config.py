@@ -36,6 +36,11 @@ class SHACConfig:
     use_critic: bool = True  # False: plain BPTT over the window (ablation)
     gradient_decay: float = 1.0  # per-step state-gradient factor (DiffPhysDrone); 1 = off
     max_bad_updates: int = 20  # consecutive non-finite updates before stopping
+    # Skip an actor update whose gradient norm exceeds this many times its running mean (EMA over
+    # ~20 windows, after 20 windows of warm-up); 0 = off. Chaotic BPTT windows give such spikes.
+    # After spike_max_skips skips in a row the update is taken and the mean restarts from it.
+    grad_spike_factor: float = 0.0
+    spike_max_skips: int = 10
     test_every_steps: int = 500_000  # test-mode reward on held-out random paths
     test_steps: int = 300
     checkpoint_every_steps: int = 1_000_000
@@ -48,6 +53,8 @@ class SHACConfig:
             raise ConfigError("need 0 < gamma <= 1 and 0 <= td_lambda <= 1")
         if not 0 < self.gradient_decay <= 1:
             raise ConfigError("gradient_decay must lie in (0, 1]")
+        if self.grad_spike_factor < 0 or self.spike_max_skips < 1:
+            raise ConfigError("grad_spike_factor must be >= 0 and spike_max_skips >= 1")
         if self.critic_minibatches < 1 or self.critic_iterations < 0:
             raise ConfigError("critic_minibatches must be >= 1 and critic_iterations >= 0")
 

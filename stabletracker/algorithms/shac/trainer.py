@@ -75,6 +75,9 @@ class SHAC:
         self.actor.norm.update(self.obs)
         self.global_steps = 0
         self.bad_updates = 0
+        self.grad_norm_mean = 0.0  # EMA of accepted actor gradient norms (spike rejection)
+        self.accepted_updates = 0
+        self.spike_skips = 0  # consecutive
 
     # ------------------------------------------------------------------ schedule
     def _set_lr(self) -> float:
@@ -145,16 +148,17 @@ class SHAC:
         ddp.average_gradients(self.actor.parameters())
         grad_norm = torch.nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.actor_grad_clip)
         finite = ddp.all_ranks_true(bool(torch.isfinite(loss)) and bool(torch.isfinite(grad_norm)))
-        if finite:
-            self.actor_opt.step()
-            self.bad_updates = 0
-        else:  # skip the update, keep going from a detached, re-validated state
+        spike = finite and self._is_spike(float(grad_norm))
+        if not finite:  # skip the update, keep going from a detached, re-validated state
             self.bad_updates += 1
             if self.bad_updates >= cfg.max_bad_updates:
                 raise NonFiniteError(
                     f"{self.bad_updates} consecutive non-finite actor updates; "
                     "lower the learning rates or the horizon"
                 )
+        elif not spike:  # a spike skips the step; the environment carries on either way
+            self.actor_opt.step()
+            self.bad_updates = 0
         self.state, self.obs = task.cut(state), obs.detach()
 
         obs_all = torch.stack(obs_buf)
@@ -172,12 +176,29 @@ class SHAC:
             "losses/actor_grad_norm": float(grad_norm),
             "charts/lr": lr,
             "charts/skipped_update": 0.0 if finite else 1.0,
+            "charts/spike_skipped_update": 1.0 if spike else 0.0,
             "reward/mean_per_step": float(torch.stack(rew_buf).mean()),
             "charts/episode_ends_per_window": float(done_count),
             "charts/policy_std": float(self.actor.log_std.detach().exp().mean()),
         }
         out.update({f"reward/{k}": v for k, v in zip(RewardTerms._fields, mean_terms, strict=True)})
         return out
+
+    def _is_spike(self, grad_norm: float) -> bool:
+        """Spike rejection (``grad_spike_factor``): True to skip this update. Same on every rank
+        (the norm is of the all-reduced gradient)."""
+        cfg = self.cfg
+        warm = self.accepted_updates >= 20
+        if cfg.grad_spike_factor > 0 and warm and grad_norm > cfg.grad_spike_factor * self.grad_norm_mean:
+            self.spike_skips += 1
+            if self.spike_skips < cfg.spike_max_skips:
+                return True
+            self.grad_norm_mean = grad_norm  # the scale has changed for good: restart from it
+        self.spike_skips = 0
+        self.accepted_updates += 1
+        rate = 1.0 / min(self.accepted_updates, 20)  # running mean, then an EMA over ~20 windows
+        self.grad_norm_mean += rate * (grad_norm - self.grad_norm_mean)
+        return False
 
     def _update_critic(self, obs: Tensor, rew: Tensor, next_v: Tensor, cut: Tensor) -> float:
         cfg = self.cfg
@@ -240,6 +261,9 @@ class SHAC:
             "counters": {
                 "global_steps": self.global_steps,
                 "bad_updates": self.bad_updates,
+                "grad_norm_mean": self.grad_norm_mean,
+                "accepted_updates": self.accepted_updates,
+                "spike_skips": self.spike_skips,
                 "steps_since_redraw": self.task._steps_since_redraw,
             },
         }
@@ -265,6 +289,10 @@ class SHAC:
         self.task.target = SampledTrajectory(**t)
         c = data["counters"]
         self.global_steps, self.bad_updates = c["global_steps"], c["bad_updates"]
+        # Checkpoints from before spike rejection lack these: start its statistics afresh.
+        self.grad_norm_mean = float(c.get("grad_norm_mean", 0.0))
+        self.accepted_updates = int(c.get("accepted_updates", 0))
+        self.spike_skips = int(c.get("spike_skips", 0))
         self.task._steps_since_redraw = c["steps_since_redraw"]
 
     def save(self, run_dir: Path, meta: dict[str, Any]) -> None:

@@ -1,0 +1,29 @@
+"""Benchmark helpers: FLOP counts against hand-computed numbers, and a tiny training benchmark
+that reports every phase (the numbers themselves are not asserted: speed lives in benchmarks)."""
+
+import dataclasses
+
+from stabletracker.algorithms.shac import preset
+from stabletracker.bench import actor_flops_per_agent_step, network_flops_per_agent_step, run_training_benchmark
+
+
+def test_flop_counts_by_hand():
+    # 16 -> 512 -> 512 -> 512 -> 4: 2 * (8192 + 262144 + 262144 + 2048) = 1,069,056 forward,
+    # x3 with the backward: the ~1.1 MFLOP per forward of REFERENCE.md section 6.
+    assert actor_flops_per_agent_step((512, 512, 512)) == 3 * 1_069_056
+    cfg = preset("quick")  # critic 16 -> 256 -> 256 -> 1, 4 regression passes
+    critic = 2 * (16 * 256 + 256 * 256 + 256)
+    assert network_flops_per_agent_step(cfg) == 3 * 1_069_056 + 2 * critic + 4 * 3 * critic
+    no_critic = dataclasses.replace(preset("tiny"), use_critic=False)
+    assert network_flops_per_agent_step(no_critic) == actor_flops_per_agent_step(no_critic.actor_hidden)
+
+
+def test_training_benchmark_reports_each_phase(capsys):
+    (row,) = run_training_benchmark(presets=("tiny",), windows=1)
+    for key in ("agent_steps_per_s", "actor_bound", "network_bound", "window_s", "rollout_s", "backward_s",
+                "critic_s", "actor_alone_s"):  # fmt: skip
+        assert row[key] > 0, key
+    assert row["network_bound"] < row["actor_bound"]
+    out = capsys.readouterr().out
+    assert "tiny:" in out and "critic regression" in out and "the actor alone" in out
+
