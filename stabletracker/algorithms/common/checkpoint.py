@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import torch
 
@@ -14,38 +15,33 @@ from stabletracker.errors import StableTrackerError
 FORMAT_VERSION = 1
 
 
-def save_atomic(obj: dict[str, Any], path: str | Path) -> None:
-    """Write to a temporary file in the same folder, fsync, then rename over ``path``: a crash
-    mid-write leaves the old checkpoint intact, never a truncated one."""
+def _write_atomic(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
+    """``write`` into a temporary file in ``path``'s folder, fsync, then rename over ``path``: a
+    crash mid-write leaves the old file intact, never a truncated one."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
-            torch.save({"format_version": FORMAT_VERSION, **obj}, f)
+            write(f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    return path
+
+
+def save_atomic(obj: dict[str, Any], path: str | Path) -> None:
+    """torch.save ``obj`` (with the format version) to ``path`` atomically."""
+    _write_atomic(path, lambda f: torch.save({"format_version": FORMAT_VERSION, **obj}, f))
 
 
 def copy_atomic(src: str | Path, dst: str | Path) -> Path:
-    """Copy ``src`` to ``dst`` through a temporary file in ``dst``'s folder, fsync, rename."""
-    src, dst = Path(src), Path(dst)
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=dst.parent, prefix=dst.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(src.read_bytes())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, dst)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return dst
+    """Copy the file ``src`` to ``dst`` atomically."""
+    data = Path(src).read_bytes()
+    return _write_atomic(dst, lambda f: f.write(data))
 
 
 def snapshot_policy(run_dir: str | Path, global_steps: int) -> Path:

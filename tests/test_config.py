@@ -1,0 +1,33 @@
+"""key=value overrides into the nested config dataclasses: types, YAML quirks, clear errors."""
+
+import pytest
+
+from stabletracker.algorithms.shac import preset
+from stabletracker.config import apply_overrides, replace_nested
+from stabletracker.errors import ConfigError
+
+
+def _override(*items: str):
+    return replace_nested(preset("tiny"), apply_overrides({}, list(items)))
+
+
+def test_numbers_in_every_spelling_and_nested_keys():
+    # PyYAML reads 2e-4 (no dot) as a string; it must still set the float field.
+    cfg = _override("actor_lr=2e-4", "critic_lr=1.5E-3", "gamma=1", "task.paths.stretch_max=2.5", "horizon=16")
+    assert cfg.actor_lr == 2e-4 and cfg.critic_lr == 1.5e-3 and cfg.gamma == 1.0
+    assert cfg.task.paths.stretch_max == 2.5 and cfg.horizon == 16 and isinstance(cfg.gamma, float)
+
+
+@pytest.mark.parametrize(
+    ("item", "message"),
+    [
+        ("actor_lr=fast", "actor_lr: expected a number, got 'fast'"),
+        ("actor_lr=inf", "actor_lr: expected a finite number"),
+        ("horizon=2e1", "horizon: expected an integer"),
+        ("task.paths.nope=1", "unknown config key 'task.paths.nope'"),
+        ("actor_lr", "is not of the form key=value"),
+    ],
+)
+def test_bad_overrides_name_the_key(item, message):
+    with pytest.raises(ConfigError, match=message):
+        _override(item)
