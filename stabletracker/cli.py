@@ -185,6 +185,10 @@ def cmd_select(args: argparse.Namespace) -> int:
     if not run.is_dir():
         raise StableTrackerError(f"run folder not found: {run}")
     list_snapshots(run)  # fail before the first evaluation
+    if args.threads:  # one thread each lets two selections share a 2-core machine
+        import torch
+
+        torch.set_num_threads(args.threads)
     # Always the validation suite: choosing on a suite with 8/B/D would tune on the test shapes.
     specs = _suite_runs("validation", args)
     print(f"selecting on the validation suite ({len(specs)} runs x {specs[0].duration_s:g} s per snapshot)",
@@ -567,6 +571,7 @@ def build_parser() -> argparse.ArgumentParser:
     se = sub.add_parser("select", help="choose a run's best snapshot on the validation suite (never 8/B/D)")
     se.add_argument("run_dir")
     se.add_argument("--seed", type=int, default=0)
+    se.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
     se.add_argument("--max-runs", type=int, help="only the first N runs of the suite (smoke tests)")
     se.add_argument("--duration", type=float, help="cut every run to this many seconds (smoke tests)")
     se.set_defaults(func=cmd_select)

@@ -206,7 +206,7 @@ def test_cli_tiny_preset_end_to_end(tmp_path: Path) -> None:
     # Snapshots at every checkpoint (tiny: every 32 agent-steps of 64) and selection on them.
     snaps = sorted(p.name for p in (run / "snapshots").glob("policy_*.pt"))
     assert snaps == ["policy_0000000032.pt", "policy_0000000064.pt"]
-    sel = subprocess.run([str(exe), "select", str(run), "--max-runs", "3", "--duration", "1"],
+    sel = subprocess.run([str(exe), "select", str(run), "--max-runs", "3", "--duration", "1", "--threads", "1"],
                          capture_output=True, text=True, timeout=120)  # fmt: skip
     assert sel.returncode == 0, sel.stderr
     record = json.loads((run / "selection.json").read_text())
