@@ -85,9 +85,9 @@ class Airframe:
                 f"airframe '{self.name}': ctbr_max_acc_g = {self.ctbr_max_acc_g} cannot command hover (> 1 needed)"
             )
 
-    @property
-    def thrust_to_weight(self) -> float:
-        return 4 * self.max_thrust_per_rotor_n / (self.mass_kg * 9.81)
+    def thrust_to_weight(self, gravity_mps2: float = 9.81) -> float:
+        """Total rotor thrust over weight at ``gravity_mps2`` (pass SimConfig.gravity_mps2)."""
+        return 4 * self.max_thrust_per_rotor_n / (self.mass_kg * gravity_mps2)
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> Airframe:

@@ -24,7 +24,8 @@ def test_defaults_are_the_visfly_airframe() -> None:
     assert 2.0 <= af.ctbr_max_acc_g <= 3.0  # REFERENCE: max_acc 2-3 g
     assert all(2.0 <= r <= 3.0 for r in af.ctbr_max_rate_radps)  # max_rate 2-3 rad/s
     # thrust-to-weight 4 * 5.0 / (0.46 * 9.81) = 20 / 4.5126 = 4.432 ("about 4.45")
-    assert af.thrust_to_weight == pytest.approx(20.0 / 4.5126, rel=1e-12)
+    assert af.thrust_to_weight() == pytest.approx(20.0 / 4.5126, rel=1e-12)
+    assert af.thrust_to_weight(gravity_mps2=1.62) == pytest.approx(20.0 / (0.46 * 1.62), rel=1e-12)  # the Moon
 
 
 def test_sim_defaults() -> None:
@@ -46,7 +47,7 @@ def test_builtin_yamls_load() -> None:
     assert big.inertia_kgm2 == (4.9e-3, 4.9e-3, 8.8e-3)
     assert big.max_thrust_per_rotor_n == 8.0
     # thrust-to-weight 32 / (0.98 * 9.81) = 3.329 ("about 3.3")
-    assert big.thrust_to_weight == pytest.approx(32.0 / 9.6138, rel=1e-12)
+    assert big.thrust_to_weight() == pytest.approx(32.0 / 9.6138, rel=1e-12)
     for name in builtin_airframes():  # every shipped airframe can build a simulator (hover check)
         Quadrotor(Airframe.builtin(name))
 
