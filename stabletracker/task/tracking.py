@@ -310,8 +310,10 @@ class TrackingTask:
         finite = quad.is_finite() & torch.isfinite(action).all(-1)
         dist = (tgt_pos_w - quad.pos_w).detach().norm(dim=-1)
         terminated = (~finite) | (quad.pos_w[:, 2].detach() < c.min_height_m) | (dist > c.max_distance_m)
-        # A non-finite agent contributes nothing; its next state is a reset (NaNs never propagate).
-        reward = torch.where(finite, terms.total(), torch.zeros_like(dist))
+        # A non-finite agent contributes nothing, to the reward or to the logged terms; its next
+        # state is a reset (NaNs never propagate).
+        terms = RewardTerms(*(torch.where(finite, t, torch.zeros_like(t)) for t in terms))
+        reward = terms.total()
         return terms, reward, terminated, observation(quad, tgt_pos_w, tgt_vel_w, noise)
 
     def _reset_mix_eager(

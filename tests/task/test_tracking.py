@@ -217,6 +217,7 @@ def test_crash_too_far_and_nan_terminate_and_reset() -> None:
     assert all(torch.isfinite(t).all() for t in res.state.quad)
     assert torch.isfinite(res.obs).all() and torch.isfinite(res.reward).all()
     assert res.reward[3] == 0.0 and res.reward[0] > 0.0
+    assert all(torch.isfinite(t).all() and t[3] == 0.0 for t in res.terms)  # logged means stay finite
     # The terminated agents start over (1-5 m from the target, step 0, hover as last action).
     rel = task.target_state(res.state.time_s).pos_w - res.state.quad.pos_w
     assert (_horizontal(rel[1:]) <= 5.0 + 1e-4).all() and (_horizontal(rel[1:]) >= 1.0 - 1e-4).all()
