@@ -19,6 +19,18 @@ from stabletracker.errors import ConfigError
 T = TypeVar("T")
 
 
+class NonFiniteValue(ValueError):
+    """A number that is inf or nan where a finite one is needed."""
+
+
+def parse_finite_float(text: str) -> float:
+    """``text`` as a finite float: ValueError if it is not a number, NonFiniteValue if inf/nan."""
+    value = float(text)
+    if not math.isfinite(value):
+        raise NonFiniteValue(text)
+    return value
+
+
 def _coerce(name: str, value: Any, annotation: Any) -> Any:
     """Convert ``value`` to the field type, or raise ConfigError naming ``name``."""
     origin = typing.get_origin(annotation)
@@ -54,11 +66,10 @@ def _coerce(name: str, value: Any, annotation: Any) -> Any:
         if isinstance(value, str):
             # YAML 1.1 (PyYAML) reads exponents without a dot, such as 2e-4, as strings.
             try:
-                value = float(value)
-            except ValueError:
-                raise ConfigError(f"{name}: expected a number, got {value!r}") from None
-            if not math.isfinite(value):
-                raise ConfigError(f"{name}: expected a finite number, got {value!r}")
+                value = parse_finite_float(value)
+            except ValueError as exc:
+                expected = "a finite number" if isinstance(exc, NonFiniteValue) else "a number"
+                raise ConfigError(f"{name}: expected {expected}, got {value!r}") from None
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{name}: expected a number, got {value!r}")
         return float(value)

@@ -14,13 +14,13 @@ The result is non-periodic and named after the file stem.
 from __future__ import annotations
 
 import csv
-import math
 from pathlib import Path
 
 import numpy as np
 import torch
 from scipy.interpolate import CubicSpline, make_smoothing_spline
 
+from stabletracker.config import NonFiniteValue, parse_finite_float
 from stabletracker.errors import DataError
 from stabletracker.targets.sampled import SampledTrajectory, curvature_from_derivatives
 
@@ -65,12 +65,10 @@ def _parse_row(path: Path, line_no: int, row: list[str], cols: list[int]) -> tup
     for name, col in zip(REQUIRED_COLUMNS, cols, strict=True):
         cell = row[col].strip() if col < len(row) else ""
         try:
-            value = float(cell)
-        except ValueError:
-            raise DataError(f"{path}: line {line_no}: column {name}: not a number: {cell!r}") from None
-        if not math.isfinite(value):
-            raise DataError(f"{path}: line {line_no}: column {name}: non-finite value {cell!r}")
-        values.append(value)
+            values.append(parse_finite_float(cell))
+        except ValueError as exc:
+            what = "non-finite value" if isinstance(exc, NonFiniteValue) else "not a number:"
+            raise DataError(f"{path}: line {line_no}: column {name}: {what} {cell!r}") from None
     return line_no, values
 
 
