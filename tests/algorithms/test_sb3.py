@@ -287,7 +287,8 @@ def test_resume_continues_the_step_count(tiny_run) -> None:
     assert second["global_steps"] == 128
     steps = [int(r.split(",")[0]) for r in (run_dir / "metrics.csv").read_text().splitlines()[1:]]
     assert steps == sorted(steps) and steps[-1] == 128 and 64 in steps  # appended, not restarted
-    assert "9.99" not in (run_dir / "metrics.csv").read_text()  # the orphan row was dropped
+    # The orphan row was dropped. Match whole rows: a throughput such as 329.997 contains "9.99".
+    assert "100,reward/mean_per_step,9.99" not in (run_dir / "metrics.csv").read_text().splitlines()
     cfg = preset(algo, "tiny")
     raw = TrackingVecEnv(TrackingTask(cfg.task))
     model, _ = _load(algo, run_dir, raw, "cpu")
