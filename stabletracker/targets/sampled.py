@@ -140,6 +140,18 @@ class SampledTrajectory:
         n = self.n_samples.to(self.pos_w.dtype)
         return torch.where(self.periodic, n, n - 1.0) * self.dt_s
 
+    def time_share(self, *, min_speed_mps: float = 0.0, min_lateral_acc_mps2: float = 0.0) -> Tensor:
+        """(S,) share of each scene's time with speed >= ``min_speed_mps`` and lateral (turning)
+        acceleration v^2 * curvature >= ``min_lateral_acc_mps2``.
+
+        Samples lie on a uniform time grid, so this is a share of time, not of arc length: a loop
+        whose speed varies spends most of its time on its slow parts.
+        """
+        speed = self.vel_w.norm(dim=-1)
+        hit = (speed >= min_speed_mps) & (speed * speed * self.curvature_inv_m >= min_lateral_acc_mps2)
+        valid = torch.arange(self.pos_w.shape[1], device=self.pos_w.device) < self.n_samples[:, None]
+        return (hit & valid).sum(-1).to(self.pos_w.dtype) / self.n_samples.to(self.pos_w.dtype)
+
     def to(
         self, device: torch.device | str | None = None, dtype: torch.dtype | None = None
     ) -> SampledTrajectory:

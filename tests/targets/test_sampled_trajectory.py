@@ -122,3 +122,26 @@ def test_invalid_construction_and_lookup_raise_config_error():
             np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(1),
             dt_s=0.1, periodic=False, name="x",
         )  # fmt: skip
+
+
+def test_time_share_counts_time_not_padding():
+    from stabletracker.targets import circle
+
+    # A circle of radius 3 m at 1.5 m/s: speed 1.5 m/s and lateral acceleration v^2/r = 0.75 m/s^2
+    # throughout; the slower, longer one (6 m at 1 m/s: 1/6 m/s^2) is padded onto the first's grid.
+    both = SampledTrajectory.stack([circle(radius_m=3.0, speed_mps=1.5), circle(radius_m=6.0, speed_mps=1.0)])
+    assert both.pos_w.shape[1] > int(both.n_samples[0])  # the first scene is padded
+    assert torch.allclose(both.time_share(), torch.ones(2))
+    assert torch.allclose(both.time_share(min_speed_mps=1.4), torch.tensor([1.0, 0.0]))
+    assert torch.allclose(both.time_share(min_lateral_acc_mps2=0.7), torch.tensor([1.0, 0.0]))
+    assert torch.allclose(both.time_share(min_lateral_acc_mps2=0.16), torch.ones(2))
+    assert torch.allclose(both.time_share(min_speed_mps=1.4, min_lateral_acc_mps2=0.8), torch.zeros(2))
+    # A line flown 1 s at 1 m/s, then 1 s at 4 m/s: half the time but 80 % of the distance is
+    # fast, so a share of time must give 0.5.
+    k = np.arange(20, dtype=np.float64)
+    x = np.where(k < 10, 1.0 * k * 0.1, 1.0 + 4.0 * (k - 10) * 0.1)
+    v = np.where(k < 10, 1.0, 4.0)
+    z3 = np.zeros((20, 3))
+    line = SampledTrajectory.from_arrays(np.column_stack([x, 0 * k, 0 * k]), np.column_stack([v, 0 * k, 0 * k]),
+                                         z3, np.zeros(20), dt_s=0.1, periodic=False, name="two_speeds")
+    assert float(line.time_share(min_speed_mps=2.0)) == pytest.approx(0.5)

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 from stabletracker.config import replace_nested
 from stabletracker.errors import ConfigError
+from stabletracker.targets import RandomPathConfig
 from stabletracker.task import RewardWeights, TaskConfig
 
 
@@ -71,8 +72,14 @@ def _quick() -> SHACConfig:
     # Perception weight c0 = 0.25 instead of VisFly's 0.05: with 0.05 the drone settled 0.23 m
     # above the target (|e_V| 0.13-0.38 on the test shapes), because cos-shaped R_per is flat near
     # its optimum; 0.25 brought |e_V| to 0.02-0.10 up to 2 m/s (docs/training.md, same seed).
+    # Path speeds 0.5-5 m/s per control point instead of 0-4: a loop spends its time on its slow
+    # parts, so with 0-4 m/s only 10 % of the training time was at >= 3 m/s (the bar's top speed)
+    # and 2.4 % at >= 5 m/s^2 of turning acceleration; with 0.5-5 m/s 29 % and 7.8 %
+    # (SampledTrajectory.time_share). Over seeds 0-3 this took the median lost fraction on the
+    # validation suite from 5.8 % to 2.2 %, at 4 m/s from 19.9 % to 8.8 % (docs/training.md).
     task = TaskConfig(num_scenes=32, agents_per_scene=8, redraw_every_steps=1000,
-                      reward=RewardWeights(perception=0.25))
+                      reward=RewardWeights(perception=0.25),
+                      paths=RandomPathConfig(speed_min_mps=0.5, speed_max_mps=5.0))
     return SHACConfig(
         task=task,
         total_steps=6_000_000,
