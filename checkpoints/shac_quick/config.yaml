@@ -1,6 +1,6 @@
 seed: 0
-command: stabletracker train --algo shac --preset quick --out runs/shac_quick --seed
-  0 --threads 1
+command: stabletracker train --algo shac --preset quick --out runs/fast_s0 --seed
+  0 --threads 1 --quiet task.paths.speed_min_mps=0.5 task.paths.speed_max_mps=5.0
 task:
   num_scenes: 32
   agents_per_scene: 8
@@ -42,9 +42,13 @@ task:
     n_points_max: 6
     radius_min_m: 1.5
     radius_max_m: 6.0
+    corner_fraction: 0.0
+    corner_radius_min_m: 0.5
+    corner_radius_max_m: 2.5
+    stretch_max: 1.0
     angle_jitter: 0.35
-    speed_min_mps: 0.0
-    speed_max_mps: 4.0
+    speed_min_mps: 0.5
+    speed_max_mps: 5.0
     speed_floor_mps: 0.2
     altitude_min_m: 1.0
     altitude_max_m: 2.0
@@ -80,6 +84,8 @@ target_polyak: 0.2
 use_critic: true
 gradient_decay: 1.0
 max_bad_updates: 20
+grad_spike_factor: 0.0
+spike_max_skips: 10
 test_every_steps: 500000
 test_steps: 300
 checkpoint_every_steps: 500000

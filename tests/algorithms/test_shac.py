@@ -222,3 +222,20 @@ def test_cli_tiny_preset_end_to_end(tmp_path: Path) -> None:
     assert (tmp_path / "shipped2" / "selection.json").is_file()
     empty = subprocess.run([str(exe), "select", str(tmp_path)], capture_output=True, text=True, timeout=60)
     assert empty.returncode == 2 and empty.stderr.startswith("error: no snapshots in")
+
+
+def test_quick_preset_spends_its_time_at_speed() -> None:
+    # A loop spends its time on its slow parts: with control speeds drawn from 0-4 m/s only about
+    # 10 % of the time is at >= 3 m/s, the bar's top speed. The quick preset draws 0.5-5 m/s.
+    from stabletracker.targets import RandomPathConfig, random_closed_splines
+
+    quick = preset("quick").task.paths
+    share = {}
+    for name, cfg in (("quick", quick), ("default", RandomPathConfig())):
+        cfg = dataclasses.replace(cfg, holdout_min_distance=0.0)  # the slow part of a draw; speeds unchanged
+        loops = random_closed_splines(32, torch.Generator().manual_seed(0), cfg)
+        share[name] = float(loops.time_share(min_speed_mps=3.0).mean())
+    # Over 32 loops the share varies by about +-0.03 from draw to draw (0.26-0.33 and 0.08-0.12
+    # measured over six seeds).
+    assert share["default"] < 0.15 and share["quick"] > 0.22 and share["quick"] > 2 * share["default"], share
+    assert quick.speed_min_mps == 0.5 and quick.speed_max_mps == 5.0
