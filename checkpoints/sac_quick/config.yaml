@@ -1,7 +1,7 @@
 algo: sac
 seed: 0
 command: stabletracker train --algo sac --preset quick --out runs/sac_quick --seed
-  0 --threads 1
+  0 --threads 1 --quiet
 task:
   num_scenes: 32
   agents_per_scene: 8
@@ -43,9 +43,13 @@ task:
     n_points_max: 6
     radius_min_m: 1.5
     radius_max_m: 6.0
+    corner_fraction: 0.0
+    corner_radius_min_m: 0.5
+    corner_radius_max_m: 2.5
+    stretch_max: 1.0
     angle_jitter: 0.35
-    speed_min_mps: 0.0
-    speed_max_mps: 4.0
+    speed_min_mps: 0.5
+    speed_max_mps: 5.0
     speed_floor_mps: 0.2
     altitude_min_m: 1.0
     altitude_max_m: 2.0
