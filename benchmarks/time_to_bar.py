@@ -4,10 +4,11 @@
 PPO and SAC log the same ``eval/*`` tags) and prints, per run, the first test-mode evaluation at
 which mean |e_H| <= 0.10, mean |e_V| <= 0.10, mean |e_d| <= 0.5 m and the lost fraction <= 2 %.
 
-Test mode flies the deterministic policy on 16 held-out random loops (0-4 m/s, never the 8/B/D
-shapes) for ``test_steps`` control steps, so this is a proxy of the acceptance bar, which is
-measured on 8/B/D by ``stabletracker eval --bar`` on the final policy only (intermediate policies
-are not kept). Wall time is step / the run's cumulative agent-steps/s at that point (exact for a
+Test mode flies the deterministic policy on 16 held-out random loops (drawn like the run's
+training loops, e.g. 0.5-5 m/s at the quick preset; never the 8/B/D shapes) for ``test_steps``
+control steps, so this is a proxy of the acceptance bar, which is measured on 8/B/D by
+``stabletracker eval --bar`` (or ``stabletracker ship``) on one policy; SHAC runs keep a snapshot
+per checkpoint (``snapshots/``) that can be checked the same way. Wall time is step / the run's cumulative agent-steps/s at that point (exact for a
 run that was not resumed).
 """
 
