@@ -91,7 +91,8 @@ def training_section(trainings: list[TrainingRun], out_dir: Path) -> list[str]:
             steps, vals = m["eval/reward_per_step"]
             k = int(np.argmax(vals))
             best = f"{f3(float(vals[k]))} at {f3(float(steps[k]))}"
-        sps = f3(float(np.median(m["charts/agent_steps_per_s"][1]))) if "charts/agent_steps_per_s" in m else "n/a"
+        # Whole agent-steps/s: f3 switches format at 1e4, which mixed "2690.550" with "10,282".
+        sps = f"{float(np.median(m['charts/agent_steps_per_s'][1])):,.0f}" if "charts/agent_steps_per_s" in m else "n/a"
         interval = r.redraw_interval_steps
         rows.append([r.algo, f"`{r.path}`", f3(float(r.final_step)), final, best, sps,
                      f3(float(interval)) if interval else "never"])  # fmt: skip

@@ -150,6 +150,8 @@ def test_report_lists_claims_and_tables(report) -> None:
     for claim in ("C1", "C2", "C3", "C4", "C5", "C6", "C7", "C8"):
         assert f"**{claim}**" in text
     assert "## Training runs" in text and "Per speed (runs at d = 3.0 m only)" in text
+    # agent-steps/s 8001..8020 logged: median 8010.5, printed whole (round half to even).
+    assert "| 8,010 | 32,000 |" in text
     # Fabricated: PPO lost 2/3 of D at 3 m/s, ours is not; the planner sits 0.5 low in the image.
     assert "**C3** PPO fails at 3 m/s on trajectory D (e_V > 1): **holds**" in text
     assert "bias part holds" in text
