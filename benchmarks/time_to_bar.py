@@ -8,8 +8,8 @@ Test mode flies the deterministic policy on 16 held-out random loops (drawn like
 training loops, e.g. 0.5-5 m/s at the quick preset; never the 8/B/D shapes) for ``test_steps``
 control steps, so this is a proxy of the acceptance bar, which is measured on 8/B/D by
 ``stabletracker eval --bar`` (or ``stabletracker ship``) on one policy; SHAC runs keep a snapshot
-per checkpoint (``snapshots/``) that can be checked the same way. Wall time is step / the run's cumulative agent-steps/s at that point (exact for a
-run that was not resumed).
+per checkpoint (``snapshots/``) that can be checked the same way. Wall time is step / the run's
+cumulative agent-steps/s at that point (exact for a run that was not resumed).
 """
 
 from __future__ import annotations

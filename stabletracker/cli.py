@@ -179,16 +179,23 @@ def cmd_select(args: argparse.Namespace) -> int:
     """Evaluate a run's snapshots on the validation suite; copy the best to best_policy.pt."""
     from pathlib import Path
 
-    from stabletracker.evaluation.select import list_snapshots, select_snapshot
-
     run = Path(args.run_dir)
     if not run.is_dir():
         raise StableTrackerError(f"run folder not found: {run}")
-    list_snapshots(run)  # fail before the first evaluation
     if args.threads:  # one thread each lets two selections share a 2-core machine
         import torch
 
         torch.set_num_threads(args.threads)
+    _select_best(run, args)
+    return 0
+
+
+def _select_best(run, args: argparse.Namespace):
+    """Score every snapshot of ``run`` on the validation suite and write ``best_policy.pt`` (and
+    ``selection.json``); returns the path of the best policy."""
+    from stabletracker.evaluation.select import list_snapshots, select_snapshot
+
+    list_snapshots(run)  # fail before the first evaluation
     # Always the validation suite: choosing on a suite with 8/B/D would tune on the test shapes.
     specs = _suite_runs("validation", args)
     print(f"selecting on the validation suite ({len(specs)} runs x {specs[0].duration_s:g} s per snapshot)",
@@ -198,7 +205,7 @@ def cmd_select(args: argparse.Namespace) -> int:
     print(f"best: {best['snapshot']} ({best['global_steps']:,} agent-steps): lost "
           f"{100 * best['lost_fraction']:.2f} %, |e_H| {best['abs_e_h']:.3f}, |e_V| {best['abs_e_v']:.3f}")  # fmt: skip
     print(f"wrote {run / 'best_policy.pt'} and {run / 'selection.json'}")
-    return 0
+    return run / "best_policy.pt"
 
 
 def cmd_ship(args: argparse.Namespace) -> int:
@@ -455,7 +462,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """Train SHAC, PPO and SAC at one preset, evaluate them with the planner and follower on the
-    paper's suites, and write the report. Each training resumes if its folder holds a checkpoint."""
+    paper's suites, and write the report. Each training resumes if its folder holds a checkpoint.
+    SHAC is evaluated as it is shipped: its best snapshot on the validation suite (``--final``:
+    its last policy)."""
     import subprocess
     from pathlib import Path
 
@@ -475,8 +484,16 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         print(f"[train {algo}] {' '.join(cmd[1:])}", file=sys.stderr, flush=True)
         if subprocess.run(cmd, check=False).returncode != 0:
             raise StableTrackerError(f"training {algo} failed (see its output above); rerun to resume")
-    names = [str(d) for d in train_dirs] + ["planner", "follower"]
-    _evaluate_and_report(names, args.suite, out / "eval", train_dirs, args)
+    names = [str(d) for d in train_dirs]
+    if "shac" in args.algos and not args.final:  # as shipped: SHAC's best snapshot on validation
+        i = args.algos.index("shac")
+        best = train_dirs[i] / "best_policy.pt"
+        if not (best.is_file() and (train_dirs[i] / "selection.json").is_file()):
+            best = _select_best(train_dirs[i], args)
+        else:
+            print(f"[select shac] already selected: {best}", file=sys.stderr)
+        names[i] = str(best)
+    _evaluate_and_report(names + ["planner", "follower"], args.suite, out / "eval", train_dirs, args)
     return 0
 
 
@@ -600,6 +617,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--preset", default="quick", help="training preset for all three methods")
     r.add_argument("--algos", nargs="+", default=["shac", "ppo", "sac"], choices=("shac", "ppo", "sac"))
     r.add_argument("--device", default="cpu", help="training device, e.g. cuda (evaluation runs on the CPU)")
+    r.add_argument("--final", action="store_true",
+                   help="evaluate SHAC's final policy instead of its best snapshot on the validation suite")
     r.set_defaults(func=cmd_reproduce)
 
     rp = sub.add_parser("report", help="figures and report.md from eval outputs and training runs")
