@@ -75,8 +75,9 @@ def _quick() -> SHACConfig:
     # Path speeds 0.5-5 m/s per control point instead of 0-4: a loop spends its time on its slow
     # parts, so with 0-4 m/s only 10 % of the training time was at >= 3 m/s (the bar's top speed)
     # and 2.4 % at >= 5 m/s^2 of turning acceleration; with 0.5-5 m/s 29 % and 7.8 %
-    # (SampledTrajectory.time_share). Over seeds 0-3 this took the median lost fraction on the
-    # validation suite from 5.8 % to 2.2 %, at 4 m/s from 19.9 % to 8.8 % (docs/training.md).
+    # (SampledTrajectory.time_share). Over seeds 0-5 the median lost fraction on the validation
+    # suite went from 5.2 % to 2.2 %, at 4 m/s from 18.9 % to 8.8 %; better in 4 of the 6 seeds
+    # overall, so the seed matters about as much (docs/training.md).
     task = TaskConfig(num_scenes=32, agents_per_scene=8, redraw_every_steps=1000,
                       reward=RewardWeights(perception=0.25),
                       paths=RandomPathConfig(speed_min_mps=0.5, speed_max_mps=5.0))
