@@ -3,11 +3,14 @@
 R = c0 R_per + c1 R_dis + R_sta + c with
 R_per = x_B . (p_t - p) / |p_t - p|,  R_dis = -| |p_t - p| - d |,
 R_sta = -c2 |v_W| - c3 |Omega| - c4 |a_k - a_{k-1}|.
-Default weights are the VisFly tracking set-up's (REFERENCE.md §2).
+Default weights are the VisFly tracking set-up's (REFERENCE.md §2). One term is ours and off by
+default: a tilt penalty -c_tilt max(0, cos(tilt_free) - cos(tilt)) on the angle between body z
+and world z, zero up to ``tilt_free_deg``.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -15,6 +18,7 @@ import torch
 from torch import Tensor
 
 from stabletracker.dynamics.rotations import quat_to_rotmat
+from stabletracker.errors import ConfigError
 
 # Norms of exactly-zero vectors (a drone at rest, an unchanged action) have an undefined
 # gradient (0/0 -> NaN in autograd); adding this inside the square root changes the value by
@@ -37,6 +41,14 @@ class RewardWeights:
     velocity: float = 0.002  # c2, per m/s
     body_rate: float = 0.004  # c3, per rad/s
     action_change: float = 0.001  # c4, per unit change of the normalised action
+    # Not in the paper (0 = off): per unit of cos(tilt) below cos(tilt_free_deg). A hinge on the
+    # cosine rather than on the angle, because d acos / dx is infinite at an upright drone.
+    tilt: float = 0.0
+    tilt_free_deg: float = 60.0
+
+    def __post_init__(self) -> None:
+        if self.tilt < 0 or not 0 <= self.tilt_free_deg <= 180:
+            raise ConfigError("reward tilt must be >= 0 and tilt_free_deg in [0, 180]")
 
 
 class RewardTerms(NamedTuple):
@@ -48,10 +60,12 @@ class RewardTerms(NamedTuple):
     body_rate: Tensor
     action_change: Tensor
     alive: Tensor
+    tilt: Tensor
 
     def total(self) -> Tensor:
         return (
             self.perception + self.distance + self.velocity + self.body_rate + self.action_change + self.alive
+            + self.tilt
         )
 
 
@@ -73,7 +87,9 @@ def reward_terms(
     """
     rel_w = target_pos_w - pos_w
     dist_m = safe_norm(rel_w)
-    x_body_w = quat_to_rotmat(quat_wxyz)[..., :, 0]
+    rot = quat_to_rotmat(quat_wxyz)
+    x_body_w = rot[..., :, 0]
+    cos_tilt = rot[..., 2, 2]  # world z component of body z
     r_per = (x_body_w * rel_w).sum(-1) / dist_m
     return RewardTerms(
         perception=w.perception * r_per,
@@ -82,4 +98,5 @@ def reward_terms(
         body_rate=-w.body_rate * safe_norm(omega_b),
         action_change=-w.action_change * safe_norm(action - prev_action),
         alive=torch.full_like(dist_m, w.alive),
+        tilt=-w.tilt * (math.cos(math.radians(w.tilt_free_deg)) - cos_tilt).clamp(min=0.0),
     )

@@ -10,6 +10,7 @@ import math
 import pytest
 import torch
 
+from stabletracker.errors import ConfigError
 from stabletracker.task.reward import RewardWeights, reward_terms, safe_norm
 
 W = RewardWeights()
@@ -176,3 +177,40 @@ def test_safe_norm_value_and_gradient() -> None:
     n.sum().backward()
     # d|x|/dx = x/|x|: (0.6, 0.8) and 0 at the origin.
     assert torch.allclose(x.grad, torch.tensor([[0.6, 0.8], [0.0, 0.0]], dtype=F64), atol=1e-12)
+
+
+def _roll_quat(angle_rad: float, requires_grad: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    """The roll angle (a leaf, rad) and its (1, 4) quaternion about body x."""
+    a = torch.tensor(angle_rad, dtype=F64, requires_grad=requires_grad)
+    return a, torch.stack((torch.cos(a / 2), torch.sin(a / 2), torch.zeros_like(a), torch.zeros_like(a))).unsqueeze(0)
+
+
+@pytest.mark.parametrize(
+    ("roll_deg", "want"),
+    # -c (cos 60 - cos roll)+ with c = 2: free up to 60 deg, then -2 (0.5 - cos).
+    [(0.0, 0.0), (45.0, 0.0), (60.0, 0.0), (90.0, -1.0), (120.0, -2.0), (180.0, -3.0)],
+)
+def test_tilt_penalty_is_a_hinge_on_the_cosine(roll_deg: float, want: float) -> None:
+    w = RewardWeights(tilt=2.0, tilt_free_deg=60.0)
+    _, quat = _roll_quat(math.radians(roll_deg))
+    t = reward_terms(w, 3.0, ZERO3, quat, ZERO3, ZERO3, _v(3.0, 0.0, 0.0), ZERO4, ZERO4)
+    _close(t.tilt, want, tol=1e-9)
+    # Off by default: the paper's reward is unchanged.
+    assert _terms(quat=quat).tilt.item() == 0.0
+
+
+def test_tilt_penalty_gradient_matches_the_analytic_derivative() -> None:
+    # d/droll of -c (cos 60 - cos roll) = -c sin roll beyond 60 deg, exactly 0 below (and upright).
+    w = RewardWeights(tilt=2.0, tilt_free_deg=60.0)
+    for roll_deg, want in ((75.0, -2.0 * math.sin(math.radians(75.0))), (30.0, 0.0), (0.0, 0.0)):
+        a, quat = _roll_quat(math.radians(roll_deg), requires_grad=True)
+        t = reward_terms(w, 3.0, ZERO3, quat, ZERO3, ZERO3, _v(3.0, 0.0, 0.0), ZERO4, ZERO4)
+        (g,) = torch.autograd.grad(t.tilt.sum(), a)
+        assert abs(g.item() - want) < 1e-9, roll_deg
+
+
+def test_tilt_weights_are_checked() -> None:
+    with pytest.raises(ConfigError, match="tilt"):
+        RewardWeights(tilt=-1.0)
+    with pytest.raises(ConfigError, match="tilt_free_deg"):
+        RewardWeights(tilt=1.0, tilt_free_deg=200.0)
