@@ -176,7 +176,7 @@ BAR_PERSPECTIVES = (0.0, 90.0, 180.0, 270.0)
 
 
 def cmd_select(args: argparse.Namespace) -> int:
-    """Evaluate a run's snapshots on the validation suite; copy the best to best_policy.pt."""
+    """Evaluate a run's snapshots on the selection suites (validation, recovery); copy the best to best_policy.pt."""
     from pathlib import Path
 
     run = Path(args.run_dir)
@@ -191,21 +191,33 @@ def cmd_select(args: argparse.Namespace) -> int:
 
 
 def _select_best(run, args: argparse.Namespace):
-    """Score every snapshot of ``run`` on the validation suite and write ``best_policy.pt`` (and
+    """Score every snapshot of ``run`` on the selection suites and write ``best_policy.pt`` (and
     ``selection.json``); returns the path of the best policy."""
-    from stabletracker.evaluation.select import list_snapshots, select_snapshot
+    from stabletracker.evaluation.select import SELECTION_SUITES, list_snapshots, select_snapshot
 
     list_snapshots(run)  # fail before the first evaluation
-    # Always the validation suite: choosing on a suite with 8/B/D would tune on the test shapes.
-    specs = _suite_runs("validation", args)
-    print(f"selecting on the validation suite ({len(specs)} runs x {specs[0].duration_s:g} s per snapshot)",
-          file=sys.stderr)  # fmt: skip
-    record = select_snapshot(run, specs, suite="validation", seed=args.seed)
+    # Always the held-out suites: choosing on a suite with 8/B/D would tune on the test shapes.
+    suites = {name: _suite_runs(name, args) for name in SELECTION_SUITES}
+    sizes = " and ".join(f"{name} ({len(s)} runs x {s[0].duration_s:g} s)" for name, s in suites.items())
+    print(f"selecting on {sizes} per snapshot", file=sys.stderr)
+    record = select_snapshot(run, suites, seed=args.seed)
     best = record["best"]
     print(f"best: {best['snapshot']} ({best['global_steps']:,} agent-steps): lost "
-          f"{100 * best['lost_fraction']:.2f} %, |e_H| {best['abs_e_h']:.3f}, |e_V| {best['abs_e_v']:.3f}")  # fmt: skip
+          f"{100 * best['lost_fraction']:.2f} % over the suites, |e_H| {best['abs_e_h']:.3f}, "
+          f"|e_V| {best['abs_e_v']:.3f}")  # fmt: skip
     print(f"wrote {run / 'best_policy.pt'} and {run / 'selection.json'}")
     return run / "best_policy.pt"
+
+
+def _selection_words(selection: dict) -> str:
+    """The suites of a selection record in words (records before the recovery suite name one)."""
+    suites = selection.get("suites", [selection.get("suite", "validation")])
+    per = selection["best"].get("suites", {})
+    parts = [
+        name + (f" ({per[name]['runs']} runs, lost {100 * per[name]['lost_fraction']:.2f} %)" if name in per else "")
+        for name in suites
+    ]
+    return " and ".join(parts) + " (held-out random loops, never 8/B/D)"
 
 
 def cmd_ship(args: argparse.Namespace) -> int:
@@ -269,8 +281,7 @@ def cmd_ship(args: argparse.Namespace) -> int:
         *(
             [
                 f"- policy: snapshot `{selection['best']['snapshot']}` of the run, chosen by `stabletracker select` "
-                f"on the validation suite ({selection['runs']} runs on held-out random loops, never 8/B/D): "
-                f"{selection['criterion']}; its validation lost fraction "
+                f"on {_selection_words(selection)}: {selection['criterion']}; its lost fraction there "
                 f"{100 * selection['best']['lost_fraction']:.2f} % (all snapshots: `selection.json`)"
             ]
             if selection is not None
@@ -463,7 +474,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """Train SHAC, PPO and SAC at one preset, evaluate them with the planner and follower on the
     paper's suites, and write the report. Each training resumes if its folder holds a checkpoint.
-    SHAC is evaluated as it is shipped: its best snapshot on the validation suite (``--final``:
+    SHAC is evaluated as it is shipped: its best snapshot on the selection suites (``--final``:
     its last policy)."""
     import subprocess
     from pathlib import Path
@@ -485,7 +496,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         if subprocess.run(cmd, check=False).returncode != 0:
             raise StableTrackerError(f"training {algo} failed (see its output above); rerun to resume")
     names = [str(d) for d in train_dirs]
-    if "shac" in args.algos and not args.final:  # as shipped: SHAC's best snapshot on validation
+    if "shac" in args.algos and not args.final:  # as shipped: SHAC's best snapshot on the selection suites
         i = args.algos.index("shac")
         best = train_dirs[i] / "best_policy.pt"
         if not (best.is_file() and (train_dirs[i] / "selection.json").is_file()):
@@ -529,9 +540,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     e.add_argument(
         "--suite",
-        choices=("paper", "quick", "accel", "maneuver", "validation"),
+        choices=("paper", "quick", "accel", "maneuver", "validation", "recovery"),
         help="a named set of runs: paper (216 runs), quick (12), accel (0.5 -> 4 m/s and back), maneuver, "
-        "validation (256 runs on held-out random loops val0-val15 at 1-4 m/s: for model selection)",
+        "validation (256 runs on held-out random loops val0-val15 at 1-4 m/s: for model selection), "
+        "recovery (128 runs of 10 s on those loops from starts banked 45 or 75 deg)",
     )
     e.add_argument(
         "--trajectory",
@@ -585,7 +597,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--policy", help="policy file for --what export/all")
     b.set_defaults(func=cmd_bench)
 
-    se = sub.add_parser("select", help="choose a run's best snapshot on the validation suite (never 8/B/D)")
+    se = sub.add_parser(
+        "select", help="choose a run's best snapshot on the validation and recovery suites (never 8/B/D)"
+    )
     se.add_argument("run_dir")
     se.add_argument("--seed", type=int, default=0)
     se.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
@@ -618,7 +632,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--algos", nargs="+", default=["shac", "ppo", "sac"], choices=("shac", "ppo", "sac"))
     r.add_argument("--device", default="cpu", help="training device, e.g. cuda (evaluation runs on the CPU)")
     r.add_argument("--final", action="store_true",
-                   help="evaluate SHAC's final policy instead of its best snapshot on the validation suite")
+                   help="evaluate SHAC's final policy instead of its best snapshot on the selection suites")
     r.set_defaults(func=cmd_reproduce)
 
     rp = sub.add_parser("report", help="figures and report.md from eval outputs and training runs")

@@ -10,7 +10,9 @@ import pytest
 
 from stabletracker.cli import main
 
-RUN_KEYS = {"trajectory", "speed", "distance", "perspective_deg", "duration_s", "mae", "std", "lost_fraction"}
+RUN_KEYS = {
+    "trajectory", "speed", "distance", "perspective_deg", "duration_s", "start_tilt_deg", "mae", "std", "lost_fraction"
+}
 
 
 def _run(argv: list[str], capsys) -> tuple[int, str, str]:

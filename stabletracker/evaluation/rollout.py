@@ -84,6 +84,7 @@ class RunSpec:
     distance_m: float = 3.0
     perspective_deg: float = 0.0
     duration_s: float = 30.0
+    start_tilt_deg: float = 0.0  # start banked by this about the drone's forward axis (recovery)
 
     def __post_init__(self) -> None:
         # Finite as well as positive: inf/nan would give NaN metrics (invalid JSON) or a crash.
@@ -95,6 +96,8 @@ class RunSpec:
             raise ConfigError(f"duration must be > 0 s and finite, got {self.duration_s}")
         if not math.isfinite(self.perspective_deg):
             raise ConfigError(f"perspective must be a finite angle in deg, got {self.perspective_deg}")
+        if not 0 <= self.start_tilt_deg <= 180:
+            raise ConfigError(f"start tilt must lie in [0, 180] deg, got {self.start_tilt_deg}")
 
 
 def _validation_index(name: str) -> int | None:
@@ -155,6 +158,7 @@ class EvalResult:
         out["speed_mps"] = np.array([s.speed_mps for s in self.specs], dtype=np.float64)
         out["distance_m"] = np.array([s.distance_m for s in self.specs], dtype=np.float64)
         out["perspective_deg"] = np.array([s.perspective_deg for s in self.specs], dtype=np.float64)
+        out["start_tilt_deg"] = np.array([s.start_tilt_deg for s in self.specs], dtype=np.float64)
         return out
 
     def summary(self, window_s: float = 0.5) -> list[dict]:
@@ -170,6 +174,7 @@ class EvalResult:
                     "distance": float(spec.distance_m),
                     "perspective_deg": float(spec.perspective_deg),
                     "duration_s": float(spec.duration_s),
+                    "start_tilt_deg": float(spec.start_tilt_deg),
                     "mae": {
                         "e_H": float(s.mae_e_h[i]),
                         "e_V": float(s.mae_e_v[i]),
@@ -215,8 +220,9 @@ def evaluate(
     task = TrackingTask(cfg, target=target, generator=gen, device=device)
     dist = torch.tensor([s.distance_m for s in specs], dtype=task.dtype)
     persp = torch.tensor([s.perspective_deg for s in specs], dtype=task.dtype)
+    tilt = torch.tensor([s.start_tilt_deg for s in specs], dtype=task.dtype)
     task.distance_m = dist.to(task.device)
-    state, obs = task.reset_at(persp, dist)
+    state, obs = task.reset_at(persp, dist, tilt_deg=tilt if bool((tilt > 0).any()) else None)
     policy.reset(task, state)
     n = len(specs)
     dead = torch.zeros(n, dtype=torch.bool, device=task.device)

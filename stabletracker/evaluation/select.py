@@ -1,10 +1,16 @@
-"""Choose a training snapshot on the validation suite, never on the test shapes.
+"""Choose a training snapshot on held-out suites, never on the test shapes.
 
 A SHAC run writes ``snapshots/policy_<steps>.pt`` at every checkpoint. :func:`select_snapshot`
-evaluates each on a suite (default ``validation``: held-out random loops) and picks the one
-that loses the target least over the whole suite; ties (equal to 0.01 %) go to the lower mean
-|e_H| + |e_V|. The choice is copied to ``best_policy.pt`` and recorded in ``selection.json``.
-The criterion is fixed here, before any result is seen, so that it cannot be bent towards one.
+evaluates each on one or more suites (default :data:`SELECTION_SUITES`: ``validation``, held-out
+random loops, and ``recovery``, the same loops from banked starts) and picks the one whose lost
+fraction, averaged over the suites with equal weight, is lowest; ties (equal to 0.01 %) go to the
+lower mean |e_H| + |e_V| over the suites. The choice is copied to ``best_policy.pt`` and recorded
+in ``selection.json``. The criterion is fixed here, before any result is seen, so that it cannot
+be bent towards one.
+
+Why two suites: the validation loops alone never provoked the flip that lost the target on D;
+the recovery suite does (the policy shipped before it lost every 75-degree start), and a policy
+that cannot recover from a bank is one overshoot away from losing the target.
 """
 
 from __future__ import annotations
@@ -18,6 +24,11 @@ from stabletracker.algorithms.common.checkpoint import copy_atomic
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.compare import evaluate_policies
 from stabletracker.evaluation.rollout import RunSpec
+
+SELECTION_SUITES = ("validation", "recovery")
+CRITERION = (
+    "lowest lost fraction averaged over the suites (equal weight); ties (0.01 %) to the lowest mean |e_H| + |e_V|"
+)
 
 
 def _score(row: dict[str, Any]) -> tuple[float, float]:
@@ -33,45 +44,63 @@ def list_snapshots(run_dir: str | Path) -> list[Path]:
     return snaps
 
 
-def select_snapshot(
-    run_dir: str | Path, specs: list[RunSpec], suite: str = "validation", seed: int = 0, progress: bool = True
-) -> dict[str, Any]:
-    """Evaluate every snapshot of ``run_dir`` on ``specs``; write ``best_policy.pt`` and
-    ``selection.json`` there; return the selection record."""
-    run = Path(run_dir)
-    snaps = list_snapshots(run)
-    rows = []
-    for k, snap in enumerate(snaps):
-        doc = evaluate_policies([str(snap)], specs, suite=suite, seed=seed)
-        agg = doc["policies"][0]["aggregate"]
+def score_policy(policy: str, suites: dict[str, list[RunSpec]], seed: int = 0) -> dict[str, Any]:
+    """One policy's selection row: per suite its lost fraction, mean |e_H|, |e_V|, |e_d| and lost
+    fraction per speed; overall the means of those over the suites (``lost_fraction`` is the
+    score)."""
+    per_suite = {}
+    for name, specs in suites.items():
+        agg = evaluate_policies([policy], specs, suite=name, seed=seed)["policies"][0]["aggregate"]
         overall = agg["overall"]
-        row = {
-            "snapshot": snap.name,
-            "global_steps": int(snap.stem.split("_")[-1]),
+        per_suite[name] = {
+            "runs": len(specs),
             "lost_fraction": overall["lost_fraction"],
             "abs_e_h": overall["mae"]["e_H"],
             "abs_e_v": overall["mae"]["e_V"],
             "abs_e_d": overall["mae"]["e_d"],
             "lost_by_speed": {v: g["lost_fraction"] for v, g in agg["per_speed"].items()},
         }
+    mean = lambda k: sum(s[k] for s in per_suite.values()) / len(per_suite)  # noqa: E731
+    return {
+        "lost_fraction": mean("lost_fraction"),
+        "abs_e_h": mean("abs_e_h"),
+        "abs_e_v": mean("abs_e_v"),
+        "abs_e_d": mean("abs_e_d"),
+        "suites": per_suite,
+    }
+
+
+def select_snapshot(
+    run_dir: str | Path, suites: dict[str, list[RunSpec]], seed: int = 0, progress: bool = True
+) -> dict[str, Any]:
+    """Evaluate every snapshot of ``run_dir`` on ``suites`` (name -> runs); write
+    ``best_policy.pt`` and ``selection.json`` there; return the selection record."""
+    if not suites:
+        raise ConfigError("selection needs at least one suite")
+    run = Path(run_dir)
+    snaps = list_snapshots(run)
+    rows = []
+    for k, snap in enumerate(snaps):
+        steps = int(snap.stem.split("_")[-1])
+        row = {"snapshot": snap.name, "global_steps": steps, **score_policy(str(snap), suites, seed)}
         rows.append(row)
         if progress:
+            parts = ", ".join(f"{n} {100 * s['lost_fraction']:5.2f} %" for n, s in row["suites"].items())
             print(
-                f"[{k + 1}/{len(snaps)}] {row['global_steps']:>11,} steps: lost {100 * row['lost_fraction']:5.2f} %, "
-                f"|e_H| {row['abs_e_h']:.3f}, |e_V| {row['abs_e_v']:.3f}, |e_d| {row['abs_e_d']:.3f} m",
+                f"[{k + 1}/{len(snaps)}] {row['global_steps']:>11,} steps: lost {100 * row['lost_fraction']:5.2f} % "
+                f"({parts}), |e_H| {row['abs_e_h']:.3f}, |e_V| {row['abs_e_v']:.3f}",
                 file=sys.stderr,
                 flush=True,
             )
     best = min(rows, key=_score)
     copy_atomic(run / "snapshots" / best["snapshot"], run / "best_policy.pt")
     record = {
-        "suite": suite,
+        "suites": list(suites),
         "seed": seed,
-        "runs": len(specs),
-        "criterion": "lowest lost fraction over the suite; ties (0.01 %) to the lowest mean |e_H| + |e_V|",
+        "runs": sum(len(s) for s in suites.values()),
+        "criterion": CRITERION,
         "best": best,
         "snapshots": rows,
     }
     (run / "selection.json").write_text(json.dumps(record, indent=1))
     return record
-

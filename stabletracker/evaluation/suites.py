@@ -1,5 +1,6 @@
 """Named evaluation suites: the paper's grid, a quick subset, the two scenario tests, and a
-validation suite of held-out random loops (for model selection without the test shapes).
+validation suite of held-out random loops (for model selection without the test shapes), and a
+recovery suite on the same loops from banked starts.
 
 Each suite is a list of :class:`RunSpec` of one duration, so that it runs as one batch (one agent
 per run). The paper's grid follows its Experiments section (REFERENCE.md §1): trajectories D, B, 8
@@ -73,7 +74,32 @@ def _validation() -> list[RunSpec]:
     ]
 
 
-SUITES = {"paper": _paper, "quick": _quick, "accel": _accel, "maneuver": _maneuver, "validation": _validation}
+RECOVERY_TILTS_DEG = (45.0, 75.0)
+RECOVERY_DURATION_S = 10.0
+
+
+def _recovery() -> list[RunSpec]:
+    # Disturbance recovery, not in the paper: on the held-out validation loops, the drone starts
+    # banked 45 or 75 deg (right side down) at 1 or 3 m/s, in front of and behind the target; 10 s
+    # each, 128 runs. Scored like any suite: the lost fraction counts the time until the target
+    # is back in view, and a drone that crashes or falls behind by 12 m loses the rest of the run.
+    return [
+        RunSpec(f"val{k}", v, 3.0, p, RECOVERY_DURATION_S, start_tilt_deg=tilt)
+        for k in range(VALIDATION_LOOPS)
+        for v in (1.0, 3.0)
+        for p in (0.0, 180.0)
+        for tilt in RECOVERY_TILTS_DEG
+    ]
+
+
+SUITES = {
+    "paper": _paper,
+    "quick": _quick,
+    "accel": _accel,
+    "maneuver": _maneuver,
+    "validation": _validation,
+    "recovery": _recovery,
+}
 
 
 def suite_specs(name: str) -> list[RunSpec]:

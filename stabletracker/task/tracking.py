@@ -22,7 +22,14 @@ import torch
 from torch import Tensor
 
 from stabletracker.dynamics import Airframe, Quadrotor, QuadState, SimConfig
-from stabletracker.dynamics.rotations import heading_rotation, quat_from_yaw, rotate, yaw_of
+from stabletracker.dynamics.rotations import (
+    heading_rotation,
+    quat_from_axis_angle,
+    quat_from_yaw,
+    quat_mul,
+    rotate,
+    yaw_of,
+)
 from stabletracker.errors import ConfigError
 from stabletracker.targets import RandomPathConfig, SampledTrajectory, TargetState
 from stabletracker.targets.random_paths import random_closed_splines
@@ -46,6 +53,10 @@ class TaskConfig:
     start_height_offset_min_m: float = -0.5  # start height relative to the target
     start_height_offset_max_m: float = 1.0
     min_start_height_m: float = 0.3
+    # Random starts tilted by up to this angle about a random horizontal axis (0: level, the
+    # paper's). Practice in recovering from attitudes the policy would otherwise only meet after
+    # a mistake, e.g. over-banking in a tight corner.
+    start_tilt_max_deg: float = 0.0
     obs_noise_pos_m: float = 0.02  # std of noise on the relative target position
     obs_noise_vel_mps: float = 0.05  # std of noise on the relative target velocity
     drag_scale_min: float = 0.5  # per-agent multiplier on the airframe's drag coefficients
@@ -64,6 +75,8 @@ class TaskConfig:
             raise ConfigError("num_scenes and agents_per_scene must be >= 1")
         if not 0 < self.start_distance_min_m <= self.start_distance_max_m:
             raise ConfigError("need 0 < start_distance_min_m <= start_distance_max_m")
+        if not 0 <= self.start_tilt_max_deg <= 180:
+            raise ConfigError("start_tilt_max_deg must lie in [0, 180]")
         if not 0 <= self.drag_scale_min <= self.drag_scale_max:
             raise ConfigError("need 0 <= drag_scale_min <= drag_scale_max")
         if self.distance_m <= 0 or self.max_distance_m <= self.start_distance_max_m:
@@ -167,19 +180,24 @@ class TrackingTask:
     # ----------------------------------------------------------------- resets
     def _start_state(
         self, tgt_pos_w: Tensor, tgt_vel_w: Tensor, bearing_rad: Tensor, dist_m: Tensor, dz_m: Tensor,
-        drag_scale: Tensor,
+        drag_scale: Tensor, tilt_axis_rad: Tensor | None = None, tilt_rad: Tensor | None = None,
     ) -> QuadState:  # fmt: skip
         """Drones at ``dist_m`` from the target at world bearing ``bearing_rad``, with the
-        target's velocity, yawed to face it (paper Sec. III-D)."""
+        target's velocity, yawed to face it (paper Sec. III-D); then, if given, tilted by
+        ``tilt_rad`` about the horizontal world axis at angle ``tilt_axis_rad``."""
         offset = torch.stack((torch.cos(bearing_rad), torch.sin(bearing_rad), torch.zeros_like(dist_m)), -1)
         pos = tgt_pos_w + dist_m.unsqueeze(-1) * offset
         z = (pos[:, 2] + dz_m).clamp(min=self.cfg.min_start_height_m)
         pos = torch.stack((pos[:, 0], pos[:, 1], z), -1)
         yaw = bearing_rad + math.pi  # look back at the target
+        quat = quat_from_yaw(yaw)
+        if tilt_rad is not None and tilt_axis_rad is not None:
+            axis = torch.stack((torch.cos(tilt_axis_rad), torch.sin(tilt_axis_rad), torch.zeros_like(tilt_rad)), -1)
+            quat = quat_mul(quat_from_axis_angle(axis, tilt_rad), quat)  # world-frame tilt after the yaw
         return self.quad.initial_state(
             pos.shape[0],
             pos_w=pos,
-            quat_wxyz=quat_from_yaw(yaw),
+            quat_wxyz=quat,
             vel_w=tgt_vel_w,
             drag_scale=drag_scale.unsqueeze(-1),
         )
@@ -188,16 +206,20 @@ class TrackingTask:
         u = torch.rand(n, generator=self.generator, device=self.device, dtype=self.dtype)
         return lo + (hi - lo) * u
 
-    def _random_start(self) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """Random start parameters (N,) each: bearing rad, distance m, height offset m, drag scale;
-        always drawn in this order."""
+    def _random_start(self) -> tuple[Tensor, ...]:
+        """Random start parameters (N,) each: bearing rad, distance m, height offset m, drag scale
+        and, with ``start_tilt_max_deg`` > 0, tilt axis rad and tilt rad; always drawn in this
+        order (level starts draw no tilt, so their random stream is the paper set-up's)."""
         c, n = self.cfg, self.num_agents
-        return (
+        start = (
             self._uniform(n, 0.0, 2 * math.pi),
             self._uniform(n, c.start_distance_min_m, c.start_distance_max_m),
             self._uniform(n, c.start_height_offset_min_m, c.start_height_offset_max_m),
             self._uniform(n, c.drag_scale_min, c.drag_scale_max),
         )
+        if c.start_tilt_max_deg > 0:
+            start += (self._uniform(n, 0.0, 2 * math.pi), self._uniform(n, 0.0, math.radians(c.start_tilt_max_deg)))
+        return start
 
     def _random_quad(self, time_s: Tensor) -> QuadState:
         tgt = self.target_state(time_s)
@@ -219,17 +241,20 @@ class TrackingTask:
         return state, self.observe(state)
 
     def reset_at(
-        self, perspective_deg: Tensor, distance_m: Tensor, drag_scale: Tensor | None = None
-    ) -> tuple[TaskState, Tensor]:
+        self, perspective_deg: Tensor, distance_m: Tensor, drag_scale: Tensor | None = None,
+        tilt_deg: Tensor | None = None,
+    ) -> tuple[TaskState, Tensor]:  # fmt: skip
         """Evaluation starts: each agent at ``distance_m`` (N,) from its target at clock angle
         ``perspective_deg`` (N,) relative to the target's heading (0 in front, 90 its left,
-        180 behind, 270 its right), level with it, nominal drag unless ``drag_scale`` (N,)."""
+        180 behind, 270 its right), level with it, nominal drag unless ``drag_scale`` (N,);
+        banked by ``tilt_deg`` (N,) about its forward axis if given (right side down)."""
         time_s = torch.zeros(self.cfg.num_scenes, device=self.device, dtype=self.dtype)
         tgt = self.target_state(time_s)
         heading = torch.atan2(tgt.vel_w[:, 1], tgt.vel_w[:, 0])  # 0 for a target at rest
         bearing = heading + torch.deg2rad(perspective_deg.to(self.device, self.dtype))
         n = self.num_agents
         scale = drag_scale if drag_scale is not None else torch.ones(n, device=self.device, dtype=self.dtype)
+        tilt = None if tilt_deg is None else torch.deg2rad(tilt_deg.to(self.device, self.dtype))
         quad = self._start_state(
             tgt.pos_w,
             tgt.vel_w,
@@ -237,6 +262,8 @@ class TrackingTask:
             distance_m.to(self.device, self.dtype),
             torch.zeros(n, device=self.device, dtype=self.dtype),
             scale,
+            None if tilt is None else bearing + math.pi,  # the drone's forward axis (it faces the target)
+            tilt,
         )
         state = self._fresh(quad, time_s)
         return state, self.observe(state)
@@ -318,7 +345,7 @@ class TrackingTask:
 
     def _reset_mix_eager(
         self, quad: QuadState, action: Tensor, episode_step: Tensor, obs: Tensor, done: Tensor,
-        tgt_pos_w: Tensor, tgt_vel_w: Tensor, start: tuple[Tensor, Tensor, Tensor, Tensor],
+        tgt_pos_w: Tensor, tgt_vel_w: Tensor, start: tuple[Tensor, ...],
         noise: tuple[Tensor, Tensor] | None,
     ) -> tuple[QuadState, Tensor, Tensor, Tensor]:  # fmt: skip
         """Done agents replaced by fresh starts (masked selects, pure): quad state, previous

@@ -210,7 +210,13 @@ def test_cli_tiny_preset_end_to_end(tmp_path: Path) -> None:
                          capture_output=True, text=True, timeout=120)  # fmt: skip
     assert sel.returncode == 0, sel.stderr
     record = json.loads((run / "selection.json").read_text())
-    assert [r["snapshot"] for r in record["snapshots"]] == snaps and record["runs"] == 3
+    assert [r["snapshot"] for r in record["snapshots"]] == snaps and record["runs"] == 6  # 3 of each suite
+    assert record["suites"] == ["validation", "recovery"]
+    for row in record["snapshots"]:  # the score is the mean of the two suites' lost fractions
+        per = row["suites"]
+        assert set(per) == {"validation", "recovery"} and per["recovery"]["runs"] == 3
+        mean_lost = (per["validation"]["lost_fraction"] + per["recovery"]["lost_fraction"]) / 2
+        assert abs(row["lost_fraction"] - mean_lost) < 1e-12
     best = min(record["snapshots"], key=lambda r: (round(r["lost_fraction"], 4), r["abs_e_h"] + r["abs_e_v"]))
     assert record["best"] == best
     assert (run / "best_policy.pt").read_bytes() == (run / "snapshots" / best["snapshot"]).read_bytes()

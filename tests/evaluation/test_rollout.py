@@ -85,11 +85,14 @@ def test_summary_schema_and_types() -> None:
     result = evaluate(FollowerPolicy(), specs)
     runs = result.summary()
     assert len(runs) == 2
-    keys = {"trajectory", "speed", "distance", "perspective_deg", "duration_s", "mae", "std", "lost_fraction"}
+    keys = {
+        "trajectory", "speed", "distance", "perspective_deg", "duration_s", "start_tilt_deg", "mae", "std",
+        "lost_fraction",
+    }  # fmt: skip
     for run, spec in zip(runs, specs, strict=True):
         assert set(run) == keys
         assert type(run["trajectory"]) is str and run["trajectory"] == spec.trajectory
-        for k in ("speed", "distance", "perspective_deg", "duration_s", "lost_fraction"):
+        for k in ("speed", "distance", "perspective_deg", "duration_s", "start_tilt_deg", "lost_fraction"):
             assert type(run[k]) is float, (k, run[k])
         assert (run["speed"], run["distance"], run["perspective_deg"], run["duration_s"]) == (
             float(spec.speed_mps),

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from stabletracker.baselines.follower import FollowerPolicy
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.compare import evaluate_policies
 from stabletracker.evaluation.output import aggregate, group_stats
@@ -51,6 +52,26 @@ def test_validation_suite_uses_held_out_loops_only() -> None:
     assert target.names == ("val0",)
     with pytest.raises(ConfigError, match="unknown trajectory 'valx'"):
         build_target(RunSpec("valx", 1.0))
+
+
+def test_recovery_suite_starts_banked_on_the_validation_loops() -> None:
+    specs = suite_specs("recovery")
+    assert len(specs) == 16 * 2 * 2 * 2 and len(set(specs)) == len(specs)
+    assert {s.trajectory for s in specs} == {f"val{k}" for k in range(16)}  # never 8, B or D
+    assert {s.start_tilt_deg for s in specs} == {45.0, 75.0} and {s.duration_s for s in specs} == {10.0}
+    # The bank reaches the simulator: the first recorded attitude (after one 30 ms step) is still
+    # within 3 rad/s x 0.03 s = 5.2 deg of the start angle, the level run's is level.
+    result = evaluate(FollowerPolicy(), [RunSpec("val0", 1.0, 3.0, 0.0, 0.6, start_tilt_deg=t) for t in (0.0, 75.0)])
+    q = result.drone_quat_wxyz[:, 0]
+    tilt_deg = np.degrees(np.arccos(1 - 2 * (q[:, 1] ** 2 + q[:, 2] ** 2)))
+    assert tilt_deg[0] < 1.0 and 75.0 - 5.2 <= tilt_deg[1] <= 75.5, tilt_deg
+    assert result.arrays()["start_tilt_deg"].tolist() == [0.0, 75.0]
+    assert [r["start_tilt_deg"] for r in result.summary()] == [0.0, 75.0]
+    # ... and the follower levels the drone within the 0.6 s.
+    q_end = result.drone_quat_wxyz[1, -1]
+    assert np.degrees(np.arccos(1 - 2 * (q_end[1] ** 2 + q_end[2] ** 2))) < 30.0
+    with pytest.raises(ConfigError, match="start tilt"):
+        RunSpec("val0", 1.0, start_tilt_deg=200.0)
 
 
 def _run(traj, speed, dist, persp, mae, std, lost):

@@ -332,6 +332,37 @@ def test_redraw_replaces_targets_and_truncates_everyone() -> None:
     assert not fixed.step(s, _hover(2, fixed)).truncated.any()
 
 
+def _tilt_deg(quat: torch.Tensor) -> torch.Tensor:
+    """Angle between body z and world z, deg: cos = 1 - 2 (qx^2 + qy^2)."""
+    cos = 1 - 2 * (quat[:, 1] ** 2 + quat[:, 2] ** 2)
+    return torch.rad2deg(torch.acos(cos.clamp(-1.0, 1.0)))
+
+
+def test_tilted_starts_cover_the_range_and_keep_the_rest_of_the_draw() -> None:
+    args = ([(0.0, 0.0, H)], [(1.0, 0.0, 0.0)])
+    level = _task(*args, agents=1024).reset()[0].quad
+    tilted_task = _task(*args, agents=1024, start_tilt_max_deg=60.0)
+    tilted = tilted_task.reset()[0].quad
+    tilt = _tilt_deg(tilted.quat_wxyz)
+    assert tilt.max() <= 60.0 + 1e-3 and tilt.max() > 59.0 and tilt.min() < 1.0  # uniform in [0, 60]
+    assert abs(tilt.mean().item() - 30.0) < 2.0  # mean of U(0, 60); sd of the mean ~0.5
+    # The tilt axis is horizontal and any direction: body z leans towards all four quadrants.
+    z_body = torch.stack((
+        2 * (tilted.quat_wxyz[:, 1] * tilted.quat_wxyz[:, 3] + tilted.quat_wxyz[:, 0] * tilted.quat_wxyz[:, 2]),
+        2 * (tilted.quat_wxyz[:, 2] * tilted.quat_wxyz[:, 3] - tilted.quat_wxyz[:, 0] * tilted.quat_wxyz[:, 1]),
+    ), -1)  # fmt: skip
+    quadrant = torch.floor(torch.remainder(torch.atan2(z_body[:, 1], z_body[:, 0]), 2 * math.pi) / (math.pi / 2))
+    assert torch.bincount(quadrant.long(), minlength=4).min() > 200
+    # The tilt is drawn after everything else, so positions, velocities and drag are unchanged.
+    assert torch.equal(level.pos_w, tilted.pos_w) and torch.equal(level.drag_lin_nspm, tilted.drag_lin_nspm)
+    assert _tilt_deg(level.quat_wxyz).max() < 1e-3
+    # Mid-run resets are tilted too: push every drone below ground and step once.
+    state = tilted_task.reset()[0]
+    low = state.quad._replace(pos_w=state.quad.pos_w - torch.tensor([0.0, 0.0, 10.0]))
+    out = tilted_task.step(state._replace(quad=low), _hover(1024, tilted_task))
+    assert out.terminated.all() and _tilt_deg(out.state.quad.quat_wxyz).max() > 55.0
+
+
 @pytest.mark.parametrize("lo, hi", [(0.5, 1.5), (0.8, 0.9)])
 def test_drag_randomisation_range(lo: float, hi: float) -> None:
     task = _task([(0.0, 0.0, H)], [(0.0, 0.0, 0.0)], agents=512, drag_scale_min=lo, drag_scale_max=hi)
@@ -358,6 +389,8 @@ def test_drag_randomisation_range(lo: float, hi: float) -> None:
         {"max_distance_m": 5.0},
         {"episode_steps": 0},
         {"redraw_every_steps": -1},
+        {"start_tilt_max_deg": -1.0},
+        {"start_tilt_max_deg": 181.0},
     ],
 )
 def test_invalid_config_raises_config_error(kwargs: dict) -> None:
