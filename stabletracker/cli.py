@@ -521,7 +521,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 def _suite_args(p: argparse.ArgumentParser, default_suites: list[str], default_out: str) -> None:
     p.add_argument("--out", default=default_out, help=f"output folder (default {default_out})")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--suite", nargs="+", default=default_suites, choices=("paper", "quick", "accel", "maneuver"),
+    p.add_argument("--suite", nargs="+", default=default_suites,
+                   choices=("paper", "quick", "accel", "maneuver", "recovery"),
                    help=f"evaluation suites (default: {' '.join(default_suites)})")
     p.add_argument("--max-runs", type=int, help="only the first N runs of each suite (smoke tests)")
     p.add_argument("--duration", type=float, help="cut every run to this many seconds (smoke tests)")

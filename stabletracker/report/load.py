@@ -21,7 +21,7 @@ import yaml
 from stabletracker.errors import DataError
 
 METRICS = ("e_H", "e_V", "e_d")
-SUITES = ("paper", "quick", "accel", "maneuver", "custom")
+SUITES = ("paper", "quick", "accel", "maneuver", "validation", "recovery", "custom")
 RUN_KEYS = ("trajectory", "speed_mps", "distance_m", "perspective_deg")
 SERIES_BT = ("e_h", "e_v", "e_d", "lost", "curvature_inv_m")  # (B, T)
 SERIES_BT3 = ("drone_pos_w", "drone_vel_w", "target_pos_w", "target_vel_w", "target_cam")  # (B, T, 3)

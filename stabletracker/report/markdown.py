@@ -64,9 +64,11 @@ def eval_section(ev: EvalInput, out_dir: Path) -> list[str]:
     lines += _table(head, rows)
     vary = any(distances_vary(p.runs) for p in ev.policies)
     note = " (runs at d = 3.0 m only)" if vary else ""
-    for key, title in (("speed", "speed [m/s]"), ("trajectory", "trajectory"), ("perspective", "perspective [deg]")):
+    groups = (("speed", "speed [m/s]"), ("trajectory", "trajectory"), ("perspective", "perspective [deg]"),
+              ("start_tilt", "start tilt [deg]"))  # fmt: skip
+    for key, title in groups:
         rows = _group_rows(ev, key, vary)
-        if len({r[1] for r in rows}) > 1 or key != "perspective":
+        if len({r[1] for r in rows}) > 1 or key in ("speed", "trajectory"):
             lines += [f"Per {key}{note}:", ""] + _table(["policy", title, *COLUMNS, "lost %", "runs"], rows)
     if vary:
         lines += ["Per distance (all runs):", ""]

@@ -14,7 +14,21 @@ import numpy as np
 from stabletracker.report.load import METRICS, EvalInput, PolicyResult
 
 GRID_SUITES = ("paper", "quick", "custom")  # suites with the trajectory x speed x ... grid
-RUN_FIELD = {"speed": "speed", "trajectory": "trajectory", "distance": "distance", "perspective": "perspective_deg"}
+RUN_FIELD = {
+    "speed": "speed",
+    "trajectory": "trajectory",
+    "distance": "distance",
+    "perspective": "perspective_deg",
+    "start_tilt": "start_tilt_deg",
+}
+# Fields that eval files written before they existed lack, with the value those runs had.
+RUN_FIELD_DEFAULT = {"start_tilt_deg": 0.0}
+
+
+def run_field(run: dict[str, Any], key: str) -> Any:
+    """A run's value of grouping key ``key`` (see :data:`RUN_FIELD`)."""
+    name = RUN_FIELD[key]
+    return run[name] if name in run or name not in RUN_FIELD_DEFAULT else RUN_FIELD_DEFAULT[name]
 
 
 @dataclass(frozen=True)
@@ -68,7 +82,7 @@ def filter_runs(runs: list[dict[str, Any]], **conds: Any) -> list[dict[str, Any]
     for r in runs:
         ok = True
         for key, want in conds.items():
-            have = r[RUN_FIELD[key]]
+            have = run_field(r, key)
             ok &= have == want if isinstance(want, str) else abs(float(have) - float(want)) < 1e-6
         if ok:
             out.append(r)
@@ -95,7 +109,7 @@ def group(runs: list[dict[str, Any]], key: str) -> dict[Any, list[dict[str, Any]
     """Runs grouped by one field (sorted keys; numbers as floats)."""
     out: dict[Any, list[dict[str, Any]]] = {}
     for r in runs:
-        v = r[RUN_FIELD[key]]
+        v = run_field(r, key)
         out.setdefault(v if isinstance(v, str) else round(float(v), 6), []).append(r)
     return dict(sorted(out.items(), key=lambda kv: (isinstance(kv[0], str), kv[0])))
 

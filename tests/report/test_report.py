@@ -251,3 +251,21 @@ def test_c7_c8_rules() -> None:
     assert C.c8_coordinated(0.1, -0.1, -5.0, 5.0).verdict == C.HOLDS
     assert C.c8_coordinated(-0.1, 0.1, -5.0, 5.0).verdict == C.PARTLY  # opposite senses, but reversed
     assert C.c8_coordinated(0.0, 0.0, 0.0, 0.0).verdict == C.FAILS
+
+
+def test_recovery_eval_gets_a_start_tilt_table(tmp_path, report) -> None:
+    # Runs tagged with their start bank: the report adds a per-start-tilt table with the group
+    # means; files without the field (the other inputs) count as level starts and get none.
+    folder = make_eval(tmp_path / "recovery", "recovery", [("val0", 1.0, 3.0, 0.0), ("val1", 3.0, 3.0, 180.0)] * 2,
+                       ("shac",))  # fmt: skip
+    meta = json.loads((folder / "eval.json").read_text())
+    runs = meta["policies"][0]["runs"]
+    for run, (tilt, lost) in zip(runs, ((45.0, 0.0), (45.0, 0.1), (75.0, 0.5), (75.0, 0.9)), strict=True):
+        run["start_tilt_deg"], run["lost_fraction"] = tilt, lost
+    (folder / "eval.json").write_text(json.dumps(meta))
+    text = build_report([folder], tmp_path / "out").read_text()
+    assert "Per start_tilt:" in text and "suite recovery" in text
+    rows = [line for line in text.splitlines() if line.startswith("| shac | 45 |") or line.startswith("| shac | 75 |")]
+    assert len(rows) == 2
+    assert rows[0].split("|")[-3].strip() == "5.000" and rows[1].split("|")[-3].strip() == "70.000"  # lost %
+    assert "Per start_tilt" not in report[0].read_text()
