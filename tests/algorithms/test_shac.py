@@ -245,3 +245,5 @@ def test_quick_preset_spends_its_time_at_speed() -> None:
     # measured over six seeds).
     assert share["default"] < 0.15 and share["quick"] > 0.22 and share["quick"] > 2 * share["default"], share
     assert quick.speed_min_mps == 0.5 and quick.speed_max_mps == 5.0
+    # ... and starts banked up to 90 deg (recovery practice); the paper preset starts level.
+    assert preset("quick").task.start_tilt_max_deg == 90.0 and preset("paper").task.start_tilt_max_deg == 0.0

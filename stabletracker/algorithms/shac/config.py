@@ -78,9 +78,14 @@ def _quick() -> SHACConfig:
     # (SampledTrajectory.time_share). Over seeds 0-5 the median lost fraction on the validation
     # suite went from 5.2 % to 2.2 %, at 4 m/s from 18.9 % to 8.8 %; better in 4 of the 6 seeds
     # overall, so the seed matters about as much (docs/training.md).
+    # Random starts banked up to 90 deg (the paper starts level): the policies trained from level
+    # starts flipped over after levelling out from a 75 deg bank (recovery suite, 31 % lost, median
+    # of seeds 0-3) and on one test shape at a tight corner. With banked starts 6.9 %, and the
+    # validation medians fell too (2.2 -> 1.2 % overall, 8.8 -> 4.7 % at 4 m/s; docs/training.md).
     task = TaskConfig(num_scenes=32, agents_per_scene=8, redraw_every_steps=1000,
                       reward=RewardWeights(perception=0.25),
-                      paths=RandomPathConfig(speed_min_mps=0.5, speed_max_mps=5.0))
+                      paths=RandomPathConfig(speed_min_mps=0.5, speed_max_mps=5.0),
+                      start_tilt_max_deg=90.0)
     return SHACConfig(
         task=task,
         total_steps=6_000_000,
