@@ -1,6 +1,6 @@
 seed: 0
-command: stabletracker train --algo shac --preset quick --out runs/fast_s0 --seed
-  0 --threads 1 --quiet task.paths.speed_min_mps=0.5 task.paths.speed_max_mps=5.0
+command: stabletracker train --algo shac --preset quick --out runs/bank_s0 --seed
+  0 --threads 1 --quiet task.start_tilt_max_deg=90
 task:
   num_scenes: 32
   agents_per_scene: 8
@@ -11,6 +11,7 @@ task:
   start_height_offset_min_m: -0.5
   start_height_offset_max_m: 1.0
   min_start_height_m: 0.3
+  start_tilt_max_deg: 90.0
   obs_noise_pos_m: 0.02
   obs_noise_vel_mps: 0.05
   drag_scale_min: 0.5
@@ -32,6 +33,8 @@ task:
     velocity: 0.002
     body_rate: 0.004
     action_change: 0.001
+    tilt: 0.0
+    tilt_free_deg: 60.0
   camera:
     width_px: 640
     height_px: 480
