@@ -10,6 +10,11 @@ control steps, so this is a proxy of the acceptance bar, which is measured on 8/
 ``stabletracker eval --bar`` (or ``stabletracker ship``) on one policy; SHAC runs keep a snapshot
 per checkpoint (``snapshots/``) that can be checked the same way. Wall time is step / the run's
 cumulative agent-steps/s at that point (exact for a run that was not resumed).
+
+``--snapshots`` re-runs test mode on each of a SHAC run's snapshots with the current code instead
+of reading the logged numbers (runs logged before 2026-12-14 23:10 UTC flew test mode from the
+training task's starts, banked up to 90 deg at the quick preset, which adds the recovery
+transients; test mode now always starts level, like the bar).
 """
 
 from __future__ import annotations
@@ -28,13 +33,47 @@ def first_pass(metrics_csv: Path) -> tuple[int, float, dict[str, float]] | None:
             rows.setdefault(int(row["step"]), {})[row["tag"]] = float(row["value"])
     for step in sorted(rows):
         vals = rows[step]
-        if all(tag in vals for tag in LIMITS) and all(vals[t] <= lim for t, lim in LIMITS.items()):
+        if _passes(vals):
             sps = vals.get("charts/agent_steps_per_s", float("nan"))
             return step, step / sps, vals
     return None
 
 
+def _passes(vals: dict[str, float]) -> bool:
+    return all(tag in vals for tag in LIMITS) and all(vals[t] <= lim for t, lim in LIMITS.items())
+
+
+def first_pass_snapshots(run: Path) -> tuple[int, float, dict[str, float]] | None:
+    """Test mode re-run on each snapshot of ``run`` in training order; the first that passes."""
+    import torch
+    import yaml
+
+    from stabletracker.algorithms.common.policy import LearnedPolicy
+    from stabletracker.algorithms.runner import test_mode
+    from stabletracker.config import from_dict
+    from stabletracker.evaluation.select import list_snapshots
+    from stabletracker.task import TaskConfig
+
+    steps = int(yaml.safe_load((run / "config.yaml").read_text()).get("test_steps", 300))
+    sps: dict[int, float] = {}
+    with open(run / "metrics.csv", newline="") as f:
+        for row in csv.DictReader(f):
+            if row["tag"] == "charts/agent_steps_per_s":
+                sps[int(row["step"])] = float(row["value"])
+    for snap in list_snapshots(run):
+        policy = LearnedPolicy.load(snap)
+        vals = test_mode(policy.actor, from_dict(TaskConfig, policy.task), steps, torch.device("cpu"))
+        step = int(snap.stem.split("_")[-1])
+        print(f"  {snap.name}: " + ", ".join(f"{t.split('/')[1]} {vals[t]:.3f}" for t in LIMITS), flush=True)
+        if _passes(vals):
+            near = min(sps, key=lambda k: abs(k - step)) if sps else None
+            return step, step / sps[near] if near is not None else float("nan"), vals
+    return None
+
+
 def main(argv: list[str]) -> int:
+    snapshots = "--snapshots" in argv
+    argv = [a for a in argv if a != "--snapshots"]
     if not argv:
         print(__doc__)
         return 2
@@ -43,7 +82,7 @@ def main(argv: list[str]) -> int:
         if not path.is_file():
             print(f"error: {path} not found", file=sys.stderr)
             return 2
-        hit = first_pass(path)
+        hit = first_pass_snapshots(run) if snapshots else first_pass(path)
         if hit is None:
             print(f"{run}: test-mode bar never met")
             continue

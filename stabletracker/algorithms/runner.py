@@ -49,9 +49,12 @@ def git_commit() -> str:
 def test_mode(
     actor: torch.nn.Module, task_cfg: TaskConfig, steps: int, device: torch.device
 ) -> dict[str, float]:
-    """Deterministic policy on held-out random loops (same loops and starts every time)."""
+    """Deterministic policy on held-out random loops (same loops and starts every time), from
+    level starts whatever the training task's ``start_tilt_max_deg``: this is the tracking
+    proxy of the bar (which starts level); recovery from a bank has its own evaluation suite."""
     cfg = dataclasses.replace(
-        task_cfg, num_scenes=8, agents_per_scene=2, redraw_every_steps=0, episode_steps=steps + 1
+        task_cfg, num_scenes=8, agents_per_scene=2, redraw_every_steps=0, episode_steps=steps + 1,
+        start_tilt_max_deg=0.0,
     )
     task = TrackingTask(
         cfg, generator=torch.Generator(device=device).manual_seed(HELDOUT_SEED), device=device

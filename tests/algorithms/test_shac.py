@@ -247,3 +247,16 @@ def test_quick_preset_spends_its_time_at_speed() -> None:
     assert quick.speed_min_mps == 0.5 and quick.speed_max_mps == 5.0
     # ... and starts banked up to 90 deg (recovery practice); the paper preset starts level.
     assert preset("quick").task.start_tilt_max_deg == 90.0 and preset("paper").task.start_tilt_max_deg == 0.0
+
+
+def test_test_mode_starts_level_whatever_the_training_starts() -> None:
+    # Test mode is the bar's proxy, and the bar starts level: a training task with banked starts
+    # gives the same test-mode numbers as one without.
+    from stabletracker.algorithms.runner import test_mode
+
+    torch.manual_seed(0)
+    actor = torch.nn.Sequential(torch.nn.Linear(16, 4), torch.nn.Tanh())
+    cfg = preset("tiny").task
+    level = test_mode(actor, cfg, 20, torch.device("cpu"))
+    banked = test_mode(actor, dataclasses.replace(cfg, start_tilt_max_deg=90.0), 20, torch.device("cpu"))
+    assert level == banked and all(v == v for v in level.values())  # equal and not NaN
