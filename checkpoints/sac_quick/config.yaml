@@ -1,6 +1,6 @@
 algo: sac
 seed: 0
-command: stabletracker train --algo sac --preset quick --out runs/sac_quick --seed
+command: stabletracker train --algo sac --preset quick --out runs/sac_bank --seed
   0 --threads 1 --quiet
 task:
   num_scenes: 32
@@ -12,6 +12,7 @@ task:
   start_height_offset_min_m: -0.5
   start_height_offset_max_m: 1.0
   min_start_height_m: 0.3
+  start_tilt_max_deg: 90.0
   obs_noise_pos_m: 0.02
   obs_noise_vel_mps: 0.05
   drag_scale_min: 0.5
@@ -33,6 +34,8 @@ task:
     velocity: 0.002
     body_rate: 0.004
     action_change: 0.001
+    tilt: 0.0
+    tilt_free_deg: 60.0
   camera:
     width_px: 640
     height_px: 480
