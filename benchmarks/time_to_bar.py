@@ -1,94 +1,73 @@
-"""Env steps and wall time until a training run's test-mode metrics first meet the bar.
+"""Time to the bar, per seed, from a sweep: ``python benchmarks/time_to_bar.py SWEEP_DIR``.
 
-``python benchmarks/time_to_bar.py RUN_DIR [RUN_DIR ...]`` reads each run's ``metrics.csv`` (SHAC,
-PPO and SAC log the same ``eval/*`` tags) and prints, per run, the first test-mode evaluation at
-which mean |e_H| <= 0.10, mean |e_V| <= 0.10, mean |e_d| <= 0.5 m and the lost fraction <= 2 %.
+A sweep (``stabletracker sweep --preset quick --seeds 0-9 --snapshots --out SWEEP_DIR``) trains
+each seed with the default command and checks every snapshot and the final policy on the ``bar``
+suite (unseen shapes 8, B, D at 1.5, 3 and 4.5 m, with the centring check; a measurement, never a
+choice). This prints, per seed, the agent-steps and training wall time at which a snapshot first
+passes, whether the final policy passes and the run's whole training time, and the medians.
 
-Test mode flies the deterministic policy on 16 held-out random loops (drawn like the run's
-training loops, e.g. 0.5-5 m/s at the quick preset; never the 8/B/D shapes) for ``test_steps``
-control steps, so this is a proxy of the acceptance bar, which is measured on 8/B/D by
-``stabletracker eval --bar`` (or ``stabletracker ship``) on one policy; SHAC runs keep a snapshot
-per checkpoint (``snapshots/``) that can be checked the same way. Wall time is step / the run's
-cumulative agent-steps/s at that point (exact for a run that was not resumed).
-
-``--snapshots`` re-runs test mode on each of a SHAC run's snapshots with the current code instead
-of reading the logged numbers (runs logged before 2026-12-14 23:10 UTC flew test mode from the
-training task's starts, banked up to 90 deg at the quick preset, which adds the recovery
-transients; test mode now always starts level, like the bar).
+The recipe's time is the whole training's wall time for a seed whose *final* policy passes (the
+recipe ships the final policy; no selection step), NaN for one whose final policy fails. Wall
+times are those the runs recorded (``time.perf_counter`` inside the training loop, from the first
+window to the last checkpoint); they are figures only when the sweep ran alone on the machine
+(``--jobs 1``), which ``sweep.json`` records.
 """
 
 from __future__ import annotations
 
-import csv
+import json
+import math
+import statistics
 import sys
 from pathlib import Path
 
-LIMITS = {"eval/abs_e_h": 0.10, "eval/abs_e_v": 0.10, "eval/abs_e_d": 0.5, "eval/lost_fraction": 0.02}
+
+def rows_of(sweep_dir: Path) -> tuple[dict, list[dict]]:
+    doc = json.loads((sweep_dir / "sweep.json").read_text())
+    out = []
+    for t in doc["trials"]:
+        first = t.get("first_pass")
+        out.append({
+            "trial": Path(t["run"]).name,
+            "first_pass_steps": first["agent_steps"] if first else None,
+            "first_pass_s": first["wall_time_s"] if first else math.nan,
+            "final_pass": t["pass"],
+            "train_s": t["wall_time_s"],
+            "recipe_s": t["wall_time_s"] if t["pass"] else math.nan,
+            "has_snapshots": "snapshots" in t,
+        })  # fmt: skip
+    return doc, out
 
 
-def first_pass(metrics_csv: Path) -> tuple[int, float, dict[str, float]] | None:
-    rows: dict[int, dict[str, float]] = {}
-    with open(metrics_csv, newline="") as f:
-        for row in csv.DictReader(f):
-            rows.setdefault(int(row["step"]), {})[row["tag"]] = float(row["value"])
-    for step in sorted(rows):
-        vals = rows[step]
-        if _passes(vals):
-            sps = vals.get("charts/agent_steps_per_s", float("nan"))
-            return step, step / sps, vals
-    return None
-
-
-def _passes(vals: dict[str, float]) -> bool:
-    return all(tag in vals for tag in LIMITS) and all(vals[t] <= lim for t, lim in LIMITS.items())
-
-
-def first_pass_snapshots(run: Path) -> tuple[int, float, dict[str, float]] | None:
-    """Test mode re-run on each snapshot of ``run`` in training order; the first that passes."""
-    import torch
-    import yaml
-
-    from stabletracker.algorithms.common.policy import LearnedPolicy
-    from stabletracker.algorithms.runner import test_mode
-    from stabletracker.config import from_dict
-    from stabletracker.evaluation.select import list_snapshots
-    from stabletracker.task import TaskConfig
-
-    steps = int(yaml.safe_load((run / "config.yaml").read_text()).get("test_steps", 300))
-    sps: dict[int, float] = {}
-    with open(run / "metrics.csv", newline="") as f:
-        for row in csv.DictReader(f):
-            if row["tag"] == "charts/agent_steps_per_s":
-                sps[int(row["step"])] = float(row["value"])
-    for snap in list_snapshots(run):
-        policy = LearnedPolicy.load(snap)
-        vals = test_mode(policy.actor, from_dict(TaskConfig, policy.task), steps, torch.device("cpu"))
-        step = int(snap.stem.split("_")[-1])
-        print(f"  {snap.name}: " + ", ".join(f"{t.split('/')[1]} {vals[t]:.3f}" for t in LIMITS), flush=True)
-        if _passes(vals):
-            near = min(sps, key=lambda k: abs(k - step)) if sps else None
-            return step, step / sps[near] if near is not None else float("nan"), vals
-    return None
+def _median(values: list[float]) -> float:
+    """Median with failures (NaN) counted as slower than any success (a failed seed is not fast)."""
+    ordered = sorted(values, key=lambda v: (math.isnan(v), v))
+    return ordered[len(ordered) // 2] if len(ordered) % 2 else (
+        statistics.fmean(ordered[len(ordered) // 2 - 1 : len(ordered) // 2 + 1]))  # fmt: skip
 
 
 def main(argv: list[str]) -> int:
-    snapshots = "--snapshots" in argv
-    argv = [a for a in argv if a != "--snapshots"]
-    if not argv:
+    if len(argv) != 1:
         print(__doc__)
         return 2
-    for run in map(Path, argv):
-        path = run / "metrics.csv"
-        if not path.is_file():
-            print(f"error: {path} not found", file=sys.stderr)
-            return 2
-        hit = first_pass_snapshots(run) if snapshots else first_pass(path)
-        if hit is None:
-            print(f"{run}: test-mode bar never met")
-            continue
-        step, wall_s, vals = hit
-        figures = ", ".join(f"{t.split('/')[1]} {vals[t]:.3f}" for t in LIMITS)
-        print(f"{run}: test-mode bar first met at {step:,} agent-steps, ~{wall_s / 60:.1f} min ({figures})")
+    folder = Path(argv[0])
+    if not (folder / "sweep.json").is_file():
+        print(f"error: {folder / 'sweep.json'} not found (run stabletracker sweep --snapshots first)", file=sys.stderr)
+        return 2
+    doc, rows = rows_of(folder)
+    print(f"sweep {folder}: preset {doc['preset']}, {doc['jobs']} job(s) x {doc['threads']} thread(s)"
+          f"{'' if doc['jobs'] == 1 else ' (several at once: the wall times are not figures)'}")  # fmt: skip
+    print(f"{'trial':>12} | {'first passing snapshot':>26} | {'final policy':>12} | {'training':>9}")
+    for r in rows:
+        first = ("not checked" if not r["has_snapshots"] else "none" if r["first_pass_steps"] is None
+                 else f"{r['first_pass_steps'] / 1e6:.2f} M steps, {r['first_pass_s']:.0f} s")  # fmt: skip
+        print(f"{r['trial']:>12} | {first:>26} | {'PASS' if r['final_pass'] else 'FAIL':>12} | {r['train_s']:>7.0f} s")
+    passed = sum(r["final_pass"] for r in rows)
+    print(f"final policies passing: {passed}/{len(rows)}")
+    print(f"median recipe time (training to a passing final policy; a failing seed counts as slowest): "
+          f"{_median([r['recipe_s'] for r in rows]):.0f} s")  # fmt: skip
+    if any(r["has_snapshots"] for r in rows):
+        print(f"median time to the first passing snapshot: {_median([r['first_pass_s'] for r in rows]):.0f} s")
     return 0
 
 

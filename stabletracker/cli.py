@@ -63,8 +63,9 @@ def _eval_specs(args: argparse.Namespace):
     from stabletracker.evaluation.rollout import RunSpec
     from stabletracker.evaluation.suites import suite_specs
 
-    grid = {"trajectory": ["8"], "speed": [1.5], "distance": [3.0], "perspective": [0.0], "duration": 30.0}
-    given = [k for k in grid if getattr(args, k) is not None]
+    grid = {"trajectory": ["8"], "speed": [1.5], "distance": [3.0], "perspective": [0.0], "duration": 30.0,
+            "distance_schedule": None}
+    given = [k.replace("_", "-") for k in grid if getattr(args, k) is not None]
     if args.suite:
         if given:
             raise StableTrackerError(
@@ -72,14 +73,40 @@ def _eval_specs(args: argparse.Namespace):
             )
         return args.suite, suite_specs(args.suite)
     v = {k: getattr(args, k) if getattr(args, k) is not None else d for k, d in grid.items()}
+    schedule = _parse_schedule(v["distance_schedule"]) if v["distance_schedule"] else ()
     specs = [
-        RunSpec(t, sp, d, p, v["duration"])
+        RunSpec(t, sp, d, p, v["duration"], distance_schedule=schedule)
         for t in v["trajectory"]
         for sp in v["speed"]
         for d in v["distance"]
         for p in v["perspective"]
     ]
     return "custom", specs
+
+
+def _parse_schedule(text: str) -> tuple[tuple[float, float], ...]:
+    """``T:D,T:D`` (s:m) -> ((T, D), ...); one-line error on a malformed item."""
+    from stabletracker.config import parse_finite_float
+
+    out = []
+    for item in text.split(","):
+        t, sep, d = item.partition(":")
+        try:
+            out.append((parse_finite_float(t), parse_finite_float(d)))
+        except ValueError:
+            sep = ""
+        if not sep:
+            raise StableTrackerError(f"--distance-schedule: '{item}' is not TIME_S:DISTANCE_M (e.g. 10:1.5)")
+    return tuple(out)
+
+
+def _print_responses(doc: dict) -> None:
+    for entry in doc["policies"]:
+        for r in entry["runs"]:
+            for c in r.get("distance_response", []):
+                print(f"{entry['label']} {r['trajectory']} {r['speed']:g} m/s from {r['perspective_deg']:g} deg: "
+                      f"d {c['from_m']:g} -> {c['to_m']:g} m at {c['t_s']:.1f} s: 90 % rise {c['rise_s']:.2f} s, "
+                      f"settled (10 % band) after {c['settle_s']:.2f} s")
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
@@ -112,6 +139,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if len(specs) > 24 or len(names) > 1:
         print()
         _print_groups(doc)
+    _print_responses(doc)
     for entry in doc["policies"]:
         if args.bar:
             print(f"bar for {entry['label']}:")
@@ -129,9 +157,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     import torch
 
     from stabletracker.algorithms.common.distributed import init_from_env
-    from stabletracker.algorithms.runner import check_run_dir, train
-    from stabletracker.algorithms.shac import SHAC, preset, replace_nested
-    from stabletracker.config import apply_overrides, from_dict, load_yaml
+    from stabletracker.algorithms.runner import check_run_dir
+    from stabletracker.algorithms.shac.run import resolve_config, resumed, train_shac
+    from stabletracker.config import apply_overrides, load_yaml
 
     init_from_env(args.device)  # under torchrun: join the process group (gloo on CPU, nccl on GPU)
     if args.algo not in ("shac", "ppo", "sac"):
@@ -139,40 +167,44 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.algo in ("ppo", "sac"):
         return _train_sb3(args)
     run_dir = Path(args.resume or args.out or f"runs/{args.algo}_{args.preset}_s{args.seed}")
-    check_run_dir(run_dir, resume=bool(args.resume))
+    check_run_dir(run_dir, resume=bool(args.resume))  # before any work
+    overrides = apply_overrides(load_yaml(args.config) if args.config else {}, args.overrides)
+    command = "stabletracker " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     if args.resume:
-        saved = load_yaml(run_dir / "config.yaml")
-        seed = int(saved.pop("seed"))
-        first_command = saved.pop("command", "?").split(" [resumed: ")[0]
-        from stabletracker.algorithms.shac import SHACConfig
-
-        cfg = from_dict(SHACConfig, saved)
+        cfg, seed, first_command = resumed(run_dir, overrides)
+        command = f"{first_command} [resumed: {command}]"  # keep the command that started the run
     else:
-        seed = args.seed
-        cfg = preset(args.preset)
-        overrides = load_yaml(args.config) if args.config else {}
-        overrides = apply_overrides(overrides, args.overrides)
-        if overrides:
-            cfg = replace_nested(cfg, overrides)
+        seed, cfg = args.seed, resolve_config(args.preset, overrides)
     if args.threads:
         torch.set_num_threads(args.threads)
-    command = "stabletracker " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    if args.resume:  # keep the command that started the run; note how it was continued
-        command = f"{first_command} [resumed: {command}]"
     print(
         f"training {args.algo} ({args.preset if not args.resume else 'resumed'}) -> {run_dir}: "
         f"{cfg.total_steps:,} agent-steps, {cfg.task.num_agents} agents in "
         f"{cfg.task.num_scenes} scenes, seed {seed}",
         file=sys.stderr,
     )
-    algo = SHAC(cfg, seed=seed, device=args.device)
-    summary = train(algo, cfg, run_dir, seed, command, resume=bool(args.resume), progress=not args.quiet)
+    summary = train_shac(cfg, run_dir, seed, command, args.device, resume=bool(args.resume), progress=not args.quiet)
     print(json.dumps({k: summary[k] for k in summary if not k.startswith("losses/")}, indent=2))
     return 0
 
 
-BAR_SPEEDS = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
-BAR_PERSPECTIVES = (0.0, 90.0, 180.0, 270.0)
+def cmd_sweep(args: argparse.Namespace) -> int:
+    import shlex
+    from pathlib import Path
+
+    from stabletracker.config import apply_overrides, load_yaml
+    from stabletracker.sweep import parse_seeds, run_sweep
+
+    if args.jobs < 1 or args.threads < 0:
+        raise StableTrackerError("--jobs must be >= 1 and --threads >= 0")
+    threads = args.threads or (2 if args.jobs == 1 else 1)
+    overrides = apply_overrides(load_yaml(args.config) if args.config else {}, args.overrides)
+    command = "stabletracker " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    doc = run_sweep(args.preset, parse_seeds(args.seeds), Path(args.out), overrides, args.grid, args.jobs,
+                    threads, args.engine, args.address, args.snapshots, command, args.duration)  # fmt: skip
+    print((Path(args.out) / "SWEEP.md").read_text())
+    print(f"{doc['passed']}/{len(doc['trials'])} trials pass the bar; wrote {args.out}/sweep.json and SWEEP.md")
+    return 0
 
 
 def cmd_select(args: argparse.Namespace) -> int:
@@ -209,147 +241,16 @@ def _select_best(run, args: argparse.Namespace):
     return run / "best_policy.pt"
 
 
-def _selection_words(selection: dict) -> str:
-    """The suites of a selection record in words (records before the recovery suite name one)."""
-    suites = selection.get("suites", [selection.get("suite", "validation")])
-    per = selection["best"].get("suites", {})
-    parts = [
-        name + (f" ({per[name]['runs']} runs, lost {100 * per[name]['lost_fraction']:.2f} %)" if name in per else "")
-        for name in suites
-    ]
-    return " and ".join(parts) + " (held-out random loops, never 8/B/D)"
-
-
 def cmd_ship(args: argparse.Namespace) -> int:
     """Copy a run's policy into a shippable folder with a model card and its measured bar."""
-    import shutil
     from pathlib import Path
 
-    import yaml
+    from stabletracker.report.model_card import ship_policy
 
-    from stabletracker.algorithms.common.checkpoint import load_checkpoint
-    from stabletracker.evaluation.bar import check_bar
-    from stabletracker.evaluation.policies import load_policy
-    from stabletracker.evaluation.rollout import RunSpec, evaluate
-
-    run = Path(args.run_dir)
-    policy_path = Path(args.policy) if args.policy else run / "policy.pt"
-    data = load_checkpoint(policy_path, expect_kind="policy")
-    selection = None  # a policy chosen by `stabletracker select` carries its record
-    if policy_path.name == "best_policy.pt" and (policy_path.parent / "selection.json").is_file():
-        selection = json.loads((policy_path.parent / "selection.json").read_text())
-    summary = json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() else {}
-    config = yaml.safe_load((run / "config.yaml").read_text())
-    specs = [
-        RunSpec(t, v, 3.0, p, args.duration) for t in ("8", "B", "D") for v in BAR_SPEEDS for p in BAR_PERSPECTIVES
-    ]
-    print(
-        f"evaluating {policy_path} on {len(specs)} runs (8/B/D x 6 speeds x 4 perspectives, {args.duration:g} s)...",
-        file=sys.stderr,
-    )
-    runs = evaluate(load_policy(str(policy_path)), specs, seed=0).summary()
-    bar = check_bar(runs)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(policy_path, out / "policy.pt")
-    # The training record travels with the policy: `stabletracker report` draws its curves.
-    for name in ("metrics.csv", "config.yaml"):
-        if (run / name).is_file():
-            shutil.copyfile(run / name, out / name)
-    if selection is not None:
-        (out / "selection.json").write_text(json.dumps(selection, indent=1))
-    (out / "bar_eval.json").write_text(
-        json.dumps({"policy": str(out / "policy.pt"), "runs": runs, "bar": bar}, indent=1)
-    )
-    meta = data.get("meta", {})
-    by_speed = {}
-    for v in BAR_SPEEDS:
-        group = [r for r in runs if r["speed"] == v]
-        by_speed[v] = {k: sum(r["mae"][k] for r in group) / len(group) for k in ("e_H", "e_V", "e_d")}
-        by_speed[v]["lost"] = sum(r["lost_fraction"] for r in group) / len(group)
-        by_speed[v].update(
-            {f"std_{k}": sum(r["std"][k] for r in group) / len(group) for k in ("e_H", "e_V", "e_d")}
-        )
-    lines = [
-        f"# Model card: {out.name}",
-        "",
-        f"- algorithm: {data['algo']}, actor {'x'.join(map(str, data['hidden']))} ELU"
-        f"{' + LayerNorm' if data['layer_norm'] else ''}, "
-        f"{'tanh-squashed' if data.get('squash', 'tanh') == 'tanh' else 'clipped'} CTBR output",
-        f"- produced by: `{meta.get('command', '?')}`",
-        f"- seed: {meta.get('seed', '?')}, git commit: {meta.get('git_commit', '?')}",
-        *(
-            [
-                f"- policy: snapshot `{selection['best']['snapshot']}` of the run, chosen by `stabletracker select` "
-                f"on {_selection_words(selection)}: {selection['criterion']}; its lost fraction there "
-                f"{100 * selection['best']['lost_fraction']:.2f} % (all snapshots: `selection.json`)"
-            ]
-            if selection is not None
-            else []
-        ),
-        f"- agent-steps: {meta.get('global_steps', summary.get('global_steps', '?')):,}"
-        if isinstance(meta.get("global_steps"), int)
-        else f"- agent-steps: {summary.get('global_steps', '?')}",
-        f"- wall time: {meta.get('wall_time_s', summary.get('wall_time_s', 0)) / 60:.1f} min on "
-        f"{meta.get('machine', '?')} ({meta.get('cpu', '?')}, {meta.get('threads', '?')} torch threads, "
-        f"torch {meta.get('torch', '?')})",
-        f"- training task: {config['task']['num_scenes']} scenes x {config['task']['agents_per_scene']} agents, "
-        f"random closed paths (never the test shapes), re-drawn every {config['task']['redraw_every_steps']} "
-        f"control steps, d = {config['task']['distance_m']} m",
-        "",
-        f"## Evaluation: unseen shapes 8, B, D, d = 3 m, 4 perspectives, {args.duration:g} s (deterministic, seed 0)",
-        "",
-        "| speed m/s | mean abs e_H | mean abs e_V | mean abs e_d (m) | std e_H | std e_V | std e_d | lost |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for v, m in by_speed.items():
-        lines.append(
-            f"| {v} | {m['e_H']:.3f} | {m['e_V']:.3f} | {m['e_d']:.3f} | {m['std_e_H']:.4f} | "
-            f"{m['std_e_V']:.4f} | {m['std_e_d']:.4f} | {100 * m['lost']:.2f} % |"
-        )
-    lines += _training_curve_lines(run / "metrics.csv")
-    lines += ["", f"## Acceptance bar: {'PASS' if bar['pass'] else 'NOT MET'}", ""]
-    for name, c in bar["checks"].items():
-        lines.append(f"- [{'x' if c['pass'] else ' '}] {name}: {c['value']:.4f} (limit {c['limit']})")
-    lines += [
-        "",
-        "Per-run numbers: `bar_eval.json`. Re-check: "
-        f"`stabletracker eval --policy {out}/policy.pt --trajectory 8 B D --speed 0.5 1.0 1.5 2.0 2.5 3.0 "
-        "--perspective 0 90 180 270 --bar`.",
-        "",
-    ]
-    (out / "MODEL_CARD.md").write_text("\n".join(lines))
-    print("\n".join(lines))
+    _, card = ship_policy(Path(args.run_dir), Path(args.out), Path(args.policy) if args.policy else None,
+                          args.duration, Path(args.sweep) if args.sweep else None)  # fmt: skip
+    print(card)
     return 0
-
-
-def _training_curve_lines(metrics_csv) -> list[str]:
-    """Model-card table: training reward (mean of the logged values in each tenth of the run) and
-    the test-mode reward on held-out random paths nearest to each tenth's end."""
-    import csv
-
-    if not metrics_csv.is_file():
-        return []
-    train, test = [], []
-    with open(metrics_csv, newline="") as f:
-        for row in csv.DictReader(f):
-            if row["tag"] == "reward/mean_per_step":
-                train.append((int(row["step"]), float(row["value"])))
-            elif row["tag"] == "eval/reward_per_step":
-                test.append((int(row["step"]), float(row["value"])))
-    if not train:
-        return []
-    last = train[-1][0]
-    lines = ["", "## Training curve (reward per agent-step; `metrics.csv`)", "",
-             "| agent-steps | training reward | test reward (held-out paths) |", "|---|---|---|"]
-    for k in range(1, 11):
-        lo, hi = last * (k - 1) / 10, last * k / 10
-        chunk = [v for s, v in train if lo < s <= hi]
-        near = [v for s, v in test if lo < s <= hi]
-        if chunk:
-            lines.append(f"| {hi / 1e6:.1f} M | {sum(chunk) / len(chunk):.4f} | "
-                         f"{near[-1]:.4f} |" if near else f"| {hi / 1e6:.1f} M | {sum(chunk) / len(chunk):.4f} | - |")
-    return lines
 
 
 def cmd_export(args: argparse.Namespace) -> int:
@@ -539,12 +440,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="follower, planner, or a trained policy file / run folder of any algorithm; repeat it to "
         "compare policies on identical runs (default: follower)",
     )
+    from stabletracker.evaluation.suites import SUITES
+
     e.add_argument(
         "--suite",
-        choices=("paper", "quick", "accel", "maneuver", "validation", "recovery"),
-        help="a named set of runs: paper (216 runs), quick (12), accel (0.5 -> 4 m/s and back), maneuver, "
+        choices=tuple(SUITES),
+        help="a named set of runs: paper (216 runs), bar (168: the acceptance bar's grid at 1.5, 3 and 4.5 m), "
+        "quick (12), accel (0.5 -> 4 m/s and back), maneuver, "
         "validation (256 runs on held-out random loops val0-val15 at 1-4 m/s: for model selection), "
-        "recovery (128 runs of 10 s on those loops from starts banked 45 or 75 deg)",
+        "recovery (128 runs of 10 s on those loops from starts banked 45 or 75 deg), "
+        "distance_step (32 runs on those loops: d 3 -> 1.5 m at 10 s -> 5 m at 20 s)",
     )
     e.add_argument(
         "--trajectory",
@@ -560,6 +465,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="start clock angle(s) around the target, deg (0 front, 90 left, 180 behind; default 0)",
     )
     e.add_argument("--duration", type=float, help="run length, s (default 30)")
+    e.add_argument(
+        "--distance-schedule",
+        help="change the desired distance in flight: T:D[,T:D...] (s:m), e.g. 10:1.5,20:5 (response times "
+        "are printed)",
+    )
     e.add_argument("--out", help="folder for eval.json and per-policy time series (POLICY.npz)")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--json", action="store_true", help="print one JSON document")
@@ -584,6 +494,25 @@ def build_parser() -> argparse.ArgumentParser:
         "overrides", nargs="*", help="key=value overrides, e.g. total_steps=1000000 task.num_scenes=8"
     )
     t.set_defaults(func=cmd_train)
+
+    sw = sub.add_parser("sweep", help="train a SHAC recipe under several seeds; per-seed bar table")
+    sw.add_argument("--preset", default="quick", help="quick | paper | tiny")
+    sw.add_argument("--seeds", default="0-9", help="seeds, e.g. 0-9 or 0,3,5 (default 0-9)")
+    sw.add_argument("--out", required=True, help="sweep folder: one run folder per trial, sweep.json, SWEEP.md")
+    sw.add_argument("--config", help="YAML file of config overrides for every trial (strict keys)")
+    sw.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2",
+                    help="an override axis; repeat for a grid (every combination x every seed)")
+    sw.add_argument("--jobs", type=int, default=1, help="trainings at once with --engine local (default 1)")
+    sw.add_argument("--threads", type=int, default=0,
+                    help="torch threads per training (default: 2 with --jobs 1, else 1)")
+    sw.add_argument("--engine", choices=("local", "ray"), default="local",
+                    help="local: process pool on this machine; ray: Ray tasks (pip install 'stabletracker[sweep]')")
+    sw.add_argument("--address", help="Ray cluster address (e.g. auto); default: a local Ray instance")
+    sw.add_argument("--snapshots", action="store_true",
+                    help="also check every snapshot: first passing agent-steps and wall time (time to bar)")
+    sw.add_argument("--duration", type=float, help="cut every bar run to this many seconds (smoke tests)")
+    sw.add_argument("overrides", nargs="*", help="key=value overrides for every trial")
+    sw.set_defaults(func=cmd_sweep)
 
     b = sub.add_parser("bench", help="simulator throughput (agent-steps/s)")
     b.add_argument("--agents", type=int, nargs="+", default=[256, 4096])
@@ -614,6 +543,7 @@ def build_parser() -> argparse.ArgumentParser:
     sh.add_argument("--policy", help="policy file to ship (default RUN_DIR/policy.pt; e.g. RUN_DIR/best_policy.pt "
                     "from `stabletracker select`)")  # fmt: skip
     sh.add_argument("--duration", type=float, default=30.0, help="length of each bar run, s (default 30)")
+    sh.add_argument("--sweep", help="sweep.json of the recipe's seeds: its per-seed table goes into the card")
     sh.set_defaults(func=cmd_ship)
 
     x = sub.add_parser("export", help="export a trained policy to ONNX (normaliser inside)")

@@ -16,7 +16,6 @@ import torch
 
 from stabletracker.algorithms.common.policy import LearnedPolicy
 from stabletracker.errors import StableTrackerError
-from stabletracker.task import OBS_DIM
 
 ONNX_OPSET = 17
 
@@ -26,7 +25,7 @@ def export_onnx(checkpoint: str | Path, onnx_path: str | Path, check_atol: float
     actor = LearnedPolicy.load(checkpoint).actor.eval()
     onnx_path = Path(onnx_path)
     onnx_path.parent.mkdir(parents=True, exist_ok=True)
-    example = torch.zeros(1, OBS_DIM)
+    example = torch.zeros(1, obs_dim_of(actor))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the TorchScript exporter's deprecation notice
         torch.onnx.export(
@@ -45,10 +44,15 @@ def export_onnx(checkpoint: str | Path, onnx_path: str | Path, check_atol: float
     return err
 
 
-def _random_obs(n: int, seed: int = 0) -> torch.Tensor:
+def obs_dim_of(actor: torch.nn.Module) -> int:
+    """The observation width an actor takes (16, or 18 for a distance-conditioned one)."""
+    return int(actor.norm.mean.shape[0])
+
+
+def _random_obs(n: int, obs_dim: int, seed: int = 0) -> torch.Tensor:
     g = torch.Generator().manual_seed(seed)
-    # Spread like real observations: m/s, unit quaternion, rad/s, m, m/s.
-    obs = torch.randn(n, OBS_DIM, generator=g) * 2.0
+    # Spread like real observations: m/s, unit quaternion, rad/s, m, m/s (and m).
+    obs = torch.randn(n, obs_dim, generator=g) * 2.0
     q = torch.randn(n, 4, generator=g)
     obs[:, 3:7] = q / q.norm(dim=-1, keepdim=True)
     return obs
@@ -58,7 +62,7 @@ def max_abs_difference(actor: torch.nn.Module, onnx_path: Path, n: int = 256) ->
     import onnxruntime as ort
 
     sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
-    obs = _random_obs(n)
+    obs = _random_obs(n, obs_dim_of(actor))
     with torch.no_grad():
         ref = actor(obs).numpy()
     out = sess.run(None, {"obs": obs.numpy()})[0]
@@ -70,7 +74,7 @@ def inference_latency(
 ) -> dict[str, dict[str, float]]:
     """Single-observation latency (median, p99, microseconds) in torch and onnxruntime."""
     actor = LearnedPolicy.load(checkpoint).actor.eval()
-    obs = _random_obs(1)
+    obs = _random_obs(1, obs_dim_of(actor))
     results: dict[str, dict[str, float]] = {}
 
     def measure(fn) -> dict[str, float]:

@@ -36,7 +36,7 @@ def test_onnx_matches_torch_on_random_observations(policy_file: Path, tmp_path: 
     from stabletracker.algorithms.common.policy import LearnedPolicy
 
     actor = LearnedPolicy.load(policy_file).actor
-    obs = _random_obs(33, seed=5)
+    obs = _random_obs(33, 16, seed=5)
     out = ort.InferenceSession(str(onnx_path)).run(None, {"obs": obs.numpy()})[0]
     with torch.no_grad():
         ref = actor(obs).numpy()

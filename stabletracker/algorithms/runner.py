@@ -19,7 +19,7 @@ import yaml
 from stabletracker.algorithms.common.checkpoint import load_checkpoint, snapshot_policy
 from stabletracker.algorithms.common.logger import ScalarLogger
 from stabletracker.config import to_dict
-from stabletracker.errors import StableTrackerError
+from stabletracker.errors import ConfigError, StableTrackerError
 from stabletracker.task import TaskConfig, TrackingTask
 
 HELDOUT_SEED = 987_654_321  # test-mode paths: random loops never used for training
@@ -181,6 +181,36 @@ def _truncate_csv(path: Path, max_step: int) -> None:
     lines = path.read_text().splitlines(keepends=True)
     kept = lines[:1] + [ln for ln in lines[1:] if int(ln.split(",", 1)[0]) <= max_step]
     path.write_text("".join(kept))
+
+
+# What a resume may change, for every algorithm: the budget and the logging/test/checkpoint
+# schedule. Anything else (the task, the networks, the learning rates) would make the run's record
+# describe something other than what trained.
+RESUME_KEYS = ("total_steps", "log_every_steps", "test_every_steps", "test_steps", "checkpoint_every_steps")
+
+
+def resumed_config(
+    run_dir: Path, config_cls: type, overrides: dict[str, Any] | None, algo: str | None = None
+) -> tuple[Any, int, str]:
+    """(config, seed, first command) of the run in ``run_dir`` (its ``config.yaml``), with
+    ``overrides`` applied: only :data:`RESUME_KEYS` that ``config_cls`` has; any other key is a
+    one-line error naming it. ``algo``: the run must record this algorithm (SB3 runs do)."""
+    from stabletracker.config import from_dict, load_yaml, replace_nested
+
+    saved = load_yaml(run_dir / "config.yaml")
+    recorded = saved.pop("algo", None)
+    if algo is not None and recorded != algo:
+        raise StableTrackerError(f"{run_dir} is not a '{algo}' run")
+    seed = int(saved.pop("seed"))
+    first_command = str(saved.pop("command", "?")).split(" [resumed: ")[0]
+    cfg = from_dict(config_cls, saved)
+    if overrides:
+        allowed = [k for k in RESUME_KEYS if k in {f.name for f in dataclasses.fields(config_cls)}]
+        bad = sorted(k for k in overrides if k not in allowed)
+        if bad:
+            raise ConfigError(f"'{bad[0]}' cannot change on resume (only {', '.join(allowed)})")
+        cfg = replace_nested(cfg, overrides)
+    return cfg, seed, first_command
 
 
 def check_run_dir(run_dir: Path, resume: bool) -> None:

@@ -41,6 +41,6 @@ class FollowerPolicy:
         rel = tgt.pos_w - q.pos_w
         rel_h = torch.cat((rel[:, :2], torch.zeros_like(rel[:, 2:])), -1)
         los = rel_h / rel_h.norm(dim=-1, keepdim=True).clamp(min=1e-6)
-        pos_des = tgt.pos_w - task.distance_m.unsqueeze(-1) * los
+        pos_des = tgt.pos_w - state.distance_m.unsqueeze(-1) * los
         yaw_des = torch.atan2(rel[:, 1], rel[:, 0])
         return so3_ctbr(task.quad, q, pos_des, tgt.vel_w, tgt.acc_w, yaw_des, self.cfg.gains)

@@ -1,42 +1,71 @@
-"""The acceptance bar for a shipped tracking policy (issue 3), checked on evaluation runs.
+"""The acceptance bar for a shipped tracking policy, checked on evaluation runs (the ``bar`` suite).
 
-On the unseen shapes 8, B, D at d = 3 m from several perspectives:
+On the unseen shapes 8, B, D from several perspectives. At the paper's d = 3 m (issue 3):
 * speeds <= 1.5 m/s: mean |e_H| <= 0.10 and mean |e_V| <= 0.10 (the paper's "central 10 %");
 * all speeds: mean |e_H|, |e_V| <= 0.15 and mean |e_d| <= 0.5 m;
 * never lost at <= 2.0 m/s; lost <= 2 % of the time at 3.0 m/s.
-Means are over all runs in each speed group (each run's mean over its 30 s).
+At every other distance in the runs (the recipe issue: 1.5 and 4.5 m):
+* speeds <= 1.5 m/s: mean |e_d| <= 0.3 m, mean |e_H| <= 0.10, mean |e_V| <= 0.10;
+* never lost at <= 2.0 m/s.
+With ``centring=True`` (the distance-conditioned recipe): slow mean |e_V| <= 0.05 at d = 3 m.
+Means are over all runs in each group (each run's mean over its duration). Runs without a
+``distance`` key count as d = 3 m (eval documents before distances were recorded).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+NOMINAL_DISTANCE_M = 3.0
+SLOW_MPS, NEVER_LOST_MPS, FAST_MPS = 1.5, 2.0, 3.0
+IMAGE_SLOW_MAX, IMAGE_ALL_MAX = 0.10, 0.15
+RANGE_ALL_MAX_M, LOST_FAST_MAX = 0.5, 0.02
+RANGE_SLOW_OTHER_D_MAX_M = 0.3
+CENTRED_E_V_MAX = 0.05
+_TOL = 1e-9
+
 
 def _mean(values: list[float]) -> float:
     return sum(values) / len(values) if values else float("nan")
 
 
-def check_bar(runs: list[dict[str, Any]]) -> dict[str, Any]:
+def _distance(run: dict[str, Any]) -> float:
+    return float(run.get("distance", NOMINAL_DISTANCE_M))
+
+
+def check_bar(runs: list[dict[str, Any]], centring: bool = False) -> dict[str, Any]:
     """``runs``: the ``runs`` list of the eval JSON. Returns checks with values and limits."""
-    slow = [r for r in runs if r["speed"] <= 1.5 + 1e-9]
-    upto2 = [r for r in runs if r["speed"] <= 2.0 + 1e-9]
-    fast = [r for r in runs if abs(r["speed"] - 3.0) < 1e-9]
     checks: dict[str, dict[str, Any]] = {}
 
     def add(name: str, value: float, limit: float, present: bool) -> None:
         if present:
             checks[name] = {"value": value, "limit": limit, "pass": bool(value <= limit)}
 
-    add("slow (<=1.5 m/s) mean |e_H|", _mean([r["mae"]["e_H"] for r in slow]), 0.10, bool(slow))
-    add("slow (<=1.5 m/s) mean |e_V|", _mean([r["mae"]["e_V"] for r in slow]), 0.10, bool(slow))
-    add("all speeds mean |e_H|", _mean([r["mae"]["e_H"] for r in runs]), 0.15, bool(runs))
-    add("all speeds mean |e_V|", _mean([r["mae"]["e_V"] for r in runs]), 0.15, bool(runs))
-    add("all speeds mean |e_d| (m)", _mean([r["mae"]["e_d"] for r in runs]), 0.5, bool(runs))
-    add(
-        "max lost fraction at <=2.0 m/s",
-        max((r["lost_fraction"] for r in upto2), default=0.0),
-        0.0,
-        bool(upto2),
-    )
-    add("mean lost fraction at 3.0 m/s", _mean([r["lost_fraction"] for r in fast]), 0.02, bool(fast))
+    def mae(group: list[dict[str, Any]], key: str) -> float:
+        return _mean([r["mae"][key] for r in group])
+
+    for d in sorted({_distance(r) for r in runs}):
+        at_d = [r for r in runs if abs(_distance(r) - d) < _TOL]
+        slow = [r for r in at_d if r["speed"] <= SLOW_MPS + _TOL]
+        upto2 = [r for r in at_d if r["speed"] <= NEVER_LOST_MPS + _TOL]
+        fast = [r for r in at_d if abs(r["speed"] - FAST_MPS) < _TOL]
+        # Names at d = 3 m are those of the original bar, so older records still compare.
+        tag = "" if abs(d - NOMINAL_DISTANCE_M) < _TOL else f"d {d:g} m: "
+        add(f"{tag}slow (<=1.5 m/s) mean |e_H|", mae(slow, "e_H"), IMAGE_SLOW_MAX, bool(slow))
+        add(f"{tag}slow (<=1.5 m/s) mean |e_V|", mae(slow, "e_V"), IMAGE_SLOW_MAX, bool(slow))
+        if tag:
+            add(f"{tag}slow (<=1.5 m/s) mean |e_d| (m)", mae(slow, "e_d"), RANGE_SLOW_OTHER_D_MAX_M, bool(slow))
+        else:
+            add("all speeds mean |e_H|", mae(at_d, "e_H"), IMAGE_ALL_MAX, bool(at_d))
+            add("all speeds mean |e_V|", mae(at_d, "e_V"), IMAGE_ALL_MAX, bool(at_d))
+            add("all speeds mean |e_d| (m)", mae(at_d, "e_d"), RANGE_ALL_MAX_M, bool(at_d))
+            add("mean lost fraction at 3.0 m/s", _mean([r["lost_fraction"] for r in fast]), LOST_FAST_MAX, bool(fast))
+            if centring:
+                add("centred: slow (<=1.5 m/s) mean |e_V|", mae(slow, "e_V"), CENTRED_E_V_MAX, bool(slow))
+        add(
+            f"{tag}max lost fraction at <=2.0 m/s",
+            max((r["lost_fraction"] for r in upto2), default=0.0),
+            0.0,
+            bool(upto2),
+        )
     return {"checks": checks, "pass": all(c["pass"] for c in checks.values())}

@@ -21,7 +21,7 @@ import torch
 from torch import Tensor
 
 from stabletracker.errors import ConfigError
-from stabletracker.evaluation.metrics import summarize
+from stabletracker.evaluation.metrics import distance_responses, summarize
 from stabletracker.targets import (
     SHAPE_NAMES,
     VALIDATION_PREFIX,
@@ -85,6 +85,9 @@ class RunSpec:
     perspective_deg: float = 0.0
     duration_s: float = 30.0
     start_tilt_deg: float = 0.0  # start banked by this about the drone's forward axis (recovery)
+    # Changes of the desired distance during the run: ((t_s, d_m), ...), t increasing; d is
+    # distance_m (the start distance) before the first.
+    distance_schedule: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
         # Finite as well as positive: inf/nan would give NaN metrics (invalid JSON) or a crash.
@@ -98,6 +101,21 @@ class RunSpec:
             raise ConfigError(f"perspective must be a finite angle in deg, got {self.perspective_deg}")
         if not 0 <= self.start_tilt_deg <= 180:
             raise ConfigError(f"start tilt must lie in [0, 180] deg, got {self.start_tilt_deg}")
+        times = [t for t, _ in self.distance_schedule]
+        if any(not (0 <= t < self.duration_s) for t in times) or times != sorted(set(times)):
+            raise ConfigError(
+                f"distance schedule times must increase and lie in [0, {self.duration_s:g}) s, got {times}"
+            )
+        if any(not 0 < d < math.inf for _, d in self.distance_schedule):
+            raise ConfigError("distance schedule distances must be > 0 m and finite")
+
+    def distance_at(self, t_s: float) -> float:
+        """Desired distance (m) in force at time ``t_s``."""
+        d = self.distance_m
+        for t, d_new in self.distance_schedule:
+            if t_s >= t:
+                d = d_new
+        return d
 
 
 def _validation_index(name: str) -> int | None:
@@ -142,6 +160,7 @@ class EvalResult:
     target_cam: np.ndarray  # (B, T, 3) m, target in the camera frame (right, down, depth)
     actions: np.ndarray  # (B, T, 4) normalised CTBR commands
     curvature_inv_m: np.ndarray  # (B, T)
+    desired_distance_m: np.ndarray  # (B, T) m, the d in force at each sample
 
     @property
     def t_s(self) -> np.ndarray:
@@ -164,6 +183,7 @@ class EvalResult:
     def summary(self, window_s: float = 0.5) -> list[dict]:
         t = lambda x: torch.as_tensor(x)  # noqa: E731
         s = summarize(t(self.e_h), t(self.e_v), t(self.e_d), t(self.lost), self.dt_s, window_s)
+        responses = distance_responses(self.e_d, self.desired_distance_m, self.dt_s)
         runs = []
         for i, spec in enumerate(self.specs):
             runs.append(
@@ -186,9 +206,21 @@ class EvalResult:
                         "e_d": float(s.std_e_d[i]),
                     },
                     "lost_fraction": float(s.lost_fraction[i]),
+                    **({"distance_response": responses[i]} if spec.distance_schedule else {}),
                 }
             )
         return runs
+
+
+def _desired_distances(specs: list[RunSpec], steps: int, dt_s: float) -> Tensor:
+    """(T, B) desired distance of each run in force during control step k (from time k dt)."""
+    t_s = dt_s * np.arange(steps)
+    cols = []
+    for s in specs:  # per run, not per step: a schedule has a handful of entries
+        times = np.array([t for t, _ in s.distance_schedule], dtype=np.float64)
+        values = np.array([s.distance_m] + [d for _, d in s.distance_schedule], dtype=np.float64)
+        cols.append(values[np.searchsorted(times, t_s, side="right")])
+    return torch.from_numpy(np.stack(cols, axis=1))
 
 
 def evaluate(
@@ -212,17 +244,20 @@ def evaluate(
     if len(durations) != 1:
         raise ConfigError("all runs of one evaluation batch need the same duration")
     steps = round(specs[0].duration_s / base.sim.ctrl_dt_s)
+    # The observation the policy was trained on (a distance-conditioned actor takes 18 numbers);
+    # the noise draws do not depend on it, so every policy still sees identical conditions.
     cfg = dataclasses.replace(
-        base, num_scenes=len(specs), agents_per_scene=1, episode_steps=steps + 1, redraw_every_steps=0
-    )
+        base, num_scenes=len(specs), agents_per_scene=1, episode_steps=steps + 1, redraw_every_steps=0,
+        **getattr(policy, "obs_keys", {}), distance_range_m=None, distance_changes_per_s=0.0,
+    )  # fmt: skip
     target = SampledTrajectory.stack([build_target(s) for s in specs])
     gen = torch.Generator(device=device).manual_seed(seed)
     task = TrackingTask(cfg, target=target, generator=gen, device=device)
     dist = torch.tensor([s.distance_m for s in specs], dtype=task.dtype)
     persp = torch.tensor([s.perspective_deg for s in specs], dtype=task.dtype)
     tilt = torch.tensor([s.start_tilt_deg for s in specs], dtype=task.dtype)
-    task.distance_m = dist.to(task.device)
     state, obs = task.reset_at(persp, dist, tilt_deg=tilt if bool((tilt > 0).any()) else None)
+    desired = _desired_distances(specs, steps, task.dt_s).to(task.device, task.dtype)  # (T, B)
     policy.reset(task, state)
     n = len(specs)
     dead = torch.zeros(n, dtype=torch.bool, device=task.device)
@@ -231,7 +266,9 @@ def evaluate(
     bar = _Progress(f"eval {getattr(policy, 'name', '?')} ({n} runs)", steps) if progress else None
     frozen: tuple[Tensor, Tensor, Tensor, Tensor] | None = None
     with torch.no_grad():
-        for _ in range(steps):
+        for k in range(steps):
+            if k and not torch.equal(desired[k], desired[k - 1]):  # a scheduled change: observed next
+                state = state._replace(distance_m=desired[k])
             action = policy.act(task, state, obs)
             res = task.step(state, action, auto_reset=False)
             state, obs = res.state, res.obs
@@ -265,6 +302,7 @@ def evaluate(
             rec["target_cam"].append(target_in_camera(cfg.camera, pos_w, quat_wxyz, tgt.pos_w))
             rec["actions"].append(action)
             rec["curvature_inv_m"].append(task.target.curvature(state.time_s))
+            rec["desired_distance_m"].append(state.distance_m)
             if bar is not None:
                 bar.update(1)
     if bar is not None:

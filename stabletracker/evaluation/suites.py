@@ -92,8 +92,44 @@ def _recovery() -> list[RunSpec]:
     ]
 
 
+BAR_SPEEDS_MPS = PAPER_SPEEDS_MPS
+BAR_OTHER_DISTANCES_M = (1.5, 4.5)
+BAR_OTHER_SPEEDS_MPS = (0.5, 1.0, 1.5, 2.0)
+
+
+def _bar() -> list[RunSpec]:
+    # The acceptance bar (evaluation/bar.py) on the unseen shapes: at d = 3 m every paper speed
+    # from the four perspectives (72 runs); at 1.5 and 4.5 m the speeds its checks read, up to
+    # 2 m/s (48 runs each). 168 runs of 30 s.
+    at3 = [
+        RunSpec(t, v, 3.0, p, PAPER_DURATION_S)
+        for t in ("8", "B", "D") for v in BAR_SPEEDS_MPS for p in PAPER_PERSPECTIVES_DEG
+    ]  # fmt: skip
+    other = [
+        RunSpec(t, v, d, p, PAPER_DURATION_S)
+        for d in BAR_OTHER_DISTANCES_M for t in ("8", "B", "D") for v in BAR_OTHER_SPEEDS_MPS
+        for p in PAPER_PERSPECTIVES_DEG
+    ]  # fmt: skip
+    return at3 + other
+
+
+DISTANCE_STEP_SCHEDULE = ((10.0, 1.5), (20.0, 5.0))
+
+
+def _distance_step() -> list[RunSpec]:
+    # A change of the desired distance in flight (not in the paper): 3 m, then 1.5 m at 10 s and
+    # 5 m at 20 s, on held-out validation loops at 1 and 2 m/s from the front and from behind
+    # (never 8/B/D, so it can guide choices); 32 runs of 30 s. Response times: metrics.py.
+    return [
+        RunSpec(f"val{k}", v, 3.0, p, PAPER_DURATION_S, distance_schedule=DISTANCE_STEP_SCHEDULE)
+        for k in range(0, VALIDATION_LOOPS, 2) for v in (1.0, 2.0) for p in (0.0, 180.0)
+    ]  # fmt: skip
+
+
 SUITES = {
     "paper": _paper,
+    "bar": _bar,
+    "distance_step": _distance_step,
     "quick": _quick,
     "accel": _accel,
     "maneuver": _maneuver,

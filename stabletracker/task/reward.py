@@ -3,9 +3,14 @@
 R = c0 R_per + c1 R_dis + R_sta + c with
 R_per = x_B . (p_t - p) / |p_t - p|,  R_dis = -| |p_t - p| - d |,
 R_sta = -c2 |v_W| - c3 |Omega| - c4 |a_k - a_{k-1}|.
-Default weights are the VisFly tracking set-up's (REFERENCE.md §2). One term is ours and off by
+Default weights are the VisFly tracking set-up's (REFERENCE.md §2). Two terms are ours and off by
 default: a tilt penalty -c_tilt max(0, cos(tilt_free) - cos(tilt)) on the angle between body z
-and world z, zero up to ``tilt_free_deg``.
+and world z, zero up to ``tilt_free_deg``; and an image-centring penalty
+-c_img (s(theta_H) + s(theta_V)) on the target's angular offsets from the optical axis, with
+s(x) = sqrt(x^2 + delta^2) - delta (``image_smooth_rad`` = delta), which is L1-like beyond delta.
+Why the second: R_per = cos(angle) is quadratic near its optimum, so a steady offset of a few
+degrees costs almost nothing and its gradient vanishes; the L1-like term keeps a constant pull
+towards the image centre in each axis separately (docs/training.md, the vertical offset).
 """
 
 from __future__ import annotations
@@ -45,10 +50,15 @@ class RewardWeights:
     # cosine rather than on the angle, because d acos / dx is infinite at an upright drone.
     tilt: float = 0.0
     tilt_free_deg: float = 60.0
+    # Not in the paper (0 = off): per rad of smoothed angular image offset, each axis.
+    image: float = 0.0
+    image_smooth_rad: float = 0.02
 
     def __post_init__(self) -> None:
         if self.tilt < 0 or not 0 <= self.tilt_free_deg <= 180:
             raise ConfigError("reward tilt must be >= 0 and tilt_free_deg in [0, 180]")
+        if self.image < 0 or not self.image_smooth_rad > 0:
+            raise ConfigError("reward image must be >= 0 and image_smooth_rad > 0")
 
 
 class RewardTerms(NamedTuple):
@@ -61,12 +71,18 @@ class RewardTerms(NamedTuple):
     action_change: Tensor
     alive: Tensor
     tilt: Tensor
+    image: Tensor
 
     def total(self) -> Tensor:
         return (
             self.perception + self.distance + self.velocity + self.body_rate + self.action_change + self.alive
-            + self.tilt
+            + self.tilt + self.image
         )
+
+
+def smooth_abs(x: Tensor, delta: float) -> Tensor:
+    """sqrt(x^2 + delta^2) - delta: 0 at 0, |x| - delta far out, finite gradient everywhere."""
+    return torch.sqrt(x * x + delta * delta) - delta
 
 
 def reward_terms(
@@ -79,9 +95,11 @@ def reward_terms(
     target_pos_w: Tensor,
     action: Tensor,
     prev_action: Tensor,
+    target_cam: Tensor | None = None,
 ) -> RewardTerms:
     """Weighted reward terms for N agents. Shapes: (N, 3)/(N, 4), ``distance_m`` scalar or (N,);
-    returns (N,) each.
+    ``target_cam`` (N, 3) m, the target in the camera frame (right, down, depth), needed only
+    when ``w.image`` > 0; returns (N,) each.
 
     ``|Omega|`` is the same in body and world frame, so the body rates are used directly.
     """
@@ -91,6 +109,20 @@ def reward_terms(
     x_body_w = rot[..., :, 0]
     cos_tilt = rot[..., 2, 2]  # world z component of body z
     r_per = (x_body_w * rel_w).sum(-1) / dist_m
+    if w.image > 0:
+        if target_cam is None:
+            raise ValueError("reward image > 0 needs target_cam")
+        right, down, depth = target_cam.unbind(-1)
+        # atan2 is the angular offset in each image axis, defined behind the camera too; its
+        # gradient is 0/0 only at (0, 0); a depth of exactly 0 (target in the lens plane) is moved
+        # to 1 um so that neither axis meets it.
+        depth = torch.where(depth.abs() < 1e-6, torch.full_like(depth, 1e-6), depth)
+        offset = smooth_abs(torch.atan2(right, depth), w.image_smooth_rad) + smooth_abs(
+            torch.atan2(down, depth), w.image_smooth_rad
+        )
+        image = -w.image * offset
+    else:
+        image = torch.zeros_like(dist_m)
     return RewardTerms(
         perception=w.perception * r_per,
         distance=-w.distance * (dist_m - distance_m).abs(),
@@ -99,4 +131,5 @@ def reward_terms(
         action_change=-w.action_change * safe_norm(action - prev_action),
         alive=torch.full_like(dist_m, w.alive),
         tilt=-w.tilt * (math.cos(math.radians(w.tilt_free_deg)) - cos_tilt).clamp(min=0.0),
+        image=image,
     )

@@ -9,7 +9,16 @@ the old ones by masked selects; the observation before the reset is returned as 
 
 Observation (16 numbers, paper Sec. III-A, heading frame H = world rotated by the drone's yaw):
 ``[v_H (3), q_W (4), Omega_B (3), p^t_H (3), v^t_H (3)]`` with Gaussian noise on the relative
-target position and velocity.
+target position and velocity. With ``TaskConfig.obs_distance`` two numbers follow (18 in all):
+the agent's desired distance d (m) and the range error |p^t_H| - d (m, from the noisy relative
+position). We append d rather than re-centre p^t_H on the desired stand-off point because the
+stand-off encoding is zero whenever the range is right and so hides the bearing to the target,
+which the camera must point along; the range error is given explicitly because it is what the
+distance reward penalises and an MLP approximates a norm only roughly.
+
+Desired distance: part of :class:`TaskState` (``distance_m``, per agent). Training may draw it
+per agent at every (re)start from ``distance_range_m`` and change it mid-episode at random
+(``distance_changes_per_s``); evaluation sets it per run and may schedule changes.
 """
 
 from __future__ import annotations
@@ -24,6 +33,7 @@ from torch import Tensor
 from stabletracker.dynamics import Airframe, Quadrotor, QuadState, SimConfig
 from stabletracker.dynamics.rotations import (
     heading_rotation,
+    quat_conj,
     quat_from_axis_angle,
     quat_from_yaw,
     quat_mul,
@@ -33,11 +43,12 @@ from stabletracker.dynamics.rotations import (
 from stabletracker.errors import ConfigError
 from stabletracker.targets import RandomPathConfig, SampledTrajectory, TargetState
 from stabletracker.targets.random_paths import random_closed_splines
-from stabletracker.task.camera import CameraConfig, project
+from stabletracker.task.camera import CameraConfig, project, target_in_camera
 from stabletracker.task.reward import RewardTerms, RewardWeights, reward_terms, safe_norm
 
 OBS_DIM = 16
 ACT_DIM = 4
+OBS_ATTITUDES = ("world", "heading")
 
 
 @dataclass(frozen=True)
@@ -46,7 +57,18 @@ class TaskConfig:
 
     num_scenes: int = 32
     agents_per_scene: int = 8
-    distance_m: float = 3.0  # desired distance d to the target
+    distance_m: float = 3.0  # desired distance d to the target (every agent unless a range is set)
+    # Per-agent desired distance drawn uniformly from [lo, hi] m at every (re)start (None: d =
+    # distance_m, the paper's). Drawn after all other start values, so a fixed-d task keeps its
+    # random stream.
+    distance_range_m: tuple[float, float] | None = None
+    # Mean rate of mid-episode re-draws of d per agent (Poisson, 1/s); 0 = d fixed per episode.
+    distance_changes_per_s: float = 0.0
+    obs_distance: bool = False  # append d and the range error to the observation (18 numbers)
+    # Attitude in the observation: "world", the paper's q_W; or "heading", the same rotation with
+    # the yaw taken out (q_H = q_yaw^-1 q_W), so that, like every other vector of the observation,
+    # it does not depend on which way the world's x axis points (module docstring).
+    obs_attitude: str = "world"
     episode_steps: int = 1000  # time limit (30 s at 33 Hz), then truncation
     start_distance_min_m: float = 1.0
     start_distance_max_m: float = 5.0
@@ -83,10 +105,24 @@ class TaskConfig:
             raise ConfigError("need distance_m > 0 and max_distance_m > start_distance_max_m")
         if self.episode_steps < 1 or self.redraw_every_steps < 0:
             raise ConfigError("episode_steps must be >= 1 and redraw_every_steps >= 0")
+        if self.distance_range_m is not None:
+            lo, hi = self.distance_range_m
+            if not 0 < lo <= hi < self.max_distance_m:
+                raise ConfigError("need 0 < distance_range_m[0] <= distance_range_m[1] < max_distance_m")
+        if not self.distance_changes_per_s >= 0:
+            raise ConfigError("distance_changes_per_s must be >= 0")
+        if self.distance_changes_per_s > 0 and self.distance_range_m is None:
+            raise ConfigError("distance_changes_per_s > 0 needs a distance_range_m to draw from")
+        if self.obs_attitude not in OBS_ATTITUDES:
+            raise ConfigError(f"obs_attitude must be one of {', '.join(OBS_ATTITUDES)}, got '{self.obs_attitude}'")
 
     @property
     def num_agents(self) -> int:
         return self.num_scenes * self.agents_per_scene
+
+    @property
+    def obs_dim(self) -> int:
+        return OBS_DIM + (2 if self.obs_distance else 0)
 
 
 class TaskState(NamedTuple):
@@ -94,31 +130,42 @@ class TaskState(NamedTuple):
     time_s: Tensor  # (S,) scene clocks, s
     prev_action: Tensor  # (N, 4) last action (for the action-change penalty)
     episode_step: Tensor  # (N,) long, control steps since the agent's reset
+    distance_m: Tensor  # (N,) desired distance d of each agent, m
 
 
 class StepResult(NamedTuple):
     state: TaskState
-    obs: Tensor  # (N, 16) observation of the (possibly reset) next state
+    obs: Tensor  # (N, obs_dim) observation of the (possibly reset) next state
     reward: Tensor  # (N,)
     terms: RewardTerms
     terminated: Tensor  # (N,) bool
     truncated: Tensor  # (N,) bool
-    final_obs: Tensor  # (N, 16) observation before the reset (== obs where not done)
+    final_obs: Tensor  # (N, obs_dim) observation before the reset (== obs where not done)
 
 
 def observation(
-    quad: QuadState, tgt_pos_w: Tensor, tgt_vel_w: Tensor, noise: tuple[Tensor, Tensor] | None = None
-) -> Tensor:
+    quad: QuadState, tgt_pos_w: Tensor, tgt_vel_w: Tensor, noise: tuple[Tensor, Tensor] | None = None,
+    distance_m: Tensor | None = None, attitude: str = "world",
+) -> Tensor:  # fmt: skip
     """(N, 16) observation of ``quad`` for targets at (N, 3) m, (N, 3) m/s, with ``noise`` added
-    to the relative position and velocity (pure; differentiable w.r.t. the state)."""
-    r_wh = heading_rotation(yaw_of(quad.quat_wxyz))
+    to the relative position and velocity; (N, 18) with the desired distance ``distance_m`` (N,)
+    and the range error appended; ``attitude`` "heading" observes q_yaw^-1 q_W instead of q_W
+    (pure; differentiable w.r.t. the state)."""
+    yaw = yaw_of(quad.quat_wxyz)
+    r_wh = heading_rotation(yaw)
     rel_p, rel_v = tgt_pos_w - quad.pos_w, tgt_vel_w - quad.vel_w
     if noise is not None:
         rel_p, rel_v = rel_p + noise[0], rel_v + noise[1]
-    return torch.cat(
-        (rotate(r_wh, quad.vel_w), quad.quat_wxyz, quad.omega_b, rotate(r_wh, rel_p), rotate(r_wh, rel_v)),
-        dim=-1,
-    )
+    quat = quad.quat_wxyz
+    if attitude == "heading":
+        quat = quat_mul(quat_conj(quat_from_yaw(yaw)), quat)
+        # q and -q are one rotation; the integrator may carry either. Observe the one with w >= 0.
+        quat = quat * torch.where(quat[..., :1] < 0, -1.0, 1.0)
+    parts = [rotate(r_wh, quad.vel_w), quat, quad.omega_b, rotate(r_wh, rel_p), rotate(r_wh, rel_v)]
+    if distance_m is not None:
+        d = distance_m.unsqueeze(-1)
+        parts += [d, safe_norm(rel_p).unsqueeze(-1) - d]
+    return torch.cat(parts, dim=-1)
 
 
 class TrackingTask:
@@ -151,8 +198,6 @@ class TrackingTask:
             raise ConfigError(f"target has {self.target.num_scenes} scenes, task expects {cfg.num_scenes}")
         self.target = self.target.to(self.device, dtype)
         self.scene_of_agent = torch.arange(cfg.num_agents, device=self.device) // cfg.agents_per_scene
-        # Desired distance per agent: cfg.distance_m everywhere unless an evaluation sets it.
-        self.distance_m = torch.full((cfg.num_agents,), cfg.distance_m, device=self.device, dtype=dtype)
         self._steps_since_redraw = 0
 
     @property
@@ -225,29 +270,42 @@ class TrackingTask:
         tgt = self.target_state(time_s)
         return self._start_state(tgt.pos_w, tgt.vel_w, *self._random_start())
 
-    def _fresh(self, quad: QuadState, time_s: Tensor) -> TaskState:
+    def _random_distance(self) -> Tensor | None:
+        """(N,) desired distances drawn from ``distance_range_m``; None (no draw) for a fixed d."""
+        rng = self.cfg.distance_range_m
+        return None if rng is None else self._uniform(self.num_agents, rng[0], rng[1])
+
+    def _nominal_distance(self) -> Tensor:
+        return torch.full((self.num_agents,), self.cfg.distance_m, device=self.device, dtype=self.dtype)
+
+    def _fresh(self, quad: QuadState, time_s: Tensor, distance_m: Tensor) -> TaskState:
         n = self.num_agents
         return TaskState(
             quad=quad,
             time_s=time_s,
             prev_action=self.quad.hover_action.expand(n, ACT_DIM).clone(),
             episode_step=torch.zeros(n, dtype=torch.long, device=self.device),
+            distance_m=distance_m,
         )
 
     def reset(self) -> tuple[TaskState, Tensor]:
-        """Random starts for every agent (1-5 m away at any bearing); scene clocks at 0."""
+        """Random starts for every agent (1-5 m away at any bearing); scene clocks at 0; desired
+        distances drawn from ``distance_range_m`` if set, else ``distance_m``."""
         time_s = torch.zeros(self.cfg.num_scenes, device=self.device, dtype=self.dtype)
-        state = self._fresh(self._random_quad(time_s), time_s)
+        quad = self._random_quad(time_s)
+        drawn = self._random_distance()
+        state = self._fresh(quad, time_s, self._nominal_distance() if drawn is None else drawn)
         return state, self.observe(state)
 
     def reset_at(
         self, perspective_deg: Tensor, distance_m: Tensor, drag_scale: Tensor | None = None,
         tilt_deg: Tensor | None = None,
     ) -> tuple[TaskState, Tensor]:  # fmt: skip
-        """Evaluation starts: each agent at ``distance_m`` (N,) from its target at clock angle
-        ``perspective_deg`` (N,) relative to the target's heading (0 in front, 90 its left,
-        180 behind, 270 its right), level with it, nominal drag unless ``drag_scale`` (N,);
-        banked by ``tilt_deg`` (N,) about its forward axis if given (right side down)."""
+        """Evaluation starts: each agent at ``distance_m`` (N,) from its target, which is also its
+        desired distance, at clock angle ``perspective_deg`` (N,) relative to the target's
+        heading (0 in front, 90 its left, 180 behind, 270 its right), level with it, nominal drag
+        unless ``drag_scale`` (N,); banked by ``tilt_deg`` (N,) about its forward axis if given
+        (right side down)."""
         time_s = torch.zeros(self.cfg.num_scenes, device=self.device, dtype=self.dtype)
         tgt = self.target_state(time_s)
         heading = torch.atan2(tgt.vel_w[:, 1], tgt.vel_w[:, 0])  # 0 for a target at rest
@@ -265,7 +323,7 @@ class TrackingTask:
             None if tilt is None else bearing + math.pi,  # the drone's forward axis (it faces the target)
             tilt,
         )
-        state = self._fresh(quad, time_s)
+        state = self._fresh(quad, time_s, distance_m.to(self.device, self.dtype))
         return state, self.observe(state)
 
     # ----------------------------------------------------------------- observation, metrics
@@ -278,18 +336,28 @@ class TrackingTask:
         kw = {"generator": g, "device": self.device, "dtype": self.dtype}
         return c.obs_noise_pos_m * torch.randn((n, 3), **kw), c.obs_noise_vel_mps * torch.randn((n, 3), **kw)
 
+    def _observation(
+        self, quad: QuadState, tgt_pos_w: Tensor, tgt_vel_w: Tensor, noise: tuple[Tensor, Tensor] | None,
+        distance_m: Tensor,
+    ) -> Tensor:  # fmt: skip
+        """The observation in this task's configured form (see :func:`observation`)."""
+        c = self.cfg
+        return observation(quad, tgt_pos_w, tgt_vel_w, noise, distance_m if c.obs_distance else None, c.obs_attitude)
+
     def observe(self, state: TaskState, noise: bool = True) -> Tensor:
-        """(N, 16) observation; differentiable w.r.t. the state."""
+        """(N, obs_dim) observation; differentiable w.r.t. the state."""
         q = state.quad
         tgt = self.target_state(state.time_s)
-        return observation(q, tgt.pos_w, tgt.vel_w, self._noise(q.pos_w.shape[0]) if noise else None)
+        return self._observation(
+            q, tgt.pos_w, tgt.vel_w, self._noise(q.pos_w.shape[0]) if noise else None, state.distance_m
+        )
 
     def metrics(self, state: TaskState) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Image-plane metrics of the paper's Eq. (metric): (e_h, e_v, e_d m, lost), each (N,)."""
         q = state.quad
         tgt = self.target_state(state.time_s)
         proj = project(self.cfg.camera, q.pos_w, q.quat_wxyz, tgt.pos_w)
-        e_d = safe_norm(tgt.pos_w - q.pos_w) - self.distance_m
+        e_d = safe_norm(tgt.pos_w - q.pos_w) - state.distance_m
         return proj.e_h, proj.e_v, e_d, proj.lost
 
     # ----------------------------------------------------------------- step
@@ -300,12 +368,13 @@ class TrackingTask:
         time_s = state.time_s + self.dt_s
         tgt = self.target_state(time_s)
         noise = self._noise(quad.pos_w.shape[0])
+        distance_m = self._changed_distance(state.distance_m)
         terms, reward, terminated, obs = self._outcome(
-            quad, action, state.prev_action, tgt.pos_w, tgt.vel_w, self.distance_m, noise
+            quad, action, state.prev_action, tgt.pos_w, tgt.vel_w, distance_m, noise
         )
         episode_step = state.episode_step + 1
         truncated = (episode_step >= c.episode_steps) & ~terminated
-        nxt = TaskState(quad, time_s, action, episode_step)
+        nxt = TaskState(quad, time_s, action, episode_step, distance_m)
 
         if c.redraw_every_steps and self._random_targets:
             self._steps_since_redraw += 1
@@ -319,11 +388,25 @@ class TrackingTask:
         done = terminated | truncated
         tgt = self.target_state(time_s)  # the new paths' after a re-draw
         start = self._random_start()
+        drawn = self._random_distance()
+        distance_r = distance_m if drawn is None else torch.where(done, drawn, distance_m)
         quad_r, prev_action, episode_step_r, new_obs = self._reset_mix(
-            quad, action, episode_step, obs, done, tgt.pos_w, tgt.vel_w, start, self._noise(quad.pos_w.shape[0])
+            quad, action, episode_step, obs, done, tgt.pos_w, tgt.vel_w, start, self._noise(quad.pos_w.shape[0]),
+            distance_r,
         )
-        reset_state = TaskState(quad_r, time_s, prev_action, episode_step_r)
+        reset_state = TaskState(quad_r, time_s, prev_action, episode_step_r, distance_r)
         return StepResult(reset_state, new_obs, reward, terms, terminated, truncated, obs)
+
+    def _changed_distance(self, distance_m: Tensor) -> Tensor:
+        """Mid-episode re-draws of d (``distance_changes_per_s``): each agent independently with
+        probability rate * dt per control step. No draw at all when the rate is 0."""
+        rate = self.cfg.distance_changes_per_s
+        if rate <= 0:
+            return distance_m
+        change = self._uniform(self.num_agents, 0.0, 1.0) < rate * self.dt_s
+        drawn = self._random_distance()
+        assert drawn is not None  # guaranteed by TaskConfig validation
+        return torch.where(change, drawn, distance_m)
 
     def _outcome_eager(
         self, quad: QuadState, action: Tensor, prev_action: Tensor, tgt_pos_w: Tensor, tgt_vel_w: Tensor,
@@ -331,8 +414,10 @@ class TrackingTask:
     ) -> tuple[RewardTerms, Tensor, Tensor, Tensor]:  # fmt: skip
         """Reward terms, reward, termination and observation after the dynamics (pure)."""
         c = self.cfg
+        cam = target_in_camera(c.camera, quad.pos_w, quad.quat_wxyz, tgt_pos_w) if c.reward.image > 0 else None
         terms = reward_terms(
-            c.reward, distance_m, quad.pos_w, quad.quat_wxyz, quad.vel_w, quad.omega_b, tgt_pos_w, action, prev_action
+            c.reward, distance_m, quad.pos_w, quad.quat_wxyz, quad.vel_w, quad.omega_b, tgt_pos_w, action, prev_action,
+            cam,
         )
         finite = quad.is_finite() & torch.isfinite(action).all(-1)
         dist = (tgt_pos_w - quad.pos_w).detach().norm(dim=-1)
@@ -341,12 +426,12 @@ class TrackingTask:
         # state is a reset (NaNs never propagate).
         terms = RewardTerms(*(torch.where(finite, t, torch.zeros_like(t)) for t in terms))
         reward = terms.total()
-        return terms, reward, terminated, observation(quad, tgt_pos_w, tgt_vel_w, noise)
+        return terms, reward, terminated, self._observation(quad, tgt_pos_w, tgt_vel_w, noise, distance_m)
 
     def _reset_mix_eager(
         self, quad: QuadState, action: Tensor, episode_step: Tensor, obs: Tensor, done: Tensor,
         tgt_pos_w: Tensor, tgt_vel_w: Tensor, start: tuple[Tensor, ...],
-        noise: tuple[Tensor, Tensor] | None,
+        noise: tuple[Tensor, Tensor] | None, distance_m: Tensor,
     ) -> tuple[QuadState, Tensor, Tensor, Tensor]:  # fmt: skip
         """Done agents replaced by fresh starts (masked selects, pure): quad state, previous
         action, episode step and observation; the others keep theirs."""
@@ -355,7 +440,7 @@ class TrackingTask:
         hover = self.quad.hover_action.expand_as(action)
         prev_action = torch.where(done.unsqueeze(-1), hover, action)
         episode_step_r = torch.where(done, torch.zeros_like(episode_step), episode_step)
-        reset_obs = observation(quad_r, tgt_pos_w, tgt_vel_w, noise)
+        reset_obs = self._observation(quad_r, tgt_pos_w, tgt_vel_w, noise, distance_m)
         return quad_r, prev_action, episode_step_r, torch.where(done.unsqueeze(-1), reset_obs, obs)
 
     def _compile_task_math(self) -> None:
@@ -372,5 +457,6 @@ class TrackingTask:
     def cut(state: TaskState) -> TaskState:
         """Detach the state from the autograd graph (between BPTT windows)."""
         return TaskState(
-            state.quad.detach(), state.time_s.detach(), state.prev_action.detach(), state.episode_step
+            state.quad.detach(), state.time_s.detach(), state.prev_action.detach(), state.episode_step,
+            state.distance_m.detach(),
         )

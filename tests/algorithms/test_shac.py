@@ -202,7 +202,9 @@ def test_cli_tiny_preset_end_to_end(tmp_path: Path) -> None:
         assert (shipped / name).is_file(), name
     card = (shipped / "MODEL_CARD.md").read_text()
     assert "## Training curve" in card and "## Acceptance bar" in card and "stabletracker train --preset tiny" in card
-    assert len(json.loads((shipped / "bar_eval.json").read_text())["runs"]) == 72
+    bar_runs = json.loads((shipped / "bar_eval.json").read_text())["runs"]
+    assert len(bar_runs) == 168 and {r["distance"] for r in bar_runs} == {1.5, 3.0, 4.5}  # the bar suite
+    assert "at d = 1.5 m" in card and "at d = 4.5 m" in card and "centred: slow" in card
     # Snapshots at every checkpoint (tiny: every 32 agent-steps of 64) and selection on them.
     snaps = sorted(p.name for p in (run / "snapshots").glob("policy_*.pt"))
     assert snaps == ["policy_0000000032.pt", "policy_0000000064.pt"]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from stabletracker.evaluation.bar import check_bar
 
 
@@ -32,3 +34,65 @@ def test_bar_fails_on_any_loss_at_walking_speed_or_a_vertical_bias() -> None:
     assert not biased["checks"]["slow (<=1.5 m/s) mean |e_V|"]["pass"]
     fast_lost = check_bar([_run(3.0, 0.1, 0.1, 0.1, 0.05)])
     assert not fast_lost["checks"]["mean lost fraction at 3.0 m/s"]["pass"]
+
+
+def _grid(at: dict | None = None) -> list[dict]:
+    """A passing bar grid: every run at 3 m (0.5-3.0 m/s) and at 1.5/4.5 m (0.5-2.0 m/s) with
+    small errors; ``at`` maps (distance, speed) -> fields to override in those runs."""
+    runs = []
+    for d, speeds in ((3.0, (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)), (1.5, (0.5, 1.0, 1.5, 2.0)), (4.5, (0.5, 1.0, 1.5, 2.0))):
+        for v in speeds:
+            r = {**_run(v, 0.02, 0.02, 0.1, 0.0), "distance": d}
+            for key, value in (at or {}).get((d, v), {}).items():
+                if key == "lost":
+                    r["lost_fraction"] = value
+                else:
+                    r["mae"] = {**r["mae"], key: value}
+            runs.append(r)
+    return runs
+
+
+@pytest.mark.parametrize(
+    ("at", "failing"),
+    [
+        # Each limit just exceeded in one group, and only that check fails. Values are chosen so the
+        # group mean crosses the limit: e.g. 3 slow runs at 3 m, one at 0.27 -> (0.02+0.02+0.27)/3 = 0.1033.
+        ({(3.0, 1.0): {"e_H": 0.27}}, "slow (<=1.5 m/s) mean |e_H|"),
+        # (a slow |e_V| over 0.10 at 3 m is over the centring limit 0.05 too)
+        ({(3.0, 1.5): {"e_V": 0.27}}, ("slow (<=1.5 m/s) mean |e_V|", "centred: slow (<=1.5 m/s) mean |e_V|")),
+        # All speeds at 3 m: six runs, one at 0.83 -> (5 x 0.02 + 0.83)/6 = 0.155 > 0.15 (slow ok: 2.5 m/s).
+        ({(3.0, 2.5): {"e_H": 0.83}}, "all speeds mean |e_H|"),
+        ({(3.0, 2.5): {"e_V": 0.83}}, "all speeds mean |e_V|"),
+        ({(3.0, 3.0): {"e_d": 2.6}}, "all speeds mean |e_d| (m)"),  # (5 x 0.1 + 2.6)/6 = 0.517 > 0.5
+        ({(3.0, 2.0): {"lost": 1e-4}}, "max lost fraction at <=2.0 m/s"),
+        ({(3.0, 3.0): {"lost": 0.021}}, "mean lost fraction at 3.0 m/s"),
+        # The centring check: slow e_V at 3 m (0.02 + 0.02 + 0.12)/3 = 0.0533 > 0.05, under 0.10.
+        ({(3.0, 1.0): {"e_V": 0.12}}, "centred: slow (<=1.5 m/s) mean |e_V|"),
+        ({(1.5, 0.5): {"e_d": 0.75}}, "d 1.5 m: slow (<=1.5 m/s) mean |e_d| (m)"),  # (0.1+0.1+0.75)/3
+        ({(4.5, 1.0): {"e_H": 0.27}}, "d 4.5 m: slow (<=1.5 m/s) mean |e_H|"),
+        ({(4.5, 1.5): {"e_V": 0.27}}, "d 4.5 m: slow (<=1.5 m/s) mean |e_V|"),
+        ({(1.5, 2.0): {"lost": 1e-4}}, "d 1.5 m: max lost fraction at <=2.0 m/s"),
+    ],
+)
+def test_every_limit_of_the_distance_bar(at: dict, failing: str | tuple[str, ...]) -> None:
+    ok = check_bar(_grid(), centring=True)
+    assert ok["pass"] and len(ok["checks"]) == 16  # 8 at 3 m (with centring) + 4 at each other d
+    bar = check_bar(_grid(at), centring=True)
+    want = list(failing) if isinstance(failing, tuple) else [failing]
+    assert [name for name, c in bar["checks"].items() if not c["pass"]] == want
+    assert not bar["pass"]
+
+
+def test_the_limits_sit_where_the_issue_puts_them() -> None:
+    # Exactly at each limit passes (<=), just over fails: the limits themselves, not only their order.
+    exact = _grid({(3.0, 3.0): {"lost": 0.02}, (1.5, 0.5): {"e_d": 0.7}})  # (0.1+0.1+0.7)/3 = 0.3
+    c = check_bar(exact, centring=True)["checks"]
+    assert c["mean lost fraction at 3.0 m/s"]["limit"] == 0.02 and c["mean lost fraction at 3.0 m/s"]["pass"]
+    assert abs(c["d 1.5 m: slow (<=1.5 m/s) mean |e_d| (m)"]["value"] - 0.3) < 1e-12
+    assert c["d 1.5 m: slow (<=1.5 m/s) mean |e_d| (m)"]["limit"] == 0.3
+    limits = {name: chk["limit"] for name, chk in c.items()}
+    assert limits["all speeds mean |e_H|"] == limits["all speeds mean |e_V|"] == 0.15
+    assert limits["all speeds mean |e_d| (m)"] == 0.5 and limits["centred: slow (<=1.5 m/s) mean |e_V|"] == 0.05
+    assert limits["slow (<=1.5 m/s) mean |e_H|"] == limits["d 4.5 m: slow (<=1.5 m/s) mean |e_V|"] == 0.10
+    # Without centring=True the 3 m check set is the original bar's seven (older model cards).
+    assert "centred: slow (<=1.5 m/s) mean |e_V|" not in check_bar(_grid())["checks"]

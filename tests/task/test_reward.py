@@ -214,3 +214,54 @@ def test_tilt_weights_are_checked() -> None:
         RewardWeights(tilt=-1.0)
     with pytest.raises(ConfigError, match="tilt_free_deg"):
         RewardWeights(tilt=1.0, tilt_free_deg=200.0)
+
+
+# ----------------------------------------------------------------------------- image centring (ours)
+def _cam(right: float, down: float, depth: float) -> torch.Tensor:
+    return torch.tensor([[right, down, depth]], dtype=F64)
+
+
+@pytest.mark.parametrize(
+    ("cam", "angles"),
+    # Angular offsets atan2(right, depth) and atan2(down, depth): atan2(1, 3) = 0.32175 rad,
+    # atan2(-0.5, 3) = -0.16515 rad.
+    [((0.0, 0.0, 3.0), (0.0, 0.0)), ((1.0, -0.5, 3.0), (math.atan2(1.0, 3.0), math.atan2(-0.5, 3.0))),
+     ((0.0, 1.0, -1.0), (math.pi, math.atan2(1.0, -1.0)))],  # behind: the offsets exceed 90 deg
+)
+def test_image_term_is_the_smoothed_l1_of_the_angular_offsets(cam, angles) -> None:
+    w = RewardWeights(image=0.5, image_smooth_rad=0.02)
+    t = reward_terms(w, 3.0, ZERO3, IDENTITY, ZERO3, ZERO3, _v(3.0, 0.0, 0.0), ZERO4, ZERO4, _cam(*cam))
+    s = lambda x: math.sqrt(x * x + 0.02**2) - 0.02  # noqa: E731
+    _close(t.image, -0.5 * (s(angles[0]) + s(angles[1])), tol=1e-12)
+    _close(t.total() - t.image, (t.total() - t.image).item())  # the other terms are untouched
+    assert _terms().image.item() == 0.0  # off by default: the paper's reward
+
+
+def test_image_term_pulls_with_a_constant_force_unlike_the_cosine() -> None:
+    # Far beyond delta the slope of the image term is c per rad whatever the offset; the slope
+    # of c0 cos(angle) vanishes at the optimum (why a steady offset survived, docs/training.md).
+    w = RewardWeights(image=0.5, image_smooth_rad=0.02)
+    for down in (0.3, 0.6):
+        a = torch.tensor(math.atan2(down, 3.0), dtype=F64, requires_grad=True)
+        cam = torch.stack((torch.zeros((), dtype=F64), 3.0 * torch.tan(a), torch.tensor(3.0, dtype=F64))).unsqueeze(0)
+        t = reward_terms(w, 3.0, ZERO3, IDENTITY, ZERO3, ZERO3, _v(3.0, 0.0, 0.0), ZERO4, ZERO4, cam)
+        (g,) = torch.autograd.grad(t.image.sum(), a)
+        want = -0.5 * a.item() / math.sqrt(a.item() ** 2 + 0.02**2)
+        assert abs(g.item() - want) < 1e-9 and abs(g.item() + 0.5) < 0.01  # 98-99.9 % of c at 0.1-0.2 rad
+
+
+def test_image_term_gradient_is_finite_with_the_target_in_the_lens_plane() -> None:
+    w = RewardWeights(image=1.0)
+    cam = torch.tensor([[0.0, 0.0, 0.0]], dtype=F64, requires_grad=True)
+    t = reward_terms(w, 3.0, ZERO3, IDENTITY, ZERO3, ZERO3, _v(3.0, 0.0, 0.0), ZERO4, ZERO4, cam)
+    (g,) = torch.autograd.grad(t.image.sum(), cam)
+    assert torch.isfinite(g).all()
+
+
+def test_image_weights_are_checked_and_need_the_camera_vector() -> None:
+    with pytest.raises(ConfigError, match="image"):
+        RewardWeights(image=-0.1)
+    with pytest.raises(ConfigError, match="image_smooth_rad"):
+        RewardWeights(image=0.1, image_smooth_rad=0.0)
+    with pytest.raises(ValueError, match="target_cam"):
+        reward_terms(RewardWeights(image=0.1), 3.0, ZERO3, IDENTITY, ZERO3, ZERO3, _v(3.0, 0.0, 0.0), ZERO4, ZERO4)

@@ -41,7 +41,9 @@ def _task(p0s, vels, agents: int = 1, **cfg) -> TrackingTask:
     return TrackingTask(c, target=_lines(p0s, vels), generator=torch.Generator().manual_seed(1))
 
 
-def _state(task: TrackingTask, pos, yaw=None, vel=None, omega=None, episode_step=None) -> TaskState:
+def _state(
+    task: TrackingTask, pos, yaw=None, vel=None, omega=None, episode_step=None, distance_m=None
+) -> TaskState:
     pos = torch.as_tensor(pos, dtype=torch.float32)
     n = pos.shape[0]
     yaw = torch.zeros(n) if yaw is None else torch.as_tensor(yaw, dtype=torch.float32)
@@ -53,7 +55,8 @@ def _state(task: TrackingTask, pos, yaw=None, vel=None, omega=None, episode_step
         omega_b=None if omega is None else torch.as_tensor(omega, dtype=torch.float32),
     )
     steps = torch.zeros(n, dtype=torch.long) if episode_step is None else torch.as_tensor(episode_step)
-    return TaskState(quad, torch.zeros(task.cfg.num_scenes), _hover(n, task), steps)
+    dist = torch.full((n,), task.cfg.distance_m) if distance_m is None else torch.as_tensor(distance_m)
+    return TaskState(quad, torch.zeros(task.cfg.num_scenes), _hover(n, task), steps, dist)
 
 
 def _hover(n: int, task: TrackingTask) -> torch.Tensor:
@@ -425,8 +428,8 @@ def test_metrics_by_hand() -> None:
     assert torch.allclose(e_v[:3], torch.tensor([0.0, 0.0, -4.0 / 9.0]), atol=1e-6)
     assert torch.allclose(e_d, torch.tensor([0.0, r10, r10, 0.0]), atol=1e-5)
     assert lost.tolist() == [False, False, False, True] and e_h[3].abs() == 1.0
-    # Per-agent desired distance (as evaluation sets it): e_d = |p_t - p| - d_i.
-    task.distance_m = torch.tensor([1.5, 3.0, 4.5, 3.0])
+    # Per-agent desired distance (the state's, as evaluation sets it): e_d = |p_t - p| - d_i.
+    state = state._replace(distance_m=torch.tensor([1.5, 3.0, 4.5, 3.0]))
     e_d = task.metrics(state)[2]
     assert torch.allclose(e_d, torch.tensor([1.5, r10, math.sqrt(10.0) - 4.5, 0.0]), atol=1e-5)
 
@@ -466,3 +469,103 @@ def test_compiled_task_step_equals_eager_with_resets_and_gradients() -> None:
     (grad_c,) = torch.autograd.grad(loss_c, a0)
     assert float(grad_e.abs().sum()) > 0
     torch.testing.assert_close(grad_c, grad_e, rtol=1e-3, atol=1e-5)
+
+
+# ----------------------------------------------------------------------------- desired distance
+def test_distance_observation_appends_d_and_the_range_error() -> None:
+    # Drone at the origin facing +x, target at (4, 0, H - 0) i.e. 4 m ahead level: range 4 m.
+    # Desired 2.5 m: the two extra numbers are d = 2.5 and |p^t_H| - d = 1.5; the first 16 are
+    # the paper's observation unchanged.
+    task = _task([(4.0, 0.0, H)], [(0.0, 0.0, 0.0)], obs_distance=True)
+    assert task.cfg.obs_dim == 18 and TaskConfig().obs_dim == 16
+    state = _state(task, [[0.0, 0.0, H]], distance_m=[2.5])
+    obs = task.observe(state, noise=False)
+    assert obs.shape == (1, 18)
+    paper = _task([(4.0, 0.0, H)], [(0.0, 0.0, 0.0)]).observe(state, noise=False)
+    assert torch.equal(obs[:, :16], paper)
+    assert torch.allclose(obs[0, 16:], torch.tensor([2.5, 1.5]), atol=1e-6)
+
+
+def test_desired_distance_is_drawn_per_agent_at_reset_and_kept_by_fixed_d_tasks() -> None:
+    gen = lambda: torch.Generator().manual_seed(3)  # noqa: E731
+    base = TaskConfig(num_scenes=4, agents_per_scene=64)
+    ranged = TaskConfig(num_scenes=4, agents_per_scene=64, distance_range_m=(1.0, 6.0))
+    s_fixed, _ = TrackingTask(base, generator=gen()).reset()
+    s_range, _ = TrackingTask(ranged, generator=gen()).reset()
+    assert torch.equal(s_fixed.distance_m, torch.full((256,), 3.0))
+    d = s_range.distance_m
+    assert d.min() >= 1.0 and d.max() <= 6.0 and d.std() > 1.0  # uniform on [1, 6]: std 1.44
+    # d is drawn after every other start value: the starts themselves are the fixed-d task's.
+    assert torch.equal(s_fixed.quad.pos_w, s_range.quad.pos_w)
+
+
+def test_reward_metrics_and_observation_read_the_state_distance() -> None:
+    # Hovering 4 m in front of a static target: e_d and the distance reward use each agent's d.
+    task = _task([(4.0, 0.0, H)], [(0.0, 0.0, 0.0)], agents=2, obs_distance=True,
+                 obs_noise_pos_m=0.0, obs_noise_vel_mps=0.0)  # fmt: skip
+    state = _state(task, [[0.0, 0.0, H], [0.0, 0.0, H]], distance_m=[2.0, 4.0])
+    assert torch.allclose(task.metrics(state)[2], torch.tensor([2.0, 0.0]), atol=1e-5)
+    res = task.step(state, _hover(2, task))
+    assert torch.allclose(res.terms.distance, -0.02 * res.obs[:, 17].abs(), atol=1e-6)  # the range error
+    assert res.terms.distance[0] < -0.039 and res.terms.distance[1] > -1e-3
+    assert torch.equal(res.state.distance_m, state.distance_m)
+
+
+def test_mid_episode_distance_changes_follow_the_configured_rate() -> None:
+    # Rate 2 /s at 30 ms: each agent changes with probability 0.06 per step; over 50 steps x 512
+    # agents the count is binomial(25600, 0.06) = 1536 +- 38 (one std), drawn in [1, 6].
+    task = _task([(0.0, 0.0, H)], [(0.0, 0.0, 0.0)], agents=512, distance_range_m=(1.0, 6.0),
+                 distance_changes_per_s=2.0, episode_steps=10_000)  # fmt: skip
+    state, _ = task.reset()
+    changes = 0
+    for _ in range(50):
+        res = task.step(state, _hover(512, task))
+        changes += int((res.state.distance_m != state.distance_m).sum())
+        state = res.state
+    assert abs(changes - 1536) < 4 * 38
+    assert state.distance_m.min() >= 1.0 and state.distance_m.max() <= 6.0
+    with pytest.raises(ConfigError, match="distance_range_m"):
+        TaskConfig(distance_changes_per_s=1.0)
+    with pytest.raises(ConfigError, match="distance_range_m"):
+        TaskConfig(distance_range_m=(4.0, 2.0))
+
+
+def test_auto_reset_redraws_d_for_the_reset_agents_only() -> None:
+    # Two agents at the time limit on the next step, two not: only the first two get new d.
+    task = _task([(0.0, 0.0, H)], [(0.0, 0.0, 0.0)], agents=4, distance_range_m=(1.0, 6.0), episode_steps=5)
+    state = _state(task, [[3.0, 0.0, H]] * 4, yaw=[math.pi] * 4, episode_step=[4, 4, 0, 0],
+                   distance_m=[7.5, 7.5, 7.5, 7.5])  # fmt: skip (7.5: outside the range, so a re-draw shows)
+    res = task.step(state, _hover(4, task))
+    assert res.truncated.tolist() == [True, True, False, False]
+    d = res.state.distance_m
+    assert (d[:2] <= 6.0).all() and torch.equal(d[2:], torch.tensor([7.5, 7.5]))
+    assert torch.equal(res.state.episode_step, torch.tensor([0, 0, 1, 1]))
+
+
+def test_cut_keeps_the_distance() -> None:
+    task = _task([(4.0, 0.0, H)], [(0.0, 0.0, 0.0)], agents=2)
+    state = _state(task, [[0.0, 0.0, H]] * 2, distance_m=[2.0, 5.0])
+    assert torch.equal(TrackingTask.cut(state).distance_m, torch.tensor([2.0, 5.0]))
+
+
+def test_heading_attitude_removes_the_yaw_and_the_quaternion_sign() -> None:
+    # Roll 0.3 rad, pitch -0.2 rad at yaw 0, 2.0 and -2.5 rad (and its negated quaternion, the same
+    # rotation): the heading-frame attitude is always the yaw-free q(roll, pitch, 0) with w >= 0.
+    from stabletracker.dynamics.rotations import quat_from_euler
+
+    roll, pitch = torch.tensor(0.3), torch.tensor(-0.2)
+    want = quat_from_euler(roll, pitch, torch.tensor(0.0))
+    task = _task([(4.0, 0.0, H)], [(0.0, 0.0, 0.0)], agents=4, obs_attitude="heading")
+    world = _task([(4.0, 0.0, H)], [(0.0, 0.0, 0.0)], agents=4)
+    state = _state(task, [[0.0, 0.0, H]] * 4)
+    quats = [quat_from_euler(roll, pitch, torch.tensor(y)) for y in (0.0, 2.0, -2.5)]
+    quats.append(-quats[1])
+    state = state._replace(quad=state.quad._replace(quat_wxyz=torch.stack(quats)))
+    obs = task.observe(state, noise=False)
+    assert torch.allclose(obs[:, 3:7], want.expand(4, 4), atol=1e-6)
+    # The other 12 numbers are the paper's; the paper's attitude is q_W itself.
+    ref = world.observe(state, noise=False)
+    assert torch.equal(obs[:, :3], ref[:, :3]) and torch.equal(obs[:, 7:], ref[:, 7:])
+    assert torch.equal(ref[:, 3:7], state.quad.quat_wxyz)
+    with pytest.raises(ConfigError, match="obs_attitude"):
+        TaskConfig(obs_attitude="body")

@@ -10,9 +10,9 @@ from torch import Tensor
 
 from stabletracker.algorithms.common.checkpoint import load_checkpoint, save_atomic
 from stabletracker.algorithms.common.networks import GaussianActor
-from stabletracker.config import to_dict
+from stabletracker.config import from_dict, to_dict
 from stabletracker.errors import StableTrackerError
-from stabletracker.task import ACT_DIM, OBS_DIM, TaskConfig, TaskState, TrackingTask
+from stabletracker.task import ACT_DIM, TaskConfig, TaskState, TrackingTask
 
 
 class ClippedMeanActor(GaussianActor):
@@ -44,7 +44,7 @@ def save_policy(
             "algo": algo,
             "hidden": list(hidden),
             "layer_norm": layer_norm,
-            "obs_dim": OBS_DIM,
+            "obs_dim": task_cfg.obs_dim,
             "act_dim": ACT_DIM,
             "squash": squash,
             "state_dict": {k: v.detach().cpu() for k, v in actor.state_dict().items()},
@@ -72,13 +72,24 @@ def actor_from_policy_file(data: dict[str, Any]) -> GaussianActor:
     return actor
 
 
+# The task keys that define what an actor observes, with the paper's values (files that predate them).
+OBSERVATION_KEYS = {"obs_distance": False, "obs_attitude": "world"}
+
+
 class LearnedPolicy:
-    """Evaluation wrapper: the deterministic (mean) action of a trained actor."""
+    """Evaluation wrapper: the deterministic (mean) action of a trained actor.
+
+    ``obs_keys`` say which observation the actor takes (the paper's 16 numbers, or 18 with the
+    desired distance; the attitude in the world or the heading frame); the evaluator builds its
+    task to match.
+    """
 
     def __init__(self, actor: GaussianActor, name: str, task: dict[str, Any] | None = None) -> None:
         self.actor = actor
         self.name = name
         self.task = task or {}
+        # Files written before 2026-12-15 lack the keys: the paper's observation.
+        self.obs_keys = {k: self.task.get(k, d) for k, d in OBSERVATION_KEYS.items()}
 
     @classmethod
     def load(cls, path: str | Path) -> LearnedPolicy:
@@ -87,10 +98,12 @@ class LearnedPolicy:
             data = data["policy"]
         if data.get("kind") != "policy":
             raise StableTrackerError(f"{path}: not a policy checkpoint")
-        if data.get("obs_dim") != OBS_DIM or data.get("act_dim") != ACT_DIM:
+        task = data.get("task") or {}
+        obs_dim = from_dict(TaskConfig, {k: task.get(k, d) for k, d in OBSERVATION_KEYS.items()}).obs_dim
+        if data.get("obs_dim") != obs_dim or data.get("act_dim") != ACT_DIM:
             raise StableTrackerError(
                 f"{path}: trained for obs/act dims {data.get('obs_dim')}/"
-                f"{data.get('act_dim')}, this task has {OBS_DIM}/{ACT_DIM}"
+                f"{data.get('act_dim')}, its task gives {obs_dim}/{ACT_DIM}"
             )
         return cls(actor_from_policy_file(data), f"{data['algo']}:{Path(path).stem}", data.get("task"))
 

@@ -49,18 +49,16 @@ from stabletracker.algorithms.common.checkpoint import load_checkpoint, save_ato
 from stabletracker.algorithms.common.logger import ScalarLogger
 from stabletracker.algorithms.common.networks import GaussianActor
 from stabletracker.algorithms.common.policy import SQUASH_ACTORS, save_policy
-from stabletracker.algorithms.runner import _truncate_csv, check_run_dir, git_commit, test_mode
+from stabletracker.algorithms.runner import _truncate_csv, check_run_dir, git_commit, resumed_config, test_mode
 from stabletracker.algorithms.sb3.config import CONFIGS, PPOConfig, SACConfig, preset, replace_nested
 from stabletracker.algorithms.sb3.vec_env import TrackingVecEnv
-from stabletracker.config import from_dict, load_yaml, to_dict
+from stabletracker.config import to_dict
 from stabletracker.errors import ConfigError, StableTrackerError
-from stabletracker.task import ACT_DIM, OBS_DIM, TrackingTask
+from stabletracker.task import ACT_DIM, TrackingTask
 
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
 SQUASH = {"ppo": "clip", "sac": "tanh"}  # SB3's deterministic action: clipped mean / tanh(mean)
 OBS_CLIP = 10.0  # VecNormalize's clip_obs; must equal RunningNorm's clip for an exact export
-RESUME_OVERRIDABLE = {"total_steps", "log_every_steps", "test_every_steps", "test_steps",
-                      "checkpoint_every_steps"}
 _RENAMED = {"train/policy_gradient_loss": "losses/actor", "train/actor_loss": "losses/actor",
             "train/value_loss": "losses/critic", "train/critic_loss": "losses/critic",
             "train/learning_rate": "charts/lr", "train/std": "charts/policy_std",
@@ -136,7 +134,8 @@ def actor_from_sb3(model: BaseAlgorithm, env: VecNormalize) -> GaussianActor:
     else:
         raise TypeError(f"no export for {type(model).__name__}")
     src = _linears(body) + [head]
-    actor = SQUASH_ACTORS[squash](OBS_DIM, ACT_DIM, tuple(m.out_features for m in src[:-1]), layer_norm=False)
+    obs_dim = src[0].in_features
+    actor = SQUASH_ACTORS[squash](obs_dim, ACT_DIM, tuple(m.out_features for m in src[:-1]), layer_norm=False)
     dst = _linears(actor.net)
     for s, d in zip(src, dst, strict=True):
         d.weight.copy_(s.weight.detach().cpu())
@@ -273,17 +272,8 @@ def _resolve(algo: str, preset_name: str, run_dir: Path, seed: int, command: str
     if not resume:
         cfg = preset(algo, preset_name)
         return (replace_nested(cfg, overrides) if overrides else cfg), seed, command
-    saved = load_yaml(run_dir / "config.yaml")
-    if saved.pop("algo", None) != algo:
-        raise StableTrackerError(f"{run_dir} is not a '{algo}' run")
-    seed = int(saved.pop("seed"))
-    first = str(saved.pop("command", "?")).split(" [resumed: ")[0]
-    command = f"{first} [resumed: {command}]"
-    bad = sorted(set(overrides) - RESUME_OVERRIDABLE)
-    if bad:
-        raise ConfigError(f"'{bad[0]}' cannot change on resume (only {', '.join(sorted(RESUME_OVERRIDABLE))})")
-    cfg = from_dict(CONFIGS[algo], saved)
-    return (replace_nested(cfg, overrides) if overrides else cfg), seed, command
+    cfg, seed, first = resumed_config(run_dir, CONFIGS[algo], overrides, algo=algo)
+    return cfg, seed, f"{first} [resumed: {command}]"
 
 
 def _load(algo: str, run_dir: Path, raw: TrackingVecEnv, device: str) -> tuple[BaseAlgorithm, VecNormalize]:

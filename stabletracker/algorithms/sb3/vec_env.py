@@ -26,9 +26,12 @@ from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import VecEnv
 from torch import Tensor
 
-from stabletracker.task import ACT_DIM, OBS_DIM, RewardTerms, StepResult, TaskState, TrackingTask
+from stabletracker.task import ACT_DIM, RewardTerms, StepResult, TaskState, TrackingTask
 
-OBS_SPACE = spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+
+def obs_space(task: TrackingTask) -> spaces.Box:
+    """One agent's observation space (16 numbers, or 18 with the desired distance)."""
+    return spaces.Box(-np.inf, np.inf, (task.cfg.obs_dim,), np.float32)
 ACT_SPACE = spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
 
 
@@ -142,7 +145,7 @@ class TrackingVecEnv(_TaskBacked, VecEnv):
         self._core = _TaskStepper(task)
         self._actions: np.ndarray | None = None
         self._pending_seed: int | None = None
-        super().__init__(task.num_agents, OBS_SPACE, ACT_SPACE)
+        super().__init__(task.num_agents, obs_space(task), ACT_SPACE)
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Applied at the next ``reset()`` (SB3's contract since gym 0.26)."""
@@ -218,9 +221,9 @@ class TrackingVectorEnv(_TaskBacked, gymnasium.vector.VectorEnv):
         self.metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
         self._core = _TaskStepper(task)
         self.num_envs = task.num_agents
-        self.single_observation_space = OBS_SPACE
+        self.single_observation_space = obs_space(task)
         self.single_action_space = ACT_SPACE
-        self.observation_space = gymnasium.vector.utils.batch_space(OBS_SPACE, self.num_envs)
+        self.observation_space = gymnasium.vector.utils.batch_space(self.single_observation_space, self.num_envs)
         self.action_space = gymnasium.vector.utils.batch_space(ACT_SPACE, self.num_envs)
 
     def reset(self, *, seed: int | None = None,

@@ -27,7 +27,7 @@ from stabletracker.algorithms.shac.returns import td_lambda_targets
 from stabletracker.config import to_dict
 from stabletracker.dynamics import QuadState
 from stabletracker.errors import NonFiniteError
-from stabletracker.task import ACT_DIM, OBS_DIM, TaskState, TrackingTask
+from stabletracker.task import ACT_DIM, TaskState, TrackingTask
 from stabletracker.task.reward import RewardTerms
 
 
@@ -56,9 +56,9 @@ class SHAC:
         )
         hover = self.task.quad.hover_action.cpu()
         self.actor = GaussianActor(
-            OBS_DIM, ACT_DIM, cfg.actor_hidden, cfg.init_std, hover, cfg.layer_norm
+            cfg.task.obs_dim, ACT_DIM, cfg.actor_hidden, cfg.init_std, hover, cfg.layer_norm
         ).to(self.device)
-        self.critic = Critic(OBS_DIM, cfg.critic_hidden, cfg.layer_norm).to(self.device)
+        self.critic = Critic(cfg.task.obs_dim, cfg.critic_hidden, cfg.layer_norm).to(self.device)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_opt = torch.optim.AdamW(
             self.actor.parameters(), cfg.actor_lr, betas=cfg.betas, weight_decay=cfg.weight_decay
@@ -246,6 +246,7 @@ class SHAC:
                 "time_s": self.state.time_s,
                 "prev_action": self.state.prev_action,
                 "episode_step": self.state.episode_step,
+                "distance_m": self.state.distance_m,
             },
             "obs": self.obs,
             "target": {
@@ -282,7 +283,9 @@ class SHAC:
         self.shuffle_gen.set_state(g["shuffle"])
         torch.set_rng_state(g["torch"])
         ts = data["task_state"]
-        self.state = TaskState(QuadState(*ts["quad"]), ts["time_s"], ts["prev_action"], ts["episode_step"])
+        self.state = TaskState(
+            QuadState(*ts["quad"]), ts["time_s"], ts["prev_action"], ts["episode_step"], ts["distance_m"]
+        )
         self.obs = data["obs"]
         t = dict(data["target"])
         t["names"] = tuple(t["names"])

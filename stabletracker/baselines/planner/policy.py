@@ -189,7 +189,7 @@ class PlannerPolicy:
         warm = self._warm & near & torch.isfinite(p).all(-1)
         start = torch.where(warm.view(-1, 1, 1), torch.stack((p, v, a), 1),
                             torch.stack((meas_p, meas_v, torch.zeros_like(meas_p)), 1))
-        problem = plan_problem(cfg, tgt_p, tgt_v, start, task.distance_m.double())
+        problem = plan_problem(cfg, tgt_p, tgt_v, start, state.distance_m.double())
         x0 = torch.where(warm.unsqueeze(-1), shifted_guess(plan, elapsed, cfg.num_pieces),
                          cold_guess(problem, cfg))
         old = plan.history

@@ -1,0 +1,229 @@
+"""Seed sweeps: one SHAC recipe under several seeds (and optional override grids), each final
+policy checked against the acceptance bar, and the per-seed table.
+
+``stabletracker sweep --preset quick --seeds 0-9 --out runs/sweep`` trains every (seed, grid
+point) with :func:`~stabletracker.algorithms.shac.run.train_shac` (exactly what ``stabletracker
+train`` runs), evaluates the final policy on the ``bar`` suite (the unseen shapes 8, B, D at 1.5,
+3 and 4.5 m; it is a measurement, nothing is chosen on it) and writes ``sweep.json`` and
+``SWEEP.md``. With ``--snapshots`` every snapshot is checked too, in training order, and the
+first that passes is recorded (agent-steps and wall time): what ``benchmarks/time_to_bar.py``
+reports. A trial whose folder already holds a finished run is not trained again, one with a
+checkpoint is resumed, so an interrupted sweep continues where it stopped.
+
+Engines (neither is ours; we only hand them trials):
+* ``local``: the standard library's process pool, ``--jobs`` trainings at once with
+  ``--threads`` torch threads each (``--jobs 1`` runs in this process);
+* ``ray``: Ray tasks (``pip install 'stabletracker[sweep]'``), each reserving ``--threads`` CPUs,
+  on the cluster at ``--address`` (``auto`` inside a Ray job) or on a local Ray instance. The
+  output folder must be on storage every node sees.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from stabletracker.config import apply_overrides
+from stabletracker.errors import ConfigError
+from stabletracker.report.model_card import sweep_table
+
+ENGINES = ("local", "ray")
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One training of the sweep: a seed and one point of the override grid."""
+
+    seed: int
+    grid: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        point = "_".join(f"{k.split('.')[-1]}{v}" for k, v in self.grid.items())
+        return f"s{self.seed}" + (f"_{point}" if point else "")
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``0-9``, ``0,3,5`` or ``0-2,7`` -> sorted unique seeds; one-line error otherwise."""
+    seeds: set[int] = set()
+    try:
+        for part in text.split(","):
+            lo, _, hi = part.partition("-")
+            seeds.update(range(int(lo), int(hi or lo) + 1))
+    except ValueError:
+        raise ConfigError(f"--seeds: '{text}' is not a list of seeds like 0-9 or 0,3,5") from None
+    if not seeds:
+        raise ConfigError(f"--seeds: '{text}' names no seed")
+    return sorted(seeds)
+
+
+def expand_grid(items: list[str]) -> list[dict[str, Any]]:
+    """``["actor_lr=1e-3,5e-4", "horizon=32,64"]`` -> the cartesian product as override dicts
+    (flat dotted keys, values parsed like key=value overrides)."""
+    axes = []
+    for item in items:
+        key, sep, values = item.partition("=")
+        if not sep or not key or not values:
+            raise ConfigError(f"--grid: '{item}' is not KEY=V1,V2,...")
+        axes.append([(key, v) for v in values.split(",")])
+    return [dict(point) for point in itertools.product(*axes)] if axes else [{}]
+
+
+def trials_for(seeds: list[int], grid: list[dict[str, Any]]) -> list[Trial]:
+    return [Trial(seed, point) for point in grid for seed in seeds]
+
+
+def _overrides(base: dict[str, Any], point: dict[str, Any]) -> dict[str, Any]:
+    return apply_overrides(base, [f"{k}={v}" for k, v in point.items()])
+
+
+def bar_of_policy(policy_path: Path, duration_s: float | None = None, seed: int = 0) -> dict[str, Any]:
+    """The bar (with the centring check) of one policy file on the ``bar`` suite; ``duration_s``
+    cuts every run short (smoke tests only: the bar is defined on 30 s runs)."""
+    import dataclasses
+
+    from stabletracker.evaluation.bar import check_bar
+    from stabletracker.evaluation.compare import evaluate_policies
+    from stabletracker.evaluation.suites import suite_specs
+
+    specs = suite_specs("bar")
+    if duration_s:
+        specs = [dataclasses.replace(s, duration_s=duration_s) for s in specs]
+    doc = evaluate_policies([str(policy_path)], specs, suite="bar", seed=seed)
+    runs = doc["policies"][0]["runs"]
+    return {"runs": runs, **check_bar(runs, centring=True)}
+
+
+def run_trial(trial: Trial, preset: str, base_overrides: dict[str, Any], out_dir: str, threads: int,
+              snapshots: bool, command: str, bar_duration_s: float | None = None) -> dict[str, Any]:  # fmt: skip
+    """Train one trial (or resume / skip it), check its final policy (and snapshots) on the bar;
+    returns its row. Runs in a worker process, so it sets the process settings itself."""
+    import torch
+
+    from stabletracker.algorithms.common.checkpoint import load_checkpoint
+    from stabletracker.algorithms.shac.run import resolve_config, resumed, train_shac
+    from stabletracker.evaluation.select import list_snapshots
+
+    if threads:
+        torch.set_num_threads(threads)
+    run_dir = Path(out_dir) / trial.name
+    overrides = _overrides(base_overrides, trial.grid)
+    if (run_dir / "summary.json").is_file():
+        summary = json.loads((run_dir / "summary.json").read_text())
+    elif (run_dir / "checkpoint.pt").is_file():
+        cfg, seed, first = resumed(run_dir)
+        summary = train_shac(cfg, run_dir, seed, f"{first} [resumed: {command}]", resume=True, progress=False)
+    else:
+        cfg = resolve_config(preset, overrides)
+        summary = train_shac(cfg, run_dir, trial.seed, command, progress=False)
+    bar = bar_of_policy(run_dir / "policy.pt", bar_duration_s)
+    row: dict[str, Any] = {
+        "seed": trial.seed,
+        "grid": trial.grid,
+        "run": str(run_dir),
+        "agent_steps": summary["global_steps"],
+        "wall_time_s": summary["wall_time_s"],
+        "threads": torch.get_num_threads(),
+        "checks": bar["checks"],
+        "pass": bar["pass"],
+    }
+    if snapshots:
+        row["snapshots"] = []
+        for snap in list_snapshots(run_dir):
+            meta = load_checkpoint(snap, expect_kind="policy").get("meta", {})
+            check = bar_of_policy(snap, bar_duration_s)
+            row["snapshots"].append({"snapshot": snap.name, "agent_steps": meta.get("global_steps"),
+                                     "wall_time_s": meta.get("wall_time_s"), "pass": check["pass"]})  # fmt: skip
+        first = next((s for s in row["snapshots"] if s["pass"]), None)
+        row["first_pass"] = first
+    (run_dir / "bar.json").write_text(json.dumps({**row, "runs": bar["runs"]}, indent=1))
+    return row
+
+
+def _map_local(fn: Callable[..., dict], trials: list[Trial], jobs: int, args: tuple) -> list[dict]:
+    if jobs <= 1:
+        return [_announce(fn(t, *args), len(trials)) for t in trials]
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {pool.submit(fn, t, *args): t for t in trials}
+        rows = [_announce(f.result(), len(trials)) for f in as_completed(futures)]
+    return rows
+
+
+def _map_ray(
+    fn: Callable[..., dict], trials: list[Trial], threads: int, address: str | None, args: tuple
+) -> list[dict]:
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError("--engine ray needs Ray: pip install 'stabletracker[sweep]'") from None
+    ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+    remote = ray.remote(num_cpus=max(threads, 1))(fn)
+    pending = [remote.remote(t, *args) for t in trials]
+    rows = []
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        rows.append(_announce(ray.get(done[0]), len(trials)))
+    return rows
+
+
+_finished: list[int] = []
+
+
+def _announce(row: dict, total: int) -> dict:
+    _finished.append(1)
+    print(f"[sweep {len(_finished)}/{total}] {Path(row['run']).name}: bar {'PASS' if row['pass'] else 'FAIL'} "
+          f"({row['wall_time_s']:.0f} s of training)", file=sys.stderr, flush=True)  # fmt: skip
+    return row
+
+
+def run_sweep(
+    preset: str,
+    seeds: list[int],
+    out_dir: Path,
+    base_overrides: dict[str, Any] | None = None,
+    grid: list[str] | None = None,
+    jobs: int = 1,
+    threads: int = 1,
+    engine: str = "local",
+    address: str | None = None,
+    snapshots: bool = False,
+    command: str = "stabletracker sweep",
+    bar_duration_s: float | None = None,
+) -> dict[str, Any]:
+    """Run every trial, write ``sweep.json`` and ``SWEEP.md`` in ``out_dir``; returns the doc."""
+    if engine not in ENGINES:
+        raise ConfigError(f"unknown engine '{engine}' (available: {', '.join(ENGINES)})")
+    from stabletracker.algorithms.shac.run import resolve_config
+
+    base = dict(base_overrides or {})
+    points = expand_grid(grid or [])
+    for point in points:  # every grid point must be a valid config before anything trains
+        resolve_config(preset, _overrides(base, point))
+    trials = trials_for(seeds, points)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _finished.clear()
+    args = (preset, base, str(out_dir), threads, snapshots, command, bar_duration_s)
+    t0 = time.perf_counter()
+    rows = _map_ray(run_trial, trials, threads, address, args) if engine == "ray" else \
+        _map_local(run_trial, trials, jobs, args)  # fmt: skip
+    order = {t.name: i for i, t in enumerate(trials)}
+    rows.sort(key=lambda r: order[Path(r["run"]).name])
+    doc = {
+        "command": command, "preset": preset, "overrides": base, "engine": engine, "jobs": jobs,
+        "threads": threads, "bar_duration_s": bar_duration_s or 30.0, "wall_time_s": time.perf_counter() - t0,
+        "trials": rows, "passed": sum(r["pass"] for r in rows),
+        "median_wall_time_s": statistics.median(r["wall_time_s"] for r in rows),
+    }  # fmt: skip
+    (out_dir / "sweep.json").write_text(json.dumps(doc, indent=1))
+    (out_dir / "SWEEP.md").write_text(sweep_table(doc))  # the report layer's table, as in model cards
+    return doc

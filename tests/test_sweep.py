@@ -1,0 +1,66 @@
+"""The seed sweep end to end at the tiny preset: trials trained by the process pool, each final
+policy and snapshot checked on the bar suite, the table, resuming a finished sweep, bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from stabletracker.errors import ConfigError
+from stabletracker.sweep import Trial, expand_grid, parse_seeds, run_sweep
+
+
+def test_seed_lists_and_grids_expand() -> None:
+    assert parse_seeds("0-3") == [0, 1, 2, 3] and parse_seeds("5,1-2,5") == [1, 2, 5]
+    with pytest.raises(ConfigError, match="--seeds"):
+        parse_seeds("a-b")
+    assert expand_grid([]) == [{}]
+    grid = expand_grid(["actor_lr=1e-3,5e-4", "horizon=8,16"])
+    assert grid == [{"actor_lr": "1e-3", "horizon": "8"}, {"actor_lr": "1e-3", "horizon": "16"},
+                    {"actor_lr": "5e-4", "horizon": "8"}, {"actor_lr": "5e-4", "horizon": "16"}]  # fmt: skip
+    with pytest.raises(ConfigError, match="--grid"):
+        expand_grid(["horizon"])
+    assert Trial(3, {"task.num_scenes": 2}).name == "s3_num_scenes2"
+
+
+def test_tiny_sweep_on_two_processes_writes_the_per_seed_table(tmp_path: Path) -> None:
+    out = tmp_path / "sweep"
+    doc = run_sweep("tiny", [0, 1], out, {"total_steps": 64}, grid=["horizon=8"], jobs=2, threads=1,
+                    snapshots=True, bar_duration_s=0.6)  # fmt: skip
+    names = [Path(r["run"]).name for r in doc["trials"]]
+    assert names == ["s0_horizon8", "s1_horizon8"]  # in trial order, whatever finished first
+    for r, seed in zip(doc["trials"], (0, 1), strict=True):
+        run = Path(r["run"])
+        cfg = json.loads(json.dumps(__import__("yaml").safe_load((run / "config.yaml").read_text())))
+        assert cfg["seed"] == seed and cfg["total_steps"] == 64 and cfg["horizon"] == 8
+        assert r["agent_steps"] == 64 and r["threads"] == 1
+        # The bar's checks at all three distances, the centring check, and a verdict.
+        assert {"slow (<=1.5 m/s) mean |e_V|", "d 1.5 m: slow (<=1.5 m/s) mean |e_d| (m)",
+                "d 4.5 m: max lost fraction at <=2.0 m/s", "centred: slow (<=1.5 m/s) mean |e_V|"} <= set(r["checks"])
+        assert r["pass"] == all(c["pass"] for c in r["checks"].values())
+        assert [s["agent_steps"] for s in r["snapshots"]] == [32, 64] and "first_pass" in r
+        assert len(json.loads((run / "bar.json").read_text())["runs"]) == 168
+    # Two seeds of one recipe are different trainings.
+    w = [__import__("torch").load(Path(r["run"]) / "policy.pt", weights_only=True)["state_dict"]["net.0.weight"]
+         for r in doc["trials"]]  # fmt: skip
+    assert not w[0].equal(w[1])
+    table = (out / "SWEEP.md").read_text()
+    assert "| s0_horizon8 |" in table and "| s1_horizon8 |" in table and f"{doc['passed']} pass" in table
+    saved = json.loads((out / "sweep.json").read_text())
+    assert saved["passed"] == doc["passed"] and len(saved["trials"]) == 2
+    # Run again: finished trials are not retrained (same recorded training time), only re-checked.
+    again = run_sweep("tiny", [0], out, {"total_steps": 64}, grid=["horizon=8"], bar_duration_s=0.6)
+    assert again["trials"][0]["wall_time_s"] == doc["trials"][0]["wall_time_s"]
+
+
+def test_sweep_cli_rejects_bad_input_in_one_line(tmp_path: Path) -> None:
+    exe = [sys.executable, "-m", "stabletracker", "sweep", "--preset", "tiny", "--out", str(tmp_path / "s")]
+    for extra, words in ((["--seeds", "x"], "--seeds"), (["--grid", "nope=1", "--seeds", "0"], "nope"),
+                         (["--engine", "slurm"], "invalid choice")):  # fmt: skip
+        res = subprocess.run(exe + extra, capture_output=True, text=True, timeout=120)
+        assert res.returncode == 2 and res.stderr.startswith("error:") and words in res.stderr, res.stderr
+        assert len(res.stderr.strip().splitlines()) == 1
