@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import types
 import typing
 from pathlib import Path
 from typing import Any, TypeVar
@@ -34,7 +35,7 @@ def parse_finite_float(text: str) -> float:
 def _coerce(name: str, value: Any, annotation: Any) -> Any:
     """Convert ``value`` to the field type, or raise ConfigError naming ``name``."""
     origin = typing.get_origin(annotation)
-    if origin is typing.Union or str(origin) == "types.UnionType":
+    if origin is typing.Union or origin is types.UnionType:  # Optional[X] and X | None
         args = [a for a in typing.get_args(annotation) if a is not type(None)]
         if value is None:
             return None

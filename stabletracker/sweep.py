@@ -84,6 +84,13 @@ def _overrides(base: dict[str, Any], point: dict[str, Any]) -> dict[str, Any]:
     return apply_overrides(base, [f"{k}={v}" for k, v in point.items()])
 
 
+def _flat(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in tree.items():
+        out.update(_flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
+    return out
+
+
 def bar_of_policy(policy_path: Path, duration_s: float | None = None, seed: int = 0) -> dict[str, Any]:
     """The bar (with the centring check) of one policy file on the ``bar`` suite; ``duration_s``
     cuts every run short (smoke tests only: the bar is defined on 30 s runs)."""
@@ -122,8 +129,23 @@ def run_trial(trial: Trial, preset: str, base_overrides: dict[str, Any], out_dir
         summary = train_shac(cfg, run_dir, seed, f"{first} [resumed: {command}]", resume=True, progress=False)
     else:
         cfg = resolve_config(preset, overrides)
-        summary = train_shac(cfg, run_dir, trial.seed, command, progress=False)
-    bar = bar_of_policy(run_dir / "policy.pt", bar_duration_s)
+        # Recorded as the train command it is equal to (what a model card should tell a user).
+        items = " ".join(f"{k}={json.dumps(v, separators=(',', ':')) if isinstance(v, list) else v}"
+                         for k, v in _flat(overrides).items())  # fmt: skip
+        train_cmd = f"stabletracker train --preset {preset} --seed {trial.seed} --out {run_dir} {items}".strip()
+        summary = train_shac(cfg, run_dir, trial.seed, f"{train_cmd} [in: {command}]", progress=False)
+    checked: list[dict[str, Any]] = []
+    bar = None
+    if snapshots:
+        for snap in list_snapshots(run_dir):
+            meta = load_checkpoint(snap, expect_kind="policy").get("meta", {})
+            check = bar_of_policy(snap, bar_duration_s)
+            checked.append({"snapshot": snap.name, "agent_steps": meta.get("global_steps"),
+                            "wall_time_s": meta.get("wall_time_s"), "pass": check["pass"]})  # fmt: skip
+            if meta.get("global_steps") == summary["global_steps"]:
+                bar = check  # the last snapshot is the final policy: checked once
+    if bar is None:
+        bar = bar_of_policy(run_dir / "policy.pt", bar_duration_s)
     row: dict[str, Any] = {
         "seed": trial.seed,
         "grid": trial.grid,
@@ -135,14 +157,8 @@ def run_trial(trial: Trial, preset: str, base_overrides: dict[str, Any], out_dir
         "pass": bar["pass"],
     }
     if snapshots:
-        row["snapshots"] = []
-        for snap in list_snapshots(run_dir):
-            meta = load_checkpoint(snap, expect_kind="policy").get("meta", {})
-            check = bar_of_policy(snap, bar_duration_s)
-            row["snapshots"].append({"snapshot": snap.name, "agent_steps": meta.get("global_steps"),
-                                     "wall_time_s": meta.get("wall_time_s"), "pass": check["pass"]})  # fmt: skip
-        first = next((s for s in row["snapshots"] if s["pass"]), None)
-        row["first_pass"] = first
+        row["snapshots"] = checked
+        row["first_pass"] = next((c for c in checked if c["pass"]), None)
     (run_dir / "bar.json").write_text(json.dumps({**row, "runs": bar["runs"]}, indent=1))
     return row
 

@@ -31,3 +31,12 @@ def test_numbers_in_every_spelling_and_nested_keys():
 def test_bad_overrides_name_the_key(item, message):
     with pytest.raises(ConfigError, match=message):
         _override(item)
+
+
+def test_optional_tuple_fields_are_coerced_or_cleared():
+    # `X | None` fields (the desired-distance range) get the tuple type, or None from YAML null.
+    cfg = _override("task.distance_range_m=[2,4]")
+    assert cfg.task.distance_range_m == (2.0, 4.0) and isinstance(cfg.task.distance_range_m, tuple)
+    assert _override("task.distance_range_m=null").task.distance_range_m is None
+    with pytest.raises(ConfigError, match="task.distance_range_m: expected a number"):
+        _override("task.distance_range_m=[2,x]")

@@ -33,6 +33,7 @@ from stabletracker.targets import (
     validation_loop,
 )
 from stabletracker.task import TaskConfig, TaskState, TrackingTask, target_in_camera
+from stabletracker.task.noise import key_of
 
 SCENARIOS = {"accel": accel_decel, "maneuver": maneuver_sequence}
 
@@ -233,9 +234,9 @@ def evaluate(
 ) -> EvalResult:
     """Run ``policy`` on every spec in one batch and return the time series.
 
-    Targets, starts, drag and observation noise come from one generator seeded with ``seed`` and
-    are drawn in the same order whatever the policy does (no policy reads the task's generator),
-    so different policies evaluated on the same specs and seed see identical conditions.
+    Starts are the specs' (deterministic); observation noise comes from one counter-based stream
+    per run keyed by (``seed``, spec), so a run's result is the same alone or in any batch, and
+    different policies evaluated on the same specs and seed see identical conditions.
     """
     if not specs:
         raise ConfigError("no evaluation runs given")
@@ -256,7 +257,10 @@ def evaluate(
     dist = torch.tensor([s.distance_m for s in specs], dtype=task.dtype)
     persp = torch.tensor([s.perspective_deg for s in specs], dtype=task.dtype)
     tilt = torch.tensor([s.start_tilt_deg for s in specs], dtype=task.dtype)
-    state, obs = task.reset_at(persp, dist, tilt_deg=tilt if bool((tilt > 0).any()) else None)
+    # Each run's noise stream is keyed by (seed, run): identical alone or in any batch, and for
+    # every policy evaluated on the same runs.
+    keys = torch.tensor([key_of("eval", seed, s) for s in specs], dtype=torch.long)
+    state, obs = task.reset_at(persp, dist, tilt_deg=tilt if bool((tilt > 0).any()) else None, noise_key=keys)
     desired = _desired_distances(specs, steps, task.dt_s).to(task.device, task.dtype)  # (T, B)
     policy.reset(task, state)
     n = len(specs)

@@ -53,10 +53,15 @@ class RewardWeights:
     # Not in the paper (0 = off): per rad of smoothed angular image offset, each axis.
     image: float = 0.0
     image_smooth_rad: float = 0.02
+    # Not in the paper (0 = off): per m/s of the drone's velocity relative to the target. The
+    # image term alone taught policies to orbit the target at ~1 rad/s (docs/training.md).
+    relative_velocity: float = 0.0
 
     def __post_init__(self) -> None:
         if self.tilt < 0 or not 0 <= self.tilt_free_deg <= 180:
             raise ConfigError("reward tilt must be >= 0 and tilt_free_deg in [0, 180]")
+        if self.relative_velocity < 0:
+            raise ConfigError("reward relative_velocity must be >= 0")
         if self.image < 0 or not self.image_smooth_rad > 0:
             raise ConfigError("reward image must be >= 0 and image_smooth_rad > 0")
 
@@ -72,11 +77,12 @@ class RewardTerms(NamedTuple):
     alive: Tensor
     tilt: Tensor
     image: Tensor
+    relative_velocity: Tensor
 
     def total(self) -> Tensor:
         return (
             self.perception + self.distance + self.velocity + self.body_rate + self.action_change + self.alive
-            + self.tilt + self.image
+            + self.tilt + self.image + self.relative_velocity
         )
 
 
@@ -96,10 +102,12 @@ def reward_terms(
     action: Tensor,
     prev_action: Tensor,
     target_cam: Tensor | None = None,
+    target_vel_w: Tensor | None = None,
 ) -> RewardTerms:
     """Weighted reward terms for N agents. Shapes: (N, 3)/(N, 4), ``distance_m`` scalar or (N,);
     ``target_cam`` (N, 3) m, the target in the camera frame (right, down, depth), needed only
-    when ``w.image`` > 0; returns (N,) each.
+    when ``w.image`` > 0; ``target_vel_w`` (N, 3) m/s, needed only when ``w.relative_velocity``
+    > 0; returns (N,) each.
 
     ``|Omega|`` is the same in body and world frame, so the body rates are used directly.
     """
@@ -123,6 +131,12 @@ def reward_terms(
         image = -w.image * offset
     else:
         image = torch.zeros_like(dist_m)
+    if w.relative_velocity > 0:
+        if target_vel_w is None:
+            raise ValueError("reward relative_velocity > 0 needs target_vel_w")
+        rel_vel = -w.relative_velocity * safe_norm(vel_w - target_vel_w)
+    else:
+        rel_vel = torch.zeros_like(dist_m)
     return RewardTerms(
         perception=w.perception * r_per,
         distance=-w.distance * (dist_m - distance_m).abs(),
@@ -132,4 +146,5 @@ def reward_terms(
         alive=torch.full_like(dist_m, w.alive),
         tilt=-w.tilt * (math.cos(math.radians(w.tilt_free_deg)) - cos_tilt).clamp(min=0.0),
         image=image,
+        relative_velocity=rel_vel,
     )

@@ -43,6 +43,7 @@ from stabletracker.dynamics.rotations import (
 from stabletracker.errors import ConfigError
 from stabletracker.targets import RandomPathConfig, SampledTrajectory, TargetState
 from stabletracker.targets.random_paths import random_closed_splines
+from stabletracker.task import noise
 from stabletracker.task.camera import CameraConfig, project, target_in_camera
 from stabletracker.task.reward import RewardTerms, RewardWeights, reward_terms, safe_norm
 
@@ -131,6 +132,10 @@ class TaskState(NamedTuple):
     prev_action: Tensor  # (N, 4) last action (for the action-change penalty)
     episode_step: Tensor  # (N,) long, control steps since the agent's reset
     distance_m: Tensor  # (N,) desired distance d of each agent, m
+    # Observation noise is a pure function of (noise_key, noise_step) per agent (task/noise.py):
+    # a run draws the same noise alone or in any batch, and a step mutates no generator for it.
+    noise_key: Tensor  # (N,) int64, the agent's stream
+    noise_step: Tensor  # (N,) int64, control steps since the stream started (not reset with episodes)
 
 
 class StepResult(NamedTuple):
@@ -199,6 +204,22 @@ class TrackingTask:
         self.target = self.target.to(self.device, dtype)
         self.scene_of_agent = torch.arange(cfg.num_agents, device=self.device) // cfg.agents_per_scene
         self._steps_since_redraw = 0
+        self.agent_keys = self._draw_keys()
+
+    def _draw_keys(self) -> Tensor:
+        """(N,) int64 noise keys of a training batch: one random base from the generator, then
+        consecutive keys (the stream scrambles them, task/noise.py)."""
+        base = torch.randint(-(2**62), 2**62, (1,), generator=self.generator, device=self.generator.device)
+        return base.to(self.device) + torch.arange(self.num_agents, device=self.device)
+
+    def reseed(self, seed: int) -> None:
+        """Restart every random stream of the task from ``seed``: the generator, the random
+        targets (re-drawn, if the task draws its own) and the agents' noise keys."""
+        self.generator.manual_seed(int(seed))
+        if self._random_targets:
+            self.set_target(self._draw_targets())
+            self._steps_since_redraw = 0
+        self.agent_keys = self._draw_keys()
 
     @property
     def num_agents(self) -> int:
@@ -278,14 +299,17 @@ class TrackingTask:
     def _nominal_distance(self) -> Tensor:
         return torch.full((self.num_agents,), self.cfg.distance_m, device=self.device, dtype=self.dtype)
 
-    def _fresh(self, quad: QuadState, time_s: Tensor, distance_m: Tensor) -> TaskState:
+    def _fresh(self, quad: QuadState, time_s: Tensor, distance_m: Tensor, noise_key: Tensor | None = None) -> TaskState:
         n = self.num_agents
+        zeros = torch.zeros(n, dtype=torch.long, device=self.device)
         return TaskState(
             quad=quad,
             time_s=time_s,
             prev_action=self.quad.hover_action.expand(n, ACT_DIM).clone(),
-            episode_step=torch.zeros(n, dtype=torch.long, device=self.device),
+            episode_step=zeros,
             distance_m=distance_m,
+            noise_key=self.agent_keys if noise_key is None else noise_key.to(self.device, torch.long),
+            noise_step=zeros.clone(),
         )
 
     def reset(self) -> tuple[TaskState, Tensor]:
@@ -299,13 +323,14 @@ class TrackingTask:
 
     def reset_at(
         self, perspective_deg: Tensor, distance_m: Tensor, drag_scale: Tensor | None = None,
-        tilt_deg: Tensor | None = None,
+        tilt_deg: Tensor | None = None, noise_key: Tensor | None = None,
     ) -> tuple[TaskState, Tensor]:  # fmt: skip
         """Evaluation starts: each agent at ``distance_m`` (N,) from its target, which is also its
         desired distance, at clock angle ``perspective_deg`` (N,) relative to the target's
         heading (0 in front, 90 its left, 180 behind, 270 its right), level with it, nominal drag
         unless ``drag_scale`` (N,); banked by ``tilt_deg`` (N,) about its forward axis if given
-        (right side down)."""
+        (right side down); ``noise_key`` (N,) int64 names each agent's noise stream (evaluation
+        keys it by the run, so a run's noise does not depend on its batch)."""
         time_s = torch.zeros(self.cfg.num_scenes, device=self.device, dtype=self.dtype)
         tgt = self.target_state(time_s)
         heading = torch.atan2(tgt.vel_w[:, 1], tgt.vel_w[:, 0])  # 0 for a target at rest
@@ -323,18 +348,19 @@ class TrackingTask:
             None if tilt is None else bearing + math.pi,  # the drone's forward axis (it faces the target)
             tilt,
         )
-        state = self._fresh(quad, time_s, distance_m.to(self.device, self.dtype))
+        state = self._fresh(quad, time_s, distance_m.to(self.device, self.dtype), noise_key)
         return state, self.observe(state)
 
     # ----------------------------------------------------------------- observation, metrics
-    def _noise(self, n: int) -> tuple[Tensor, Tensor] | None:
-        """Observation noise for ``n`` agents: relative position (n, 3) m, then relative
-        velocity (n, 3) m/s, in that draw order; None when the task has no noise."""
-        c, g = self.cfg, self.generator
+    def _noise(self, key: Tensor, step: Tensor, stream: int = 0) -> tuple[Tensor, Tensor] | None:
+        """Observation noise of agents with ``key`` at ``step`` (N,) each: relative position
+        (N, 3) m and relative velocity (N, 3) m/s; None when the task has no noise. Stream 0 is
+        a step's observation, 1 the observation after a reset in the same step."""
+        c = self.cfg
         if not (c.obs_noise_pos_m > 0 or c.obs_noise_vel_mps > 0):
             return None
-        kw = {"generator": g, "device": self.device, "dtype": self.dtype}
-        return c.obs_noise_pos_m * torch.randn((n, 3), **kw), c.obs_noise_vel_mps * torch.randn((n, 3), **kw)
+        z = noise.normal(key, step, stream, 6).to(self.dtype)
+        return c.obs_noise_pos_m * z[:, :3], c.obs_noise_vel_mps * z[:, 3:]
 
     def _observation(
         self, quad: QuadState, tgt_pos_w: Tensor, tgt_vel_w: Tensor, noise: tuple[Tensor, Tensor] | None,
@@ -349,8 +375,9 @@ class TrackingTask:
         q = state.quad
         tgt = self.target_state(state.time_s)
         return self._observation(
-            q, tgt.pos_w, tgt.vel_w, self._noise(q.pos_w.shape[0]) if noise else None, state.distance_m
-        )
+            q, tgt.pos_w, tgt.vel_w, self._noise(state.noise_key, state.noise_step) if noise else None,
+            state.distance_m,
+        )  # fmt: skip
 
     def metrics(self, state: TaskState) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Image-plane metrics of the paper's Eq. (metric): (e_h, e_v, e_d m, lost), each (N,)."""
@@ -367,14 +394,15 @@ class TrackingTask:
         quad = self.quad.step_ctbr(state.quad, action)
         time_s = state.time_s + self.dt_s
         tgt = self.target_state(time_s)
-        noise = self._noise(quad.pos_w.shape[0])
+        noise_step = state.noise_step + 1
+        noise = self._noise(state.noise_key, noise_step)
         distance_m = self._changed_distance(state.distance_m)
         terms, reward, terminated, obs = self._outcome(
             quad, action, state.prev_action, tgt.pos_w, tgt.vel_w, distance_m, noise
         )
         episode_step = state.episode_step + 1
         truncated = (episode_step >= c.episode_steps) & ~terminated
-        nxt = TaskState(quad, time_s, action, episode_step, distance_m)
+        nxt = TaskState(quad, time_s, action, episode_step, distance_m, state.noise_key, noise_step)
 
         if c.redraw_every_steps and self._random_targets:
             self._steps_since_redraw += 1
@@ -391,10 +419,10 @@ class TrackingTask:
         drawn = self._random_distance()
         distance_r = distance_m if drawn is None else torch.where(done, drawn, distance_m)
         quad_r, prev_action, episode_step_r, new_obs = self._reset_mix(
-            quad, action, episode_step, obs, done, tgt.pos_w, tgt.vel_w, start, self._noise(quad.pos_w.shape[0]),
-            distance_r,
-        )
-        reset_state = TaskState(quad_r, time_s, prev_action, episode_step_r, distance_r)
+            quad, action, episode_step, obs, done, tgt.pos_w, tgt.vel_w, start,
+            self._noise(state.noise_key, noise_step, stream=1), distance_r,
+        )  # fmt: skip
+        reset_state = TaskState(quad_r, time_s, prev_action, episode_step_r, distance_r, state.noise_key, noise_step)
         return StepResult(reset_state, new_obs, reward, terms, terminated, truncated, obs)
 
     def _changed_distance(self, distance_m: Tensor) -> Tensor:
@@ -417,7 +445,7 @@ class TrackingTask:
         cam = target_in_camera(c.camera, quad.pos_w, quad.quat_wxyz, tgt_pos_w) if c.reward.image > 0 else None
         terms = reward_terms(
             c.reward, distance_m, quad.pos_w, quad.quat_wxyz, quad.vel_w, quad.omega_b, tgt_pos_w, action, prev_action,
-            cam,
+            cam, tgt_vel_w,
         )
         finite = quad.is_finite() & torch.isfinite(action).all(-1)
         dist = (tgt_pos_w - quad.pos_w).detach().norm(dim=-1)
@@ -458,5 +486,5 @@ class TrackingTask:
         """Detach the state from the autograd graph (between BPTT windows)."""
         return TaskState(
             state.quad.detach(), state.time_s.detach(), state.prev_action.detach(), state.episode_step,
-            state.distance_m.detach(),
+            state.distance_m.detach(), state.noise_key, state.noise_step,
         )

@@ -215,12 +215,18 @@ def test_fresh_policy_starts_at_hover(algo: str) -> None:
 
 
 # ---------------------------------------------------------------------- config
-def test_quick_presets_share_shacs_task_and_budget() -> None:
+def test_quick_presets_train_on_the_paper_faithful_quick_task() -> None:
+    # SHAC's quick task of 2026-12-14: the paper's observation at d = 3 m. SHAC's own quick preset
+    # adds the desired distance and the heading-frame attitude on top of the same task.
+    from stabletracker.algorithms.shac.config import quick_task_d3
+
     sq = shac_preset("quick")
     ppo, sac = preset("ppo", "quick"), preset("sac", "quick")
     assert isinstance(ppo, PPOConfig) and isinstance(sac, SACConfig)
-    assert ppo.task == sq.task == sac.task and ppo.total_steps == sq.total_steps == 6_000_000
+    assert ppo.task == quick_task_d3() == sac.task and ppo.total_steps == sq.total_steps == 6_000_000
     assert ppo.task.num_agents == 256 and ppo.task.redraw_every_steps == 1000
+    assert ppo.task.obs_dim == 16 and ppo.task.distance_range_m is None and ppo.task.obs_attitude == "world"
+    assert sq.task.obs_dim == 18 and sq.task.paths == ppo.task.paths and sq.task.start_tilt_max_deg == 90.0
     assert ppo.hidden == sac.hidden == (512, 512, 512)
     assert ppo.rollout_steps == 25_600 and ppo.rollout_steps // ppo.batch_size == 4
     assert sac.updates_per_agent_step == pytest.approx(1 / 256)

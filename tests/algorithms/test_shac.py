@@ -262,3 +262,33 @@ def test_test_mode_starts_level_whatever_the_training_starts() -> None:
     level = test_mode(actor, cfg, 20, torch.device("cpu"))
     banked = test_mode(actor, dataclasses.replace(cfg, start_tilt_max_deg=90.0), 20, torch.device("cpu"))
     assert level == banked and all(v == v for v in level.values())  # equal and not NaN
+
+
+def test_scheduled_policy_std_follows_the_cosine_and_is_not_learned() -> None:
+    # final_std 0.05 from init_std 0.2 over 4 windows of 32 agent-steps (tiny: 4 agents x 8):
+    # std = 0.05 + 0.15 * (1 + cos(pi k / 4)) / 2 at the start of window k.
+    import math
+
+    cfg = dataclasses.replace(preset("tiny"), total_steps=128, final_std=0.05)
+    algo = SHAC(cfg, seed=0)
+    assert not algo.actor.log_std.requires_grad
+    stds = []
+    for _ in range(4):
+        algo.window()
+        stds.append(float(algo.actor.log_std.exp()[0]))
+    want = [0.05 + 0.15 * 0.5 * (1 + math.cos(math.pi * k / 4)) for k in range(4)]
+    assert stds == pytest.approx(want, rel=1e-6)
+    learned = SHAC(preset("tiny"), seed=0)
+    assert learned.actor.log_std.requires_grad  # the default: SHAC's learned std
+    with pytest.raises(Exception, match="final_std"):
+        dataclasses.replace(preset("tiny"), final_std=0.5)
+
+
+def test_quick_preset_is_the_distance_conditioned_recipe() -> None:
+    cfg = preset("quick")
+    t = cfg.task
+    assert t.obs_dim == 18 and t.obs_attitude == "heading" and t.distance_range_m == (1.0, 6.0)
+    assert t.num_agents == 1024 and cfg.actor_hidden == (256, 256) and cfg.total_steps == 6_000_000
+    paper = preset("paper")
+    assert paper.task.obs_dim == 16 and paper.task.obs_attitude == "world" and paper.actor_hidden == (512, 512, 512)
+    assert paper.task.distance_range_m is None and paper.task.distance_m == 3.0

@@ -179,3 +179,30 @@ def test_bad_batches() -> None:
         evaluate(
             FollowerPolicy(), [RunSpec("circle", 1.0, duration_s=2.0), RunSpec("spiral", 1.0, duration_s=2.0)]
         )
+
+
+def test_a_learned_policy_run_in_a_batch_equals_the_run_alone(tmp_path) -> None:
+    # With a learned actor the observation noise matters (the follower ignores it): each run's
+    # noise stream is keyed by (seed, run), so alone and batched are bit-identical, for the paper's
+    # observation and for the distance-conditioned one.
+    import torch
+
+    from stabletracker.algorithms.common.networks import GaussianActor
+    from stabletracker.algorithms.common.policy import LearnedPolicy, save_policy
+    from stabletracker.task import TaskConfig
+
+    specs = [RunSpec("8", 1.5, 3.0, 0.0, 2.0), RunSpec("B", 3.0, 4.5, 90.0, 2.0), RunSpec("val3", 2.0, 1.5, 180.0, 2.0)]
+    for keys, width in (({}, 16), ({"obs_distance": True, "obs_attitude": "heading"}, 18)):
+        torch.manual_seed(1)
+        actor = GaussianActor(width, 4, (64, 64), action_bias=torch.tensor([-0.33, 0.0, 0.0, 0.0]))
+        actor.norm.update(torch.randn(256, width))
+        save_policy(tmp_path / "p.pt", actor, "shac", (64, 64), True, TaskConfig(**keys))
+        policy = LearnedPolicy.load(tmp_path / "p.pt")
+        batch = evaluate(policy, specs, seed=3)
+        for i, spec in enumerate(specs):
+            alone = evaluate(policy, [spec], seed=3)
+            for key, value in _row(alone, 0).items():
+                assert np.array_equal(value, _row(batch, i)[key]), (keys, i, key)
+        # Another seed is other noise: the runs differ (the noise reaches the policy).
+        other = evaluate(policy, specs[:1], seed=4)
+        assert not np.array_equal(other.actions[0], batch.actions[0])

@@ -265,3 +265,20 @@ def test_image_weights_are_checked_and_need_the_camera_vector() -> None:
         RewardWeights(image=0.1, image_smooth_rad=0.0)
     with pytest.raises(ValueError, match="target_cam"):
         reward_terms(RewardWeights(image=0.1), 3.0, ZERO3, IDENTITY, ZERO3, ZERO3, _v(3.0, 0.0, 0.0), ZERO4, ZERO4)
+
+
+def test_relative_velocity_term_is_the_norm_of_the_velocity_difference() -> None:
+    # Drone (1, 2, 2) m/s, target (1, 0, 0) m/s: |v - v_t| = |(0, 2, 2)| = 2.828 m/s; c = 0.02.
+    w = RewardWeights(relative_velocity=0.02)
+    t = reward_terms(w, 3.0, ZERO3, IDENTITY, _v(1.0, 2.0, 2.0), ZERO3, _v(3.0, 0.0, 0.0), ZERO4, ZERO4,
+                     target_vel_w=_v(1.0, 0.0, 0.0))  # fmt: skip
+    _close(t.relative_velocity, -0.02 * math.sqrt(8.0), tol=1e-9)
+    # Following the target exactly costs nothing (the paper's |v_W| term still does).
+    same = reward_terms(w, 3.0, ZERO3, IDENTITY, _v(1.0, 0.0, 0.0), ZERO3, _v(3.0, 0.0, 0.0), ZERO4, ZERO4,
+                        target_vel_w=_v(1.0, 0.0, 0.0))  # fmt: skip
+    _close(same.relative_velocity, 0.0, tol=3e-8)  # safe_norm: -0.02 * sqrt(1e-12) = -2e-8
+    assert _terms().relative_velocity.item() == 0.0  # off by default
+    with pytest.raises(ConfigError, match="relative_velocity"):
+        RewardWeights(relative_velocity=-1.0)
+    with pytest.raises(ValueError, match="target_vel_w"):
+        reward_terms(w, 3.0, ZERO3, IDENTITY, ZERO3, ZERO3, _v(3.0, 0.0, 0.0), ZERO4, ZERO4)

@@ -72,6 +72,12 @@ def actor_from_policy_file(data: dict[str, Any]) -> GaussianActor:
     return actor
 
 
+# CPU GEMM kernels pick a different code path (and summation order) for batches of fewer than
+# 16 rows, so a run evaluated alone would differ from the same run in a batch by float round-off
+# (measured: 1e-6 m after 5 s) and then chaotically. Padding small batches to 16 rows keeps each
+# row's result independent of the batch (tests/evaluation/test_rollout.py, alone vs batched).
+BATCH_INVARIANT_ROWS = 16
+
 # The task keys that define what an actor observes, with the paper's values (files that predate them).
 OBSERVATION_KEYS = {"obs_distance": False, "obs_attitude": "world"}
 
@@ -112,4 +118,8 @@ class LearnedPolicy:
 
     @torch.no_grad()
     def act(self, task: TrackingTask, state: TaskState, obs: Tensor) -> Tensor:  # noqa: ARG002
-        return self.actor(obs.to(torch.float32)).to(obs.dtype)
+        x = obs.to(torch.float32)
+        n = x.shape[0]
+        if n < BATCH_INVARIANT_ROWS:  # see the constant: pad with zero rows, keep the real ones
+            x = torch.cat((x, x.new_zeros(BATCH_INVARIANT_ROWS - n, x.shape[1])))
+        return self.actor(x)[:n].to(obs.dtype)

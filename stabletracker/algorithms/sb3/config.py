@@ -1,7 +1,8 @@
 """PPO and SAC (Stable-Baselines3) hyperparameters: one frozen dataclass each, presets quick/paper/tiny.
 
-Both baselines see exactly SHAC's task (the ``quick`` presets import SHAC's quick task: 256 agents
-in 32 scenes, targets re-drawn every 1000 control steps) and the same agent-step budget. The
+Both baselines see SHAC's task of 2026-12-14 (``quick_task_d3``: the paper's 16-number
+observation at d = 3 m, 256 agents in 32 scenes, targets re-drawn every 1000 control steps) and
+its 6 M agent-step budget; SHAC's own quick preset has since become distance-conditioned. The
 networks are the paper's 3 x 512 ELU MLPs for the actor and for the value / Q networks, without
 SHAC's LayerNorm: SB3's ``MlpPolicy`` has no LayerNorm option (a custom policy class would make
 the baselines no longer "SB3 as shipped"). Observations are always normalised by SB3's
@@ -17,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from stabletracker.algorithms.shac.config import preset as shac_preset
+from stabletracker.algorithms.shac.config import quick_task_d3
 from stabletracker.config import replace_nested  # noqa: F401 - re-exported
 from stabletracker.errors import ConfigError
 from stabletracker.task import TaskConfig
@@ -123,10 +125,12 @@ CONFIGS: dict[str, type[PPOConfig] | type[SACConfig]] = {"ppo": PPOConfig, "sac"
 
 
 def _quick(algo: str) -> PPOConfig | SACConfig:
-    # SHAC's quick task and budget (6 M agent-steps, 256 agents in 32 scenes, re-draw every
-    # 1000 steps) so the three methods see the same data; only the learner differs.
-    task = shac_preset("quick").task
-    steps = shac_preset("quick").total_steps
+    # SHAC's quick task of 2026-12-14 (the paper's observation at d = 3 m, 256 agents in 32 scenes,
+    # re-draw every 1000 steps) and its budget of 6 M agent-steps, so the shipped PPO and SAC
+    # policies stay reproducible by their recorded commands; SHAC's quick preset has since moved
+    # to the distance-conditioned task (docs/training.md).
+    task = quick_task_d3()
+    steps = 6_000_000
     if algo == "sac":
         # CPU budget: on one core a batch-2048 update of three 3 x 512 nets takes ~0.4 s, i.e.
         # 6 M agent-steps in ~2.6 h (measured 640 agent-steps/s); batch 512 runs at ~2.3e3/s

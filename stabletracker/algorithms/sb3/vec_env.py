@@ -35,18 +35,6 @@ def obs_space(task: TrackingTask) -> spaces.Box:
 ACT_SPACE = spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
 
 
-def reseed_task(task: TrackingTask, seed: int) -> None:
-    """Re-seed ``task``'s generator; re-draw its random targets so they follow from ``seed`` too.
-
-    Uses the task's private re-draw (the same one its constructor uses); a public
-    ``TrackingTask.reseed`` would be the cleaner home for this.
-    """
-    task.generator.manual_seed(int(seed))
-    if task._random_targets:  # noqa: SLF001 - see the docstring
-        task.set_target(task._draw_targets())  # noqa: SLF001
-        task._steps_since_redraw = 0  # noqa: SLF001
-
-
 class StepStats:
     """Sums of per-agent-step rewards, reward terms and episode ends since the last :meth:`pop`,
     kept as tensors on the task's device so that logging costs no host sync per step."""
@@ -83,7 +71,7 @@ class _TaskStepper:
 
     def reset(self, seed: int | None) -> np.ndarray:
         if seed is not None:
-            reseed_task(self.task, seed)
+            self.task.reseed(seed)
         with torch.no_grad():
             self.state, obs = self.task.reset()
         return self._np(obs)

@@ -24,6 +24,10 @@ class SHACConfig:
     critic_hidden: tuple[int, ...] = (512, 512, 512)
     layer_norm: bool = True
     init_std: float = 0.2  # initial policy std (pre-tanh)
+    # > 0: the policy std is not learned but follows a cosine from init_std to final_std over the
+    # run, so that the closed loop the policy is trained in ends close to the deterministic one it
+    # is evaluated and flown in (docs/training.md: the vertical offset). 0: learned std (SHAC's).
+    final_std: float = 0.0
     actor_lr: float = 5e-4
     critic_lr: float = 5e-4
     lr_final_fraction: float = 0.2  # cosine decay to this fraction of the initial rates
@@ -56,6 +60,8 @@ class SHACConfig:
             raise ConfigError("gradient_decay must lie in (0, 1]")
         if self.grad_spike_factor < 0 or self.spike_max_skips < 1:
             raise ConfigError("grad_spike_factor must be >= 0 and spike_max_skips >= 1")
+        if not 0 <= self.final_std <= self.init_std:
+            raise ConfigError("final_std must lie in [0, init_std] (0: learned std)")
         if self.critic_minibatches < 1 or self.critic_iterations < 0:
             raise ConfigError("critic_minibatches must be >= 1 and critic_iterations >= 0")
 
@@ -64,11 +70,9 @@ class SHACConfig:
         return self.horizon * self.task.num_agents
 
 
-def _quick() -> SHACConfig:
-    # Designed for a 2-core CPU (~9e3 agent-steps/s measured): the paper's 3 x 512 actor and
-    # 256 agents in 32 scenes, a smaller critic with fewer passes (the critic regression, not the
-    # actor, dominated the window time), and targets re-drawn every 1000 control steps (one
-    # 30 s episode) so that ~6 M steps still see hundreds of different paths.
+def quick_task_d3() -> TaskConfig:
+    """The quick preset's task until 2026-12-15, which PPO and SAC still train on: the paper's
+    16-number observation at a fixed d = 3 m, 256 agents in 32 scenes."""
     # Perception weight c0 = 0.25 instead of VisFly's 0.05: with 0.05 the drone settled 0.23 m
     # above the target (|e_V| 0.13-0.38 on the test shapes), because cos-shaped R_per is flat near
     # its optimum; 0.25 brought |e_V| to 0.02-0.10 up to 2 m/s (docs/training.md, same seed).
@@ -76,25 +80,58 @@ def _quick() -> SHACConfig:
     # parts, so with 0-4 m/s only 10 % of the training time was at >= 3 m/s (the bar's top speed)
     # and 2.4 % at >= 5 m/s^2 of turning acceleration; with 0.5-5 m/s 29 % and 7.8 %
     # (SampledTrajectory.time_share). Over seeds 0-5 the median lost fraction on the validation
-    # suite went from 5.2 % to 2.2 %, at 4 m/s from 18.9 % to 8.8 %; better in 4 of the 6 seeds
-    # overall, so the seed matters about as much (docs/training.md).
+    # suite went from 5.2 % to 2.2 %, at 4 m/s from 18.9 % to 8.8 % (docs/training.md).
     # Random starts banked up to 90 deg (the paper starts level): the policies trained from level
     # starts flipped over after levelling out from a 75 deg bank (recovery suite, 31 % lost, median
     # of seeds 0-3) and on one test shape at a tight corner. With banked starts 6.9 %, and the
     # validation medians fell too (2.2 -> 1.2 % overall, 8.8 -> 4.7 % at 4 m/s; docs/training.md).
-    task = TaskConfig(num_scenes=32, agents_per_scene=8, redraw_every_steps=1000,
+    # Targets re-drawn every 1000 control steps (one 30 s episode) so that ~6 M steps still see
+    # hundreds of different paths.
+    return TaskConfig(num_scenes=32, agents_per_scene=8, redraw_every_steps=1000,
                       reward=RewardWeights(perception=0.25),
                       paths=RandomPathConfig(speed_min_mps=0.5, speed_max_mps=5.0),
                       start_tilt_max_deg=90.0)
+
+
+def _quick() -> SHACConfig:
+    # The recipe of 2026-12-15 (docs/training.md, "A recipe every seed reaches"), on the task above
+    # plus what the distance-conditioned tracker needs. Each choice was measured on the held-out
+    # validation loops, never on 8/B/D:
+    # * d drawn per agent from 1-6 m at every start and re-drawn mid-flight 0.1 times per s, and
+    #   observed (18 numbers): the policy holds any d instead of the 3 m it was trained at.
+    # * The attitude observed in the heading frame (yaw removed, w >= 0). With the paper's q_W the
+    #   policies failed from the front on half the validation loops (15 % lost at 1 m/s, 80-90 %
+    #   on the loops heading south/west): every training start had yaw in [pi, 3 pi), i.e. w <= 0,
+    #   so evaluation starts with w > 0 were unfamiliar inputs. Heading-frame: 0 % lost.
+    # * An image-centring term (c_img 0.3 per rad), c1 = 0.1 per m of distance error and a
+    #   penalty on the velocity relative to the target (0.02 per m/s): with c1 = 0.02 the range
+    #   error was 0.3-0.5 m at 1.5 and 4.5 m; the image term alone taught the policy to orbit the
+    #   target at ~1 rad/s, 0.8 m above it, nose tilted at it (the relative-velocity term stops that).
+    # * The policy std scheduled from 0.2 to 0.05 instead of learned (~0.18 at the end): the
+    #   steady vertical offset was a train/flight mismatch. Sampling actions with the training
+    #   std, a policy centred the target (signed e_V -0.004); flying its mean it sat 4 cm low
+    #   (-0.036). With the std annealed the two closed loops end close to each other.
+    # * 1024 agents (128 scenes) per window, a 2 x 256 actor and critic, 2 critic passes, actor
+    #   learning rate 1e-3: the window costs the simulator's per-step overhead more than its
+    #   width, so 4x the agents cost 1.5x the time (5.5e4 agent-steps/s against 1.4e4 for the
+    #   previous preset, 2 threads), and the larger batch allows the larger learning rate.
+    base = quick_task_d3()
+    task = dataclasses.replace(
+        base, num_scenes=128, distance_range_m=(1.0, 6.0), distance_changes_per_s=0.1, obs_distance=True,
+        obs_attitude="heading",
+        reward=dataclasses.replace(base.reward, image=0.3, distance=0.1, relative_velocity=0.02),
+    )  # fmt: skip
     return SHACConfig(
         task=task,
         total_steps=6_000_000,
+        actor_hidden=(256, 256),
         critic_hidden=(256, 256),
-        critic_iterations=4,
-        actor_lr=5e-4,
+        critic_iterations=2,
+        actor_lr=1e-3,
         critic_lr=1e-3,
-        test_every_steps=500_000,
-        checkpoint_every_steps=500_000,
+        final_std=0.05,
+        test_every_steps=1_000_000,
+        checkpoint_every_steps=1_000_000,
     )
 
 
@@ -131,4 +168,4 @@ def preset(name: str) -> SHACConfig:
     return PRESETS[name]()
 
 
-__all__ = ["PRESETS", "SHACConfig", "dataclasses", "preset", "replace_nested"]
+__all__ = ["PRESETS", "SHACConfig", "dataclasses", "preset", "quick_task_d3", "replace_nested"]

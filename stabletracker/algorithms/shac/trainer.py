@@ -58,6 +58,8 @@ class SHAC:
         self.actor = GaussianActor(
             cfg.task.obs_dim, ACT_DIM, cfg.actor_hidden, cfg.init_std, hover, cfg.layer_norm
         ).to(self.device)
+        if cfg.final_std > 0:  # scheduled, not learned (_set_lr)
+            self.actor.log_std.requires_grad_(False)
         self.critic = Critic(cfg.task.obs_dim, cfg.critic_hidden, cfg.layer_norm).to(self.device)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_opt = torch.optim.AdamW(
@@ -81,15 +83,19 @@ class SHAC:
 
     # ------------------------------------------------------------------ schedule
     def _set_lr(self) -> float:
-        """Cosine decay from the initial rates to ``lr_final_fraction`` of them."""
-        frac = min(1.0, self.global_steps / self.cfg.total_steps)
-        scale = self.cfg.lr_final_fraction + (1 - self.cfg.lr_final_fraction) * 0.5 * (
-            1 + math.cos(math.pi * frac)
-        )
-        for opt, lr in ((self.actor_opt, self.cfg.actor_lr), (self.critic_opt, self.cfg.critic_lr)):
+        """Cosine decay from the initial rates to ``lr_final_fraction`` of them (and of the
+        policy std from ``init_std`` to ``final_std`` when that is set)."""
+        cfg = self.cfg
+        frac = min(1.0, self.global_steps / cfg.total_steps)
+        cosine = 0.5 * (1 + math.cos(math.pi * frac))  # 1 -> 0
+        scale = cfg.lr_final_fraction + (1 - cfg.lr_final_fraction) * cosine
+        for opt, lr in ((self.actor_opt, cfg.actor_lr), (self.critic_opt, cfg.critic_lr)):
             for group in opt.param_groups:
                 group["lr"] = lr * scale
-        return self.cfg.actor_lr * scale
+        if cfg.final_std > 0:
+            with torch.no_grad():
+                self.actor.log_std.fill_(math.log(cfg.final_std + (cfg.init_std - cfg.final_std) * cosine))
+        return cfg.actor_lr * scale
 
     # ------------------------------------------------------------------ one update
     def rollout_loss(self) -> tuple[Tensor, dict[str, Any]]:
@@ -247,6 +253,8 @@ class SHAC:
                 "prev_action": self.state.prev_action,
                 "episode_step": self.state.episode_step,
                 "distance_m": self.state.distance_m,
+                "noise_key": self.state.noise_key,
+                "noise_step": self.state.noise_step,
             },
             "obs": self.obs,
             "target": {
@@ -284,8 +292,10 @@ class SHAC:
         torch.set_rng_state(g["torch"])
         ts = data["task_state"]
         self.state = TaskState(
-            QuadState(*ts["quad"]), ts["time_s"], ts["prev_action"], ts["episode_step"], ts["distance_m"]
+            QuadState(*ts["quad"]), ts["time_s"], ts["prev_action"], ts["episode_step"], ts["distance_m"],
+            ts["noise_key"], ts["noise_step"],
         )
+        self.task.agent_keys = self.state.noise_key
         self.obs = data["obs"]
         t = dict(data["target"])
         t["names"] = tuple(t["names"])
