@@ -63,12 +63,19 @@ def main(argv: list[str]) -> int:
                  else f"{r['first_pass_steps'] / 1e6:.2f} M steps, {r['first_pass_s']:.0f} s")  # fmt: skip
         print(f"{r['trial']:>12} | {first:>26} | {'PASS' if r['final_pass'] else 'FAIL':>12} | {r['train_s']:>7.0f} s")
     passed = sum(r["final_pass"] for r in rows)
-    print(f"final policies passing: {passed}/{len(rows)}")
+    median_train_s = statistics.median(r["train_s"] for r in rows)
+    print(f"final policies passing: {passed}/{len(rows)}; median training time {median_train_s:.0f} s")
     print(f"median recipe time (training to a passing final policy; a failing seed counts as slowest): "
-          f"{_median([r['recipe_s'] for r in rows]):.0f} s")  # fmt: skip
+          f"{_words(_median([r['recipe_s'] for r in rows]))}")  # fmt: skip
     if any(r["has_snapshots"] for r in rows):
-        print(f"median time to the first passing snapshot: {_median([r['first_pass_s'] for r in rows]):.0f} s")
+        with_snap = sum(r["first_pass_steps"] is not None for r in rows)
+        print(f"seeds with a passing snapshot: {with_snap}/{len(rows)}; median time to the first one: "
+              f"{_words(_median([r['first_pass_s'] for r in rows]))}")  # fmt: skip
     return 0
+
+
+def _words(seconds: float) -> str:
+    return "none: fewer than half the seeds got there" if math.isnan(seconds) else f"{seconds:.0f} s"
 
 
 if __name__ == "__main__":

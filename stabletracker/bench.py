@@ -108,10 +108,12 @@ def actor_flops_per_agent_step(hidden: tuple[int, ...], obs_dim: int = 16, act_d
     return 3 * mlp_forward_flops((obs_dim, *hidden, act_dim))
 
 
-def network_flops_per_agent_step(cfg, obs_dim: int = 16, act_dim: int = 4) -> float:
+def network_flops_per_agent_step(cfg, act_dim: int = 4) -> float:
     """All matmul FLOPs one SHAC agent-step costs: the actor forward + backward, the target
     critic on the live next observation (forward + input gradient, ~2x forward) and the critic
-    regression (``critic_iterations`` forward + backward passes over every sample)."""
+    regression (``critic_iterations`` forward + backward passes over every sample); the
+    observation width is the config's task's (16, or 18 distance-conditioned)."""
+    obs_dim = cfg.task.obs_dim
     total = actor_flops_per_agent_step(cfg.actor_hidden, obs_dim, act_dim)
     if cfg.use_critic:
         critic = mlp_forward_flops((obs_dim, *cfg.critic_hidden, 1))
@@ -165,7 +167,7 @@ def run_training_benchmark(presets: Iterable[str] = ("quick", "paper"), windows:
             algo.window()
         window_s = (time.perf_counter() - t0) / windows
         sps = cfg.steps_per_window / window_s
-        bound = gflops * 1e9 / actor_flops_per_agent_step(cfg.actor_hidden)
+        bound = gflops * 1e9 / actor_flops_per_agent_step(cfg.actor_hidden, cfg.task.obs_dim)
         net_bound = gflops * 1e9 / network_flops_per_agent_step(cfg)
         phases = _window_phases(algo)
         row = {"preset": name, "agent_steps_per_s": sps, "actor_bound": bound, "network_bound": net_bound}

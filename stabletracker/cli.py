@@ -154,12 +154,11 @@ def cmd_train(args: argparse.Namespace) -> int:
     import shlex
     from pathlib import Path
 
-    import torch
-
     from stabletracker.algorithms.common.distributed import init_from_env
     from stabletracker.algorithms.runner import check_run_dir
     from stabletracker.algorithms.shac.run import resolve_config, resumed, train_shac
     from stabletracker.config import apply_overrides, load_yaml
+    from stabletracker.runtime import configure_process
 
     init_from_env(args.device)  # under torchrun: join the process group (gloo on CPU, nccl on GPU)
     if args.algo not in ("shac", "ppo", "sac"):
@@ -175,8 +174,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         command = f"{first_command} [resumed: {command}]"  # keep the command that started the run
     else:
         seed, cfg = args.seed, resolve_config(args.preset, overrides)
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    configure_process(args.threads)  # threads and flush-to-zero, once, here (stabletracker/runtime.py)
     print(
         f"training {args.algo} ({args.preset if not args.resume else 'resumed'}) -> {run_dir}: "
         f"{cfg.total_steps:,} agent-steps, {cfg.task.num_agents} agents in "
@@ -268,16 +266,15 @@ def _train_sb3(args: argparse.Namespace) -> int:
     import shlex
     from pathlib import Path
 
-    import torch
-
     from stabletracker.algorithms.sb3 import train_sb3
     from stabletracker.config import apply_overrides, load_yaml
 
     run_dir = Path(args.resume or args.out or f"runs/{args.algo}_{args.preset}_s{args.seed}")
     overrides = load_yaml(args.config) if args.config else {}
     overrides = apply_overrides(overrides, args.overrides)
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    from stabletracker.runtime import configure_process
+
+    configure_process(args.threads, flush_denormal=False)  # SB3 trains as it always has here
     command = "stabletracker " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     print(f"training {args.algo} ({args.preset if not args.resume else 'resumed'}) -> {run_dir}", file=sys.stderr)
     summary = train_sb3(args.algo, args.preset, run_dir, args.seed, command, overrides,
@@ -288,6 +285,9 @@ def _train_sb3(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from stabletracker.bench import run_benchmark, run_training_benchmark
+    from stabletracker.runtime import configure_process
+
+    configure_process()  # as `train` runs: subnormal floats flushed
 
     modes = (False,) if args.no_compile else (False, True)
     if args.what in ("sim", "all"):
@@ -574,9 +574,21 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _check_at_the_door(args: argparse.Namespace) -> None:
+    """A device that does not exist here and an output folder that cannot be written are one-line
+    errors before any work starts (not a traceback minutes later)."""
+    from stabletracker.runtime import check_device, check_output_dir
+
+    if getattr(args, "device", None):
+        check_device(args.device)
+    if getattr(args, "out", None) and args.command != "train":  # a run folder is checked by train itself
+        check_output_dir(args.out)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        _check_at_the_door(args)
         return args.func(args)
     except StableTrackerError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -117,9 +117,9 @@ def run_trial(trial: Trial, preset: str, base_overrides: dict[str, Any], out_dir
     from stabletracker.algorithms.common.checkpoint import load_checkpoint
     from stabletracker.algorithms.shac.run import resolve_config, resumed, train_shac
     from stabletracker.evaluation.select import list_snapshots
+    from stabletracker.runtime import configure_process
 
-    if threads:
-        torch.set_num_threads(threads)
+    configure_process(threads)  # a worker process is an entry point: threads and flush-to-zero
     run_dir = Path(out_dir) / trial.name
     overrides = _overrides(base_overrides, trial.grid)
     if (run_dir / "summary.json").is_file():

@@ -11,9 +11,13 @@ def test_flop_counts_by_hand():
     # 16 -> 512 -> 512 -> 512 -> 4: 2 * (8192 + 262144 + 262144 + 2048) = 1,069,056 forward,
     # x3 with the backward: the ~1.1 MFLOP per forward of REFERENCE.md section 6.
     assert actor_flops_per_agent_step((512, 512, 512)) == 3 * 1_069_056
-    cfg = preset("quick")  # critic 16 -> 256 -> 256 -> 1, 4 regression passes
-    critic = 2 * (16 * 256 + 256 * 256 + 256)
+    cfg = dataclasses.replace(preset("paper"), critic_hidden=(256, 256), critic_iterations=4)
+    critic = 2 * (16 * 256 + 256 * 256 + 256)  # 16 -> 256 -> 256 -> 1, 4 regression passes
     assert network_flops_per_agent_step(cfg) == 3 * 1_069_056 + 2 * critic + 4 * 3 * critic
+    # The quick preset observes 18 numbers: actor 18 -> 256 -> 256 -> 4 = 2 * (4608 + 65536 + 1024)
+    # = 142,336 forward; critic 18 -> 256 -> 256 -> 1 = 140,800; 2 regression passes.
+    quick = preset("quick")
+    assert network_flops_per_agent_step(quick) == 3 * 142_336 + 2 * 140_800 + 2 * 3 * 140_800
     no_critic = dataclasses.replace(preset("tiny"), use_critic=False)
     assert network_flops_per_agent_step(no_critic) == actor_flops_per_agent_step(no_critic.actor_hidden)
 

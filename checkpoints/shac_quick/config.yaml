@@ -1,10 +1,16 @@
 seed: 0
-command: stabletracker train --algo shac --preset quick --out runs/bank_s0 --seed
-  0 --threads 1 --quiet task.start_tilt_max_deg=90
+command: 'stabletracker train --preset quick --seed 0 --out runs/sweep_quick/s0 [in:
+  stabletracker sweep --preset quick --seeds 0-9 --snapshots --out runs/sweep_quick]'
 task:
-  num_scenes: 32
+  num_scenes: 128
   agents_per_scene: 8
   distance_m: 3.0
+  distance_range_m:
+  - 1.0
+  - 6.0
+  distance_changes_per_s: 0.1
+  obs_distance: true
+  obs_attitude: heading
   episode_steps: 1000
   start_distance_min_m: 1.0
   start_distance_max_m: 5.0
@@ -29,12 +35,15 @@ task:
   reward:
     alive: 0.1
     perception: 0.25
-    distance: 0.02
+    distance: 0.1
     velocity: 0.002
     body_rate: 0.004
     action_change: 0.001
     tilt: 0.0
     tilt_free_deg: 60.0
+    image: 0.3
+    image_smooth_rad: 0.02
+    relative_velocity: 0.02
   camera:
     width_px: 640
     height_px: 480
@@ -64,15 +73,15 @@ horizon: 32
 gamma: 0.99
 td_lambda: 0.95
 actor_hidden:
-- 512
-- 512
-- 512
+- 256
+- 256
 critic_hidden:
 - 256
 - 256
 layer_norm: true
 init_std: 0.2
-actor_lr: 0.0005
+final_std: 0.05
+actor_lr: 0.001
 critic_lr: 0.001
 lr_final_fraction: 0.2
 weight_decay: 0.0001
@@ -81,7 +90,7 @@ betas:
 - 0.95
 actor_grad_clip: 1.0
 critic_grad_clip: 1.0
-critic_iterations: 4
+critic_iterations: 2
 critic_minibatches: 4
 target_polyak: 0.2
 use_critic: true
@@ -89,7 +98,7 @@ gradient_decay: 1.0
 max_bad_updates: 20
 grad_spike_factor: 0.0
 spike_max_skips: 10
-test_every_steps: 500000
+test_every_steps: 1000000
 test_steps: 300
-checkpoint_every_steps: 500000
+checkpoint_every_steps: 1000000
 compile_dynamics: true

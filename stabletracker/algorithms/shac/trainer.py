@@ -43,10 +43,9 @@ class SHAC:
     def __init__(self, cfg: SHACConfig, seed: int = 0, device: str = "cpu") -> None:
         self.cfg = cfg
         self.device = torch.device(device)
-        # BPTT gradients decay through many steps into subnormal floats, which x86 CPUs process
-        # 10-100x slower: windows took 10-15 s instead of 0.6 s until we flushed them to zero.
-        torch.set_flush_denormal(True)
-        torch.manual_seed(seed)  # network initialisation: the same on every rank
+        # Process settings (threads, flushing subnormal floats, which BPTT produces and x86 runs
+        # 10-100x slower) are the caller's: stabletracker.runtime.configure_process, which every
+        # command that trains calls. The constructor changes no process-wide state.
         # Under torch.distributed each rank simulates its own agents and scenes.
         self.rank = ddp.rank()
         seed_r = seed + 1000 * self.rank
@@ -55,12 +54,16 @@ class SHAC:
             cfg.task, generator=env_gen, device=self.device, compile_dynamics=cfg.compile_dynamics
         )
         hover = self.task.quad.hover_action.cpu()
-        self.actor = GaussianActor(
-            cfg.task.obs_dim, ACT_DIM, cfg.actor_hidden, cfg.init_std, hover, cfg.layer_norm
-        ).to(self.device)
+        # Network initialisation from the seed (the same on every rank), without moving the
+        # caller's global random state.
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self.actor = GaussianActor(
+                cfg.task.obs_dim, ACT_DIM, cfg.actor_hidden, cfg.init_std, hover, cfg.layer_norm
+            ).to(self.device)
+            self.critic = Critic(cfg.task.obs_dim, cfg.critic_hidden, cfg.layer_norm).to(self.device)
         if cfg.final_std > 0:  # scheduled, not learned (_set_lr)
             self.actor.log_std.requires_grad_(False)
-        self.critic = Critic(cfg.task.obs_dim, cfg.critic_hidden, cfg.layer_norm).to(self.device)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_opt = torch.optim.AdamW(
             self.actor.parameters(), cfg.actor_lr, betas=cfg.betas, weight_decay=cfg.weight_decay
