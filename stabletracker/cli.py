@@ -375,8 +375,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """Train SHAC, PPO and SAC at one preset, evaluate them with the planner and follower on the
     paper's suites, and write the report. Each training resumes if its folder holds a checkpoint.
-    SHAC is evaluated as it is shipped: its best snapshot on the selection suites (``--final``:
-    its last policy)."""
+    SHAC is evaluated as it is shipped since 2026-12-15: its final policy (``--select``: its best
+    snapshot on the selection suites, as the policies shipped before were chosen)."""
     import subprocess
     from pathlib import Path
 
@@ -397,7 +397,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         if subprocess.run(cmd, check=False).returncode != 0:
             raise StableTrackerError(f"training {algo} failed (see its output above); rerun to resume")
     names = [str(d) for d in train_dirs]
-    if "shac" in args.algos and not args.final:  # as shipped: SHAC's best snapshot on the selection suites
+    if "shac" in args.algos and args.select:  # SHAC's best snapshot on the held-out selection suites
         i = args.algos.index("shac")
         best = train_dirs[i] / "best_policy.pt"
         if not (best.is_file() and (train_dirs[i] / "selection.json").is_file()):
@@ -562,8 +562,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--preset", default="quick", help="training preset for all three methods")
     r.add_argument("--algos", nargs="+", default=["shac", "ppo", "sac"], choices=("shac", "ppo", "sac"))
     r.add_argument("--device", default="cpu", help="training device, e.g. cuda (evaluation runs on the CPU)")
-    r.add_argument("--final", action="store_true",
-                   help="evaluate SHAC's final policy instead of its best snapshot on the selection suites")
+    r.add_argument("--select", action="store_true",
+                   help="evaluate SHAC's best snapshot on the held-out selection suites instead of its final policy")
     r.set_defaults(func=cmd_reproduce)
 
     rp = sub.add_parser("report", help="figures and report.md from eval outputs and training runs")

@@ -188,10 +188,13 @@ def test_reproduce_tiny_end_to_end(tmp_path) -> None:
         assert (tmp_path / "train" / algo / "summary.json").is_file()
     doc = json.loads((tmp_path / "eval" / "quick" / "eval.json").read_text())
     assert [p["label"] for p in doc["policies"]] == ["shac", "ppo", "sac", "planner", "follower"]
-    # SHAC is evaluated as shipped: the snapshot chosen on the validation suite.
+    # SHAC is evaluated as shipped: its final policy (the run folder's policy.pt), nothing selected.
+    assert doc["policies"][0]["source"] == str(tmp_path / "train" / "shac")
+    assert not (tmp_path / "train" / "shac" / "selection.json").exists()
+    assert (tmp_path / "eval" / "report" / "figures" / "training_curves.png").is_file()
+    # Again with --select: the trainings are finished; SHAC's snapshot chosen on the held-out suites.
+    again = subprocess.run(cmd + ["--select"], capture_output=True, text=True, timeout=600, check=False)
+    assert again.returncode == 0 and again.stderr.count("already finished") == 3
+    doc = json.loads((tmp_path / "eval" / "quick" / "eval.json").read_text())
     assert doc["policies"][0]["source"] == str(tmp_path / "train" / "shac" / "best_policy.pt")
     assert (tmp_path / "train" / "shac" / "selection.json").is_file()
-    assert (tmp_path / "eval" / "report" / "figures" / "training_curves.png").is_file()
-    again = subprocess.run(cmd, capture_output=True, text=True, timeout=600, check=False)
-    assert again.returncode == 0 and again.stderr.count("already finished") == 3
-    assert "[select shac] already selected" in again.stderr
