@@ -16,8 +16,10 @@ Two public entry points, each one control step of ``ctrl_dt_s`` (= ``substeps`` 
 * :meth:`Quadrotor.step_ctbr` takes CTBR actions in [-1, 1]^4 (collective thrust, body rates),
   runs the PD body-rate controller and the mixer at every sub-step, as a flight controller would.
 
-An optional FIFO delays the command by ``command_delay_steps`` control steps. Saturations use a
-straight-through clamp by default (see :class:`~stabletracker.dynamics.params.SimConfig`).
+An optional FIFO delays the command by ``command_delay_steps`` control steps. Saturations are a
+hard clamp by default (zero gradient outside the limits); ``SimConfig.saturation =
+"straight_through"`` passes gradients through them instead, which wrecked BPTT training
+(docs/dynamics.md).
 Everything is out-of-place, so mid-rollout resets (``QuadState.where``) and ``backward()`` work.
 """
 

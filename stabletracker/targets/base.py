@@ -2,8 +2,8 @@
 
 Every target source (built-in shapes, the random training generator, scripted scenarios,
 recorded CSV paths) produces a :class:`~stabletracker.targets.sampled.SampledTrajectory`, which
-satisfies :class:`Target`. Layers above (task, baselines, evaluation) depend only on this
-protocol.
+satisfies :class:`Target`. The layers above use ``SampledTrajectory`` itself (its tables, stacking
+and curvature), not only this protocol; the protocol is what a new target source must offer.
 """
 
 from __future__ import annotations

@@ -3,15 +3,15 @@
 Reads top to bottom: :meth:`SHAC.window` is one update (roll out ``horizon`` steps with the graph
 live, actor loss = discounted rewards + discounted terminal value of the target critic on the
 live final observation, backward, clipped AdamW step; then critic regression on TD(lambda)
-targets; then Polyak target update and normaliser update). :meth:`SHAC.train` is the loop
-(logging, test-mode evaluation, checkpoints, resume).
+targets; then Polyak target update and normaliser update). The loop around it (logging,
+test-mode evaluation, checkpoints, resume) is :func:`stabletracker.algorithms.runner.train`, and
+one whole training from a preset is :func:`stabletracker.algorithms.shac.run.train_shac`.
 """
 
 from __future__ import annotations
 
 import copy
 import math
-import time
 from pathlib import Path
 from typing import Any
 
@@ -325,6 +325,3 @@ class SHAC:
             {**meta, "global_steps": self.global_steps},
         )
 
-
-def steps_per_second(t0: float, steps: int) -> float:
-    return steps / max(time.perf_counter() - t0, 1e-9)

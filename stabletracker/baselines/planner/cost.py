@@ -100,10 +100,6 @@ def duration_to_tau(duration_s: Tensor) -> Tensor:
     return torch.where(duration_s >= 1.0, big, small)
 
 
-def num_variables(num_pieces: int) -> int:
-    return 3 * (num_pieces - 1) + num_pieces
-
-
 def pack(waypoints_w: Tensor, durations_s: Tensor) -> Tensor:
     """(B, M-1, 3) waypoints and (B, M) durations -> (B, 4M - 3) decision variables."""
     return torch.cat((waypoints_w.flatten(1), duration_to_tau(durations_s)), -1)
