@@ -292,3 +292,22 @@ def test_quick_preset_is_the_distance_conditioned_recipe() -> None:
     paper = preset("paper")
     assert paper.task.obs_dim == 16 and paper.task.obs_attitude == "world" and paper.actor_hidden == (512, 512, 512)
     assert paper.task.distance_range_m is None and paper.task.distance_m == 3.0
+
+
+def test_resume_applies_the_allowed_overrides_and_rejects_the_others(tmp_path: Path) -> None:
+    # The one resume rule of the runner, for SHAC as for PPO and SAC: the budget and the schedule
+    # may change; anything else is a one-line error naming the key.
+    from stabletracker.algorithms.shac.run import resumed, train_shac
+    from stabletracker.errors import ConfigError
+
+    cfg = preset("tiny")
+    train_shac(cfg, tmp_path, 5, "pytest", progress=False)
+    longer, seed, first = resumed(tmp_path, {"total_steps": 96, "checkpoint_every_steps": 64})
+    assert longer.total_steps == 96 and longer.checkpoint_every_steps == 64 and seed == 5 and first == "pytest"
+    assert dataclasses.replace(longer, total_steps=cfg.total_steps, checkpoint_every_steps=32) == cfg
+    summary = train_shac(longer, tmp_path, seed, "pytest [resumed]", resume=True, progress=False)
+    assert summary["global_steps"] == 96
+    with pytest.raises(ConfigError, match="'actor_lr' cannot change on resume"):
+        resumed(tmp_path, {"actor_lr": 1e-3})
+    with pytest.raises(ConfigError, match="'task' cannot change on resume"):
+        resumed(tmp_path, {"task": {"distance_m": 4.0}})
