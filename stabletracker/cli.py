@@ -125,7 +125,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         from stabletracker.evaluation.bar import check_bar
 
         for entry in doc["policies"]:
-            entry["bar"] = check_bar(entry["runs"])
+            entry["bar"] = check_bar(entry["runs"], centring=True)  # the bar `ship` records
     # One policy: the foundation schema (policy, runs, ...) extended with suite and aggregate.
     single = {k: v for k, v in doc["policies"][0].items() if k not in ("label", "source", "series")}
     if args.json:
@@ -476,7 +476,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--bar",
         action="store_true",
-        help="also check the shipped-policy bar (issue 3) on these runs and print it",
+        help="also check the acceptance bar (evaluation/bar.py, with the centring check) on these runs; "
+        "--suite bar is its grid",
     )
     e.set_defaults(func=cmd_eval)
 
