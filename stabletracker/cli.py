@@ -582,7 +582,7 @@ def _check_at_the_door(args: argparse.Namespace) -> None:
 
     if getattr(args, "device", None):
         check_device(args.device)
-    if getattr(args, "out", None) and args.command != "train":  # a run folder is checked by train itself
+    if getattr(args, "out", None):
         check_output_dir(args.out)
 
 

@@ -165,14 +165,13 @@ def run_trial(trial: Trial, preset: str, base_overrides: dict[str, Any], out_dir
 
 def _map_local(fn: Callable[..., dict], trials: list[Trial], jobs: int, args: tuple) -> list[dict]:
     if jobs <= 1:
-        return [_announce(fn(t, *args), len(trials)) for t in trials]
+        return [_announce(fn(t, *args), i, len(trials)) for i, t in enumerate(trials, 1)]
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {pool.submit(fn, t, *args): t for t in trials}
-        rows = [_announce(f.result(), len(trials)) for f in as_completed(futures)]
-    return rows
+        futures = [pool.submit(fn, t, *args) for t in trials]
+        return [_announce(f.result(), i, len(trials)) for i, f in enumerate(as_completed(futures), 1)]
 
 
 def _map_ray(
@@ -188,16 +187,12 @@ def _map_ray(
     rows = []
     while pending:
         done, pending = ray.wait(pending, num_returns=1)
-        rows.append(_announce(ray.get(done[0]), len(trials)))
+        rows.append(_announce(ray.get(done[0]), len(rows) + 1, len(trials)))
     return rows
 
 
-_finished: list[int] = []
-
-
-def _announce(row: dict, total: int) -> dict:
-    _finished.append(1)
-    print(f"[sweep {len(_finished)}/{total}] {Path(row['run']).name}: bar {'PASS' if row['pass'] else 'FAIL'} "
+def _announce(row: dict, done: int, total: int) -> dict:
+    print(f"[sweep {done}/{total}] {Path(row['run']).name}: bar {'PASS' if row['pass'] else 'FAIL'} "
           f"({row['wall_time_s']:.0f} s of training)", file=sys.stderr, flush=True)  # fmt: skip
     return row
 
@@ -227,7 +222,6 @@ def run_sweep(
         resolve_config(preset, _overrides(base, point))
     trials = trials_for(seeds, points)
     out_dir.mkdir(parents=True, exist_ok=True)
-    _finished.clear()
     args = (preset, base, str(out_dir), threads, snapshots, command, bar_duration_s)
     t0 = time.perf_counter()
     rows = _map_ray(run_trial, trials, threads, address, args) if engine == "ray" else \

@@ -51,6 +51,7 @@ def test_process_settings() -> None:
         (["train", "--preset", "tiny", "--device", "tpu"], "unknown device 'tpu'"),
         (["train", "--algo", "ppo", "--preset", "tiny", "--device", "tpu"], "unknown device 'tpu'"),
         (["eval", "--out", "/proc/forbidden"], "cannot write there"),
+        (["train", "--preset", "tiny", "--out", "/proc/forbidden"], "cannot write there"),
         (["sweep", "--preset", "tiny", "--out", "/proc/forbidden"], "cannot write there"),
     ]
     + ([] if torch.cuda.is_available() else [(["train", "--preset", "tiny", "--device", "cuda"], "CUDA is not")]),

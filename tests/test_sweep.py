@@ -9,6 +9,8 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
+import yaml
 
 from stabletracker.errors import ConfigError
 from stabletracker.sweep import Trial, expand_grid, parse_seeds, run_sweep
@@ -35,7 +37,7 @@ def test_tiny_sweep_on_two_processes_writes_the_per_seed_table(tmp_path: Path) -
     assert names == ["s0_horizon8", "s1_horizon8"]  # in trial order, whatever finished first
     for r, seed in zip(doc["trials"], (0, 1), strict=True):
         run = Path(r["run"])
-        cfg = json.loads(json.dumps(__import__("yaml").safe_load((run / "config.yaml").read_text())))
+        cfg = yaml.safe_load((run / "config.yaml").read_text())
         assert cfg["seed"] == seed and cfg["total_steps"] == 64 and cfg["horizon"] == 8
         assert r["agent_steps"] == 64 and r["threads"] == 1
         # The bar's checks at all three distances, the centring check, and a verdict.
@@ -45,7 +47,7 @@ def test_tiny_sweep_on_two_processes_writes_the_per_seed_table(tmp_path: Path) -
         assert [s["agent_steps"] for s in r["snapshots"]] == [32, 64] and "first_pass" in r
         assert len(json.loads((run / "bar.json").read_text())["runs"]) == 168
     # Two seeds of one recipe are different trainings.
-    w = [__import__("torch").load(Path(r["run"]) / "policy.pt", weights_only=True)["state_dict"]["net.0.weight"]
+    w = [torch.load(Path(r["run"]) / "policy.pt", weights_only=True)["state_dict"]["net.0.weight"]
          for r in doc["trials"]]  # fmt: skip
     assert not w[0].equal(w[1])
     table = (out / "SWEEP.md").read_text()

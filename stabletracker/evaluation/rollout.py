@@ -110,14 +110,6 @@ class RunSpec:
         if any(not 0 < d < math.inf for _, d in self.distance_schedule):
             raise ConfigError("distance schedule distances must be > 0 m and finite")
 
-    def distance_at(self, t_s: float) -> float:
-        """Desired distance (m) in force at time ``t_s``."""
-        d = self.distance_m
-        for t, d_new in self.distance_schedule:
-            if t_s >= t:
-                d = d_new
-        return d
-
 
 def _validation_index(name: str) -> int | None:
     """K for a validation loop name "valK", else None."""

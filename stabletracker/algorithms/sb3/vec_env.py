@@ -32,6 +32,8 @@ from stabletracker.task import ACT_DIM, RewardTerms, StepResult, TaskState, Trac
 def obs_space(task: TrackingTask) -> spaces.Box:
     """One agent's observation space (16 numbers, or 18 with the desired distance)."""
     return spaces.Box(-np.inf, np.inf, (task.cfg.obs_dim,), np.float32)
+
+
 ACT_SPACE = spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
 
 

@@ -94,7 +94,7 @@ def quick_task_d3() -> TaskConfig:
 
 
 def _quick() -> SHACConfig:
-    # The recipe of 2026-12-15 (docs/training.md, "A recipe every seed reaches"), on the task above
+    # The recipe of 2026-12-15 (docs/training.md, "The distance-conditioned recipe"), on the task above
     # plus what the distance-conditioned tracker needs. Each choice was measured on the held-out
     # validation loops, never on 8/B/D:
     # * d drawn per agent from 1-6 m at every start and re-drawn mid-flight 0.1 times per s, and
@@ -105,16 +105,19 @@ def _quick() -> SHACConfig:
     #   so evaluation starts with w > 0 were unfamiliar inputs. Heading-frame: 0 % lost.
     # * An image-centring term (c_img 0.3 per rad), c1 = 0.1 per m of distance error and a
     #   penalty on the velocity relative to the target (0.02 per m/s): with c1 = 0.02 the range
-    #   error was 0.3-0.5 m at 1.5 and 4.5 m; the image term alone taught the policy to orbit the
-    #   target at ~1 rad/s, 0.8 m above it, nose tilted at it (the relative-velocity term stops that).
+    #   error was 0.17-0.53 m at 1-2 m/s at 1.5 and 4.5 m; the image term alone taught the policy to
+    #   orbit the target at ~1 rad/s, 0.6-0.8 m above it, nose tilted at it (the relative-velocity
+    #   term stops that).
     # * The policy std scheduled from 0.2 to 0.05 instead of learned (~0.18 at the end): the
     #   steady vertical offset was a train/flight mismatch. Sampling actions with the training
     #   std, a policy centred the target (signed e_V -0.004); flying its mean it sat 4 cm low
     #   (-0.036). With the std annealed the two closed loops end close to each other.
     # * 1024 agents (128 scenes) per window, a 2 x 256 actor and critic, 2 critic passes, actor
     #   learning rate 1e-3: the window costs the simulator's per-step overhead more than its
-    #   width, so 4x the agents cost 1.5x the time (5.5e4 agent-steps/s against 1.4e4 for the
-    #   previous preset, 2 threads), and the larger batch allows the larger learning rate.
+    #   width, so 4x the agents cost 1.5-2x the window time, and the larger batch allows the
+    #   larger learning rate. Whole trainings, alone with 2 threads: 3.4e4 agent-steps/s, 6 M in
+    #   144-189 s (seeds 0-9; the previous preset 1.7e4). 2 of 10 seeds' final policies pass the
+    #   bar (docs/training.md): the recipe is not yet reliable.
     base = quick_task_d3()
     task = dataclasses.replace(
         base, num_scenes=128, distance_range_m=(1.0, 6.0), distance_changes_per_s=0.1, obs_distance=True,
