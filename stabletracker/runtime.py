@@ -20,13 +20,13 @@ from stabletracker.errors import StableTrackerError
 
 
 def configure_process(threads: int = 0, flush_denormal: bool = True) -> None:
-    """``threads`` > 0: torch CPU threads; ``flush_denormal``: subnormal floats to zero."""
+    """``threads`` > 0: torch CPU threads; ``flush_denormal``: subnormal floats to zero (False: kept,
+    torch's default, also when an earlier training in the same process flushed them)."""
     if threads < 0:
         raise StableTrackerError(f"--threads must be >= 0, got {threads}")
     if threads:
         torch.set_num_threads(threads)
-    if flush_denormal:
-        torch.set_flush_denormal(True)
+    torch.set_flush_denormal(flush_denormal)
 
 
 def check_device(name: str) -> torch.device:

@@ -94,15 +94,11 @@ def _flat(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 def bar_of_policy(policy_path: Path, duration_s: float | None = None, seed: int = 0) -> dict[str, Any]:
     """The bar (with the centring check) of one policy file on the ``bar`` suite; ``duration_s``
     cuts every run short (smoke tests only: the bar is defined on 30 s runs)."""
-    import dataclasses
-
     from stabletracker.evaluation.bar import check_bar
     from stabletracker.evaluation.compare import evaluate_policies
-    from stabletracker.evaluation.suites import suite_specs
+    from stabletracker.evaluation.suites import suite_runs
 
-    specs = suite_specs("bar")
-    if duration_s:
-        specs = [dataclasses.replace(s, duration_s=duration_s) for s in specs]
+    specs = suite_runs("bar", duration_s=duration_s)
     doc = evaluate_policies([str(policy_path)], specs, suite="bar", seed=seed)
     runs = doc["policies"][0]["runs"]
     return {"runs": runs, **check_bar(runs, centring=True)}

@@ -3,6 +3,8 @@ that reports every phase (the numbers themselves are not asserted: speed lives i
 
 import dataclasses
 
+import pytest
+
 from stabletracker.algorithms.shac import preset
 from stabletracker.bench import actor_flops_per_agent_step, network_flops_per_agent_step, run_training_benchmark
 
@@ -28,6 +30,12 @@ def test_training_benchmark_reports_each_phase(capsys):
                 "critic_s", "actor_alone_s"):  # fmt: skip
         assert row[key] > 0, key
     assert row["network_bound"] < row["actor_bound"]
+    # The derived numbers follow from the measured window time and the FLOP counts: agent-steps/s
+    # = steps per window (8 x 4 agents) / window time; the two bounds stand in the FLOP ratio.
+    tiny = preset("tiny")
+    assert row["agent_steps_per_s"] * row["window_s"] == pytest.approx(tiny.steps_per_window, rel=1e-9)
+    flop_ratio = network_flops_per_agent_step(tiny) / actor_flops_per_agent_step(tiny.actor_hidden, tiny.task.obs_dim)
+    assert row["actor_bound"] / row["network_bound"] == pytest.approx(flop_ratio, rel=1e-9)
     out = capsys.readouterr().out
     assert "tiny:" in out and "critic regression" in out and "the actor alone" in out
 

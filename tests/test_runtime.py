@@ -61,3 +61,13 @@ def test_the_cli_stops_at_the_door_in_one_line(argv: list[str], words: str, tmp_
                          timeout=120, cwd=tmp_path)  # fmt: skip
     assert res.returncode == 2 and words in res.stderr, res.stderr
     assert res.stderr.startswith("error:") and len(res.stderr.strip().splitlines()) == 1, res.stderr
+
+
+def test_process_settings_unflush_for_a_later_training_in_the_same_process() -> None:
+    # `reproduce` trains SHAC (flushed) and then PPO and SAC (not flushed) in one process.
+    try:
+        configure_process(flush_denormal=True)
+        configure_process(flush_denormal=False)
+        assert float(torch.tensor(1e-45, dtype=torch.float32) * 1.0) > 0.0
+    finally:
+        torch.set_flush_denormal(False)

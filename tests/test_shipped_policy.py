@@ -2,9 +2,10 @@
 is reproduced from the shipped file, and on that subset it holds every distance.
 
 ``checkpoints/shac_quick/bar_eval.json`` holds the 168-run ``bar`` suite written by
-``stabletracker ship`` (unseen shapes 8, B, D x speeds x 4 perspectives, 30 s, at d = 1.5, 3 and
-4.5 m). The full bar is in MODEL_CARD.md; here 18 runs at walking speed (1 m/s from the front and
-from behind, every shape and distance) are flown again from the shipped file.
+``stabletracker ship`` (unseen shapes 8, B, D x 4 perspectives, 30 s: 0.5-3 m/s at d = 3 m,
+0.5-2 m/s at d = 1.5 and 4.5 m; deterministic policy, seed 0). The full bar is in MODEL_CARD.md,
+and its figures are re-derived here from the recorded runs; 18 runs at walking speed (1 m/s from
+the front and from behind, every shape and distance) are flown again from the shipped file.
 """
 
 from __future__ import annotations
@@ -50,13 +51,16 @@ def test_the_recorded_bar_is_the_bar_of_the_recorded_runs_and_passes(recorded: d
 
 
 def test_recorded_runs_are_reproduced_from_the_shipped_file(subset: list[dict], recorded: dict) -> None:
-    # Each subset run was also one of the 168 batched runs of bar_eval.json. The batch composition
-    # changes the observation-noise draws (one generator per batch), so the numbers agree to the
-    # noise level, not bit for bit: 0.02 in image units, 0.05 m, no lost time either way.
+    # Each subset run was also one of the 168 batched runs of bar_eval.json. The observation noise
+    # is keyed by (seed, run), so the subset sees the same noise as the full batch; what differs is
+    # float32 round-off (CPU matrix kernels sum in another order for another batch size), which
+    # the stable closed loop keeps small: measured <= 3e-8 in image units and 3.4e-7 m over the
+    # 30 s. Bounds 1e-4 and 1e-3 m: ~1000x that, ~200x below the noise-level gap of an actually
+    # different run; no lost time either way.
     ref = {_key(r): r for r in recorded["runs"]}
     for r in subset:
         want = ref[_key(r)]
-        for k, tol in (("e_H", 0.02), ("e_V", 0.02), ("e_d", 0.05)):
+        for k, tol in (("e_H", 1e-4), ("e_V", 1e-4), ("e_d", 1e-3)):
             assert r["mae"][k] == pytest.approx(want["mae"][k], abs=tol), (r, want)
         assert r["lost_fraction"] == want["lost_fraction"] == 0.0, (r, want)
 
@@ -72,3 +76,63 @@ def test_holds_every_distance_at_walking_speed(subset: list[dict], distance_m: f
     assert mean("e_d") <= 0.3 and mean("e_H") <= 0.10 and mean("e_V") <= 0.10, runs
     if distance_m == 3.0:
         assert mean("e_V") <= 0.05, runs
+
+
+def _card() -> str:
+    return (SHIPPED / "MODEL_CARD.md").read_text()
+
+
+def test_centred_bar_and_its_e_v_figures_from_the_recorded_runs(recorded: dict) -> None:
+    # The e_V figures re-derived from the 168 runs by hand (each group's mean of the runs' mean
+    # |e_V|) must be check_bar's values with centring=True and the figures the model card prints.
+    runs = recorded["runs"]
+    bar = check_bar(runs, centring=True)
+    checks = bar["checks"]
+    assert bar["pass"] and len(checks) == 16  # 8 at 3 m (with centring) + 4 at each of 1.5 and 4.5 m
+
+    def mean_ev(d: float, max_speed: float) -> float:
+        group = [r["mae"]["e_V"] for r in runs if r["distance"] == d and r["speed"] <= max_speed]
+        assert len(group) == 12 * (6 if max_speed > 3 else 3)  # 3 shapes x 4 perspectives per speed
+        return sum(group) / len(group)
+
+    by_hand = {
+        "slow (<=1.5 m/s) mean |e_V|": mean_ev(3.0, 1.5),
+        "centred: slow (<=1.5 m/s) mean |e_V|": mean_ev(3.0, 1.5),
+        "all speeds mean |e_V|": mean_ev(3.0, 10.0),
+        "d 1.5 m: slow (<=1.5 m/s) mean |e_V|": mean_ev(1.5, 1.5),
+        "d 4.5 m: slow (<=1.5 m/s) mean |e_V|": mean_ev(4.5, 1.5),
+    }
+    card = _card()
+    for name, value in by_hand.items():
+        assert checks[name]["value"] == pytest.approx(value, rel=1e-12), name
+        assert f"- [x] {name}: {value:.4f} (limit {checks[name]['limit']})" in card, name
+    # The centring limit is 0.05 and the shipped policy is inside it; the paper's limits 0.10/0.15.
+    assert checks["centred: slow (<=1.5 m/s) mean |e_V|"]["limit"] == 0.05
+    assert by_hand["centred: slow (<=1.5 m/s) mean |e_V|"] <= 0.05
+    assert checks["all speeds mean |e_V|"]["limit"] == 0.15 and by_hand["all speeds mean |e_V|"] <= 0.15
+    # Every check line of the card is check_bar's, value and verdict.
+    for name, c in checks.items():
+        assert f"- [{'x' if c['pass'] else ' '}] {name}: {c['value']:.4f} (limit {c['limit']})" in card, name
+    assert "## Acceptance bar: PASS" in card
+
+
+@pytest.mark.parametrize("distance_m", DISTANCES_M)
+def test_model_card_speed_tables_are_the_means_of_the_recorded_runs(recorded: dict, distance_m: float) -> None:
+    # The card's per-speed table at each d: mean |e_H|, |e_V|, |e_d| over the 12 runs of that
+    # speed (3 shapes x 4 perspectives), to 3 decimals, and the lost percentage.
+    card = _card()
+    head = f"## Unseen shapes 8, B, D at d = {distance_m:g} m, 4 perspectives, 30 s"
+    assert head in card
+    rows = {}
+    for line in card.split(head, 1)[1].split("\n## ", 1)[0].splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 8 and cells[0].replace(".", "").isdigit():
+            rows[float(cells[0])] = cells
+    speeds = sorted({r["speed"] for r in recorded["runs"] if r["distance"] == distance_m})
+    assert sorted(rows) == speeds and len(speeds) == (6 if distance_m == 3.0 else 4)
+    for v in speeds:
+        group = [r for r in recorded["runs"] if r["distance"] == distance_m and r["speed"] == v]
+        assert len(group) == 12
+        for col, key in ((1, "e_H"), (2, "e_V"), (3, "e_d")):
+            assert rows[v][col] == f"{sum(r['mae'][key] for r in group) / 12:.3f}", (v, key)
+        assert rows[v][7] == f"{100 * sum(r['lost_fraction'] for r in group) / 12:.2f} %", v

@@ -19,6 +19,7 @@ import yaml
 from stabletracker.algorithms.common.checkpoint import load_checkpoint, snapshot_policy
 from stabletracker.algorithms.common.logger import ScalarLogger
 from stabletracker.config import to_dict
+from stabletracker.dynamics import Airframe
 from stabletracker.errors import ConfigError, StableTrackerError
 from stabletracker.task import TaskConfig, TrackingTask
 
@@ -100,8 +101,13 @@ def train(
         if lead:  # drop rows logged after the checkpoint by the interrupted process
             _truncate_csv(run_dir / "metrics.csv", algo.global_steps)
     if lead:
+        # The resolved airframe too (parameters and fingerprint), so that a resume notices an
+        # edited airframe file instead of continuing on a different vehicle.
+        vehicle = Airframe.builtin(cfg.task.airframe).record()
         (run_dir / "config.yaml").write_text(
-            yaml.safe_dump({"seed": seed, "command": command, **to_dict(cfg)}, sort_keys=False)
+            yaml.safe_dump(
+                {"seed": seed, "command": command, "airframe_record": vehicle, **to_dict(cfg)}, sort_keys=False
+            )
         )
     logger = ScalarLogger(run_dir) if lead else None
     meta = {
@@ -203,7 +209,16 @@ def resumed_config(
         raise StableTrackerError(f"{run_dir} is not a '{algo}' run")
     seed = int(saved.pop("seed"))
     first_command = str(saved.pop("command", "?")).split(" [resumed: ")[0]
+    vehicle = saved.pop("airframe_record", None)  # absent in runs written before 2026-12-15
     cfg = from_dict(config_cls, saved)
+    if vehicle is not None:
+        now = Airframe.builtin(cfg.task.airframe)
+        if now.fingerprint() != vehicle["sha256"]:
+            changed = "; ".join(now.differences(vehicle["parameters"]))
+            raise ConfigError(
+                f"{run_dir}: airframe '{cfg.task.airframe}' has changed since the run started ({changed}); "
+                "restore it to resume"
+            )
     if overrides:
         allowed = [k for k in RESUME_KEYS if k in {f.name for f in dataclasses.fields(config_cls)}]
         bad = sorted(k for k in overrides if k not in allowed)

@@ -8,9 +8,13 @@ Built-in airframes live in ``stabletracker/configs/airframes/*.yaml``.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from stabletracker.config import from_dict, load_yaml
 from stabletracker.errors import ConfigError
@@ -88,6 +92,30 @@ class Airframe:
     def thrust_to_weight(self, gravity_mps2: float = 9.81) -> float:
         """Total rotor thrust over weight at ``gravity_mps2`` (pass SimConfig.gravity_mps2)."""
         return 4 * self.max_thrust_per_rotor_n / (self.mass_kg * gravity_mps2)
+
+    def parameters(self) -> dict[str, Any]:
+        """Every physical parameter (all fields but the name), JSON-ready."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "name"}
+
+    def fingerprint(self) -> str:
+        """SHA-256 of the parameters (canonical JSON): two airframes with the same fingerprint
+        are the same vehicle, whatever their names or files."""
+        text = json.dumps(self.parameters(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def record(self) -> dict[str, Any]:
+        """What checkpoints store about the vehicle: name, parameters and fingerprint."""
+        return {"name": self.name, "parameters": self.parameters(), "sha256": self.fingerprint()}
+
+    def differences(self, parameters: dict[str, Any]) -> list[str]:
+        """``"key: stored -> now"`` for each parameter that differs from ``parameters``."""
+        now = self.parameters()
+        out = []
+        for key in sorted(set(now) | set(parameters)):
+            old, new = parameters.get(key), now.get(key)
+            if json.dumps(old) != json.dumps(new):  # tuples and lists compare alike
+                out.append(f"{key}: {old} -> {new}")
+        return out
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> Airframe:

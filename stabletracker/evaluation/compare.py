@@ -25,15 +25,18 @@ def evaluate_policies(
     seed: int = 0,
     out_dir: Path | None = None,
     progress: bool = False,
+    allow_airframe_change: bool = False,
 ) -> dict[str, Any]:
     """Evaluate every policy in ``names`` on ``specs``; write ``out_dir`` if given; return the doc.
+    ``allow_airframe_change``: fly a policy whose airframe file changed since training (a warning
+    instead of an error).
 
     All policies are loaded (and checked for a compatible task) before any simulation starts, so a
     bad name fails in a second, not after an hour of evaluation.
     """
     if not names:
         raise ConfigError("no policy given")
-    policies = [load_policy(n) for n in names]
+    policies = [load_policy(n, allow_airframe_change) for n in names]
     labels = labels_for(names, policies)
     task_cfg = task_config_for(names, policies)
     doc: dict[str, Any] = {

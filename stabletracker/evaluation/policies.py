@@ -23,8 +23,9 @@ BUILTIN_POLICIES = ("follower", "planner")
 _SYSTEM_KEYS = ("airframe", "sim", "camera")
 
 
-def load_policy(name: str) -> Policy:
-    """A built-in baseline by name, or a trained checkpoint (policy.pt, checkpoint.pt, run folder)."""
+def load_policy(name: str, allow_airframe_change: bool = False) -> Policy:
+    """A built-in baseline by name, or a trained checkpoint (policy.pt, checkpoint.pt, run folder).
+    A checkpoint whose airframe changed since training is refused unless ``allow_airframe_change``."""
     from stabletracker.baselines.follower import FollowerPolicy
 
     if name == "follower":
@@ -39,7 +40,7 @@ def load_policy(name: str) -> Policy:
             path = path / "policy.pt"
         if not path.is_file():
             raise StableTrackerError(f"policy file not found: {path}")
-        return LearnedPolicy.load(path)
+        return LearnedPolicy.load(path, allow_airframe_change)
     raise StableTrackerError(
         f"unknown policy '{name}' (built-in: {', '.join(BUILTIN_POLICIES)}, planner:key=value,..., "
         "or a checkpoint path)"

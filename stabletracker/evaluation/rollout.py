@@ -24,6 +24,7 @@ from stabletracker.errors import ConfigError
 from stabletracker.evaluation.metrics import distance_responses, summarize
 from stabletracker.targets import (
     SHAPE_NAMES,
+    TIGHT_PREFIX,
     VALIDATION_PREFIX,
     SampledTrajectory,
     accel_decel,
@@ -39,7 +40,9 @@ SCENARIOS = {"accel": accel_decel, "maneuver": maneuver_sequence}
 
 
 class Policy(Protocol):
-    """What the evaluator drives: the learned policies and the classical baselines alike."""
+    """What the evaluator drives: the learned policies and the classical baselines alike.
+    Optional attribute ``batch_block`` (int, runs): pad the batch to whole blocks (see
+    :func:`evaluate`)."""
 
     name: str
 
@@ -111,10 +114,10 @@ class RunSpec:
             raise ConfigError("distance schedule distances must be > 0 m and finite")
 
 
-def _validation_index(name: str) -> int | None:
-    """K for a validation loop name "valK", else None."""
-    digits = name[len(VALIDATION_PREFIX) :]
-    return int(digits) if name.startswith(VALIDATION_PREFIX) and digits.isdigit() else None
+def _held_out_index(name: str, prefix: str) -> int | None:
+    """K for a held-out loop name "<prefix>K" ("valK", "tightK"), else None."""
+    digits = name[len(prefix) :]
+    return int(digits) if name.startswith(prefix) and digits.isdigit() else None
 
 
 def build_target(spec: RunSpec) -> SampledTrajectory:
@@ -124,14 +127,16 @@ def build_target(spec: RunSpec) -> SampledTrajectory:
         return builtin_shape(spec.trajectory, spec.speed_mps)
     if spec.trajectory in SCENARIOS:  # fixed speed profiles; the spec's speed is nominal
         return SCENARIOS[spec.trajectory]()
-    index = _validation_index(spec.trajectory)
-    if index is not None:
-        return validation_loop(index, spec.speed_mps)
+    for prefix in (VALIDATION_PREFIX, TIGHT_PREFIX):
+        index = _held_out_index(spec.trajectory, prefix)
+        if index is not None:
+            return validation_loop(index, spec.speed_mps, tight=prefix == TIGHT_PREFIX)
     if spec.trajectory.lower().endswith(".csv") or Path(spec.trajectory).exists():
         return load_csv_path(spec.trajectory)
     raise ConfigError(
         f"unknown trajectory '{spec.trajectory}' (built-in: {', '.join(SHAPE_NAMES + tuple(SCENARIOS))}, "
-        f"{VALIDATION_PREFIX}0, {VALIDATION_PREFIX}1, ... (held-out random loops) or a .csv path)"
+        f"{VALIDATION_PREFIX}0, {VALIDATION_PREFIX}1, ... and {TIGHT_PREFIX}0, ... (held-out random loops) "
+        "or a .csv path)"
     )
 
 
@@ -236,27 +241,35 @@ def evaluate(
     durations = {s.duration_s for s in specs}
     if len(durations) != 1:
         raise ConfigError("all runs of one evaluation batch need the same duration")
+    # Elementwise kernels run a vectorised body and a scalar tail whose transcendental functions
+    # round differently, and which elements fall in the tail depends on the batch size. For a
+    # policy that asks for it (``batch_block``: learned policies, 32 runs) the batch is
+    # padded to whole blocks (copies of the first run, dropped at the end): every element takes the
+    # vectorised path and a run's result is bit-identical alone or in any batch. The baselines do
+    # not pad (the planner's cost and statistics grow with the batch); their runs agree alone and
+    # batched to float round-off.
+    batch = specs + [specs[0]] * (-len(specs) % getattr(policy, "batch_block", 1))
     steps = round(specs[0].duration_s / base.sim.ctrl_dt_s)
     # The observation the policy was trained on (a distance-conditioned actor takes 18 numbers);
     # the noise draws do not depend on it, so every policy still sees identical conditions.
     cfg = dataclasses.replace(
-        base, num_scenes=len(specs), agents_per_scene=1, episode_steps=steps + 1, redraw_every_steps=0,
+        base, num_scenes=len(batch), agents_per_scene=1, episode_steps=steps + 1, redraw_every_steps=0,
         **getattr(policy, "obs_keys", {}), distance_range_m=None, distance_changes_per_s=0.0,
     )  # fmt: skip
-    target = SampledTrajectory.stack([build_target(s) for s in specs])
+    target = SampledTrajectory.stack([build_target(s) for s in batch])
     gen = torch.Generator(device=device).manual_seed(seed)
     task = TrackingTask(cfg, target=target, generator=gen, device=device)
-    dist = torch.tensor([s.distance_m for s in specs], dtype=task.dtype)
-    persp = torch.tensor([s.perspective_deg for s in specs], dtype=task.dtype)
-    tilt = torch.tensor([s.start_tilt_deg for s in specs], dtype=task.dtype)
+    dist = torch.tensor([s.distance_m for s in batch], dtype=task.dtype)
+    persp = torch.tensor([s.perspective_deg for s in batch], dtype=task.dtype)
+    tilt = torch.tensor([s.start_tilt_deg for s in batch], dtype=task.dtype)
     # Each run's noise stream is keyed by (seed, run): identical alone or in any batch, and for
     # every policy evaluated on the same runs.
-    keys = torch.tensor([key_of("eval", seed, s) for s in specs], dtype=torch.long)
+    keys = torch.tensor([key_of("eval", seed, s) for s in batch], dtype=torch.long)
     state, obs = task.reset_at(persp, dist, tilt_deg=tilt if bool((tilt > 0).any()) else None, noise_key=keys)
-    desired = _desired_distances(specs, steps, task.dt_s).to(task.device, task.dtype)  # (T, B)
+    desired = _desired_distances(batch, steps, task.dt_s).to(task.device, task.dtype)  # (T, B)
     policy.reset(task, state)
     n = len(specs)
-    dead = torch.zeros(n, dtype=torch.bool, device=task.device)
+    dead = torch.zeros(len(batch), dtype=torch.bool, device=task.device)
     keys = [f.name for f in dataclasses.fields(EvalResult) if f.name not in ("specs", "dt_s")]
     rec: dict[str, list[Tensor]] = {k: [] for k in keys}
     bar = _Progress(f"eval {getattr(policy, 'name', '?')} ({n} runs)", steps) if progress else None
@@ -304,7 +317,7 @@ def evaluate(
     if bar is not None:
         bar.close()
     stack = {
-        k: torch.stack(v, dim=1).double().cpu().numpy() if k != "lost" else torch.stack(v, 1).cpu().numpy()
+        k: torch.stack(v, dim=1)[:n].double().cpu().numpy() if k != "lost" else torch.stack(v, 1)[:n].cpu().numpy()
         for k, v in rec.items()
     }
     return EvalResult(specs=specs, dt_s=task.dt_s, **stack)

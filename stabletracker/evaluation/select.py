@@ -24,6 +24,7 @@ from stabletracker.algorithms.common.checkpoint import copy_atomic
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.compare import evaluate_policies
 from stabletracker.evaluation.rollout import RunSpec
+from stabletracker.evaluation.suites import suite_runs
 
 SELECTION_SUITES = ("validation", "recovery")
 CRITERION = (
@@ -104,3 +105,16 @@ def select_snapshot(
     }
     (run / "selection.json").write_text(json.dumps(record, indent=1))
     return record
+
+
+def select_best(
+    run_dir: str | Path, seed: int = 0, max_runs: int | None = None, duration_s: float | None = None
+) -> dict[str, Any]:
+    """:func:`select_snapshot` on :data:`SELECTION_SUITES` (``max_runs`` / ``duration_s`` cut them,
+    for smoke tests); fails before the first evaluation when the run has no snapshots."""
+    list_snapshots(run_dir)  # fail before the first evaluation
+    # Always the held-out suites: choosing on a suite with 8/B/D would tune on the test shapes.
+    suites = {name: suite_runs(name, max_runs, duration_s) for name in SELECTION_SUITES}
+    sizes = " and ".join(f"{name} ({len(s)} runs x {s[0].duration_s:g} s)" for name, s in suites.items())
+    print(f"selecting on {sizes} per snapshot", file=sys.stderr)
+    return select_snapshot(run_dir, suites, seed=seed)

@@ -9,6 +9,8 @@ x speeds 0.5 ... 3.0 m/s x start perspectives 0/90/180/270 deg x distances 1.5/3
 
 from __future__ import annotations
 
+import dataclasses
+
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.rollout import RunSpec
 from stabletracker.targets import accel_decel, maneuver_sequence
@@ -97,20 +99,36 @@ BAR_OTHER_DISTANCES_M = (1.5, 4.5)
 BAR_OTHER_SPEEDS_MPS = (0.5, 1.0, 1.5, 2.0)
 
 
-def _bar() -> list[RunSpec]:
-    # The acceptance bar (evaluation/bar.py) on the unseen shapes: at d = 3 m every paper speed
-    # from the four perspectives (72 runs); at 1.5 and 4.5 m the speeds its checks read, up to
-    # 2 m/s (48 runs each). 168 runs of 30 s.
+def _bar_grid(trajectories: tuple[str, ...]) -> list[RunSpec]:
+    # The bar's grid on the given loops: at d = 3 m every paper speed from the four perspectives;
+    # at 1.5 and 4.5 m the speeds the bar's checks read, up to 2 m/s.
     at3 = [
         RunSpec(t, v, 3.0, p, PAPER_DURATION_S)
-        for t in ("8", "B", "D") for v in BAR_SPEEDS_MPS for p in PAPER_PERSPECTIVES_DEG
+        for t in trajectories for v in BAR_SPEEDS_MPS for p in PAPER_PERSPECTIVES_DEG
     ]  # fmt: skip
     other = [
         RunSpec(t, v, d, p, PAPER_DURATION_S)
-        for d in BAR_OTHER_DISTANCES_M for t in ("8", "B", "D") for v in BAR_OTHER_SPEEDS_MPS
+        for d in BAR_OTHER_DISTANCES_M for t in trajectories for v in BAR_OTHER_SPEEDS_MPS
         for p in PAPER_PERSPECTIVES_DEG
     ]  # fmt: skip
     return at3 + other
+
+
+def _bar() -> list[RunSpec]:
+    # The acceptance bar (evaluation/bar.py) on the unseen shapes 8, B, D: 72 runs at 3 m and 48
+    # at each of 1.5 and 4.5 m; 168 runs of 30 s.
+    return _bar_grid(PAPER_TRAJECTORIES)
+
+
+VALIDATION_BAR_LOOPS = ("val0", "val5", "tight0", "tight1", "tight3", "tight5")
+
+
+def _validation_bar() -> list[RunSpec]:
+    # The bar's grid on held-out loops (never 8/B/D), so that recipes and snapshots can be judged
+    # by the bar's own checks without the test shapes: two validation loops (corners between
+    # straights, turning left), tight0 (left) and three mirrored tight loops (right), so that both
+    # senses of turning count equally; 336 runs of 30 s.
+    return _bar_grid(VALIDATION_BAR_LOOPS)
 
 
 DISTANCE_STEP_SCHEDULE = ((10.0, 1.5), (20.0, 5.0))
@@ -129,6 +147,7 @@ def _distance_step() -> list[RunSpec]:
 SUITES = {
     "paper": _paper,
     "bar": _bar,
+    "validation_bar": _validation_bar,
     "distance_step": _distance_step,
     "quick": _quick,
     "accel": _accel,
@@ -143,3 +162,14 @@ def suite_specs(name: str) -> list[RunSpec]:
     if name not in SUITES:
         raise ConfigError(f"unknown suite '{name}' (available: {', '.join(SUITES)})")
     return SUITES[name]()
+
+
+def suite_runs(suite: str, max_runs: int | None = None, duration_s: float | None = None) -> list[RunSpec]:
+    """The suite's runs, optionally cut to the first ``max_runs`` and to ``duration_s`` s (smoke
+    tests; the defaults are the whole suite)."""
+    specs = suite_specs(suite)
+    if max_runs:
+        specs = specs[:max_runs]
+    if duration_s:
+        specs = [dataclasses.replace(s, duration_s=duration_s) for s in specs]
+    return specs

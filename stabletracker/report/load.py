@@ -267,6 +267,11 @@ def load_training(folder: Path) -> TrainingRun:
     return TrainingRun(folder, _algo_of(folder, config), config, read_metrics_csv(folder / "metrics.csv"))
 
 
+def is_training_run(folder: Path) -> bool:
+    """Whether ``folder`` is a training run the report reads (``metrics.csv`` and ``config.yaml``)."""
+    return (folder / "metrics.csv").is_file() and (folder / "config.yaml").is_file()
+
+
 def load_inputs(paths: list[Path]) -> tuple[list[EvalInput], list[TrainingRun]]:
     """Classify and read every input folder (a path to eval.json/metrics.csv means its folder)."""
     evals, trainings = [], []
@@ -280,7 +285,7 @@ def load_inputs(paths: list[Path]) -> tuple[list[EvalInput], list[TrainingRun]]:
             raise DataError(f"{path}: not a folder (expected an eval output or a training run folder)")
         if (path / "eval.json").is_file():
             evals.append(load_eval(path))
-        elif (path / "metrics.csv").is_file() and (path / "config.yaml").is_file():
+        elif is_training_run(path):
             trainings.append(load_training(path))
         else:
             what = "neither an eval output (eval.json) nor a training run (metrics.csv + config.yaml)"

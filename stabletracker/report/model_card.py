@@ -23,6 +23,16 @@ from stabletracker.evaluation.policies import load_policy
 from stabletracker.evaluation.rollout import evaluate
 from stabletracker.evaluation.suites import suite_specs
 
+# The policies shipped in the repository: folders under checkpoints/, in table order.
+SHIPPED = ("shac_quick", "ppo_quick", "sac_quick")
+CHECKPOINTS_DIR = Path(__file__).resolve().parents[2] / "checkpoints"
+
+
+def shipped_policies() -> tuple[list[Path], list[str]]:
+    """(the folders of :data:`SHIPPED` that hold a ``policy.pt``, the names of those that do not)."""
+    found = [CHECKPOINTS_DIR / name for name in SHIPPED if (CHECKPOINTS_DIR / name / "policy.pt").is_file()]
+    return found, [name for name in SHIPPED if CHECKPOINTS_DIR / name not in found]
+
 
 def _selection_words(selection: dict) -> str:
     """The suites of a selection record in words (records before the recovery suite name one)."""

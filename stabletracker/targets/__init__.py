@@ -12,6 +12,7 @@
 from stabletracker.targets.base import Target, TargetState
 from stabletracker.targets.csv_path import load_csv_path
 from stabletracker.targets.random_paths import (
+    TIGHT_PREFIX,
     VALIDATION_PREFIX,
     RandomPathConfig,
     random_closed_splines,
@@ -28,6 +29,7 @@ from stabletracker.targets.shapes import SHAPE_NAMES, builtin_shape, circle, sha
 
 __all__ = [
     "SHAPE_NAMES",
+    "TIGHT_PREFIX",
     "VALIDATION_PREFIX",
     "RandomPathConfig",
     "SampledTrajectory",

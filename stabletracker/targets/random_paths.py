@@ -56,6 +56,10 @@ class RandomPathConfig:
     stretch_max: float = 1.0
     """loops are stretched along a random horizontal axis by a factor drawn from [1, stretch_max]:
     elongated loops make the drone fly at the target's speed instead of circling inside the loop"""
+    mirror_fraction: float = 0.5
+    """share of loops mirrored (y -> -y), which reverses their sense of travel. The control points
+    go round by increasing angle, so an unmirrored loop turns left almost all the time; policies
+    trained on those only held the distance in left turns (docs/training.md, the handedness)"""
     angle_jitter: float = 0.35
     """control angles move by up to this fraction of the mean angular gap (< 0.5 keeps order)"""
     speed_min_mps: float = 0.0
@@ -101,6 +105,8 @@ class RandomPathConfig:
             raise ConfigError("speed_floor_mps and dt_s must be > 0")
         if not 0.0 <= self.angle_jitter < 0.5:
             raise ConfigError(f"angle_jitter must lie in [0, 0.5), got {self.angle_jitter}")
+        if not 0.0 <= self.mirror_fraction <= 1.0:
+            raise ConfigError(f"mirror_fraction must lie in [0, 1], got {self.mirror_fraction}")
         if not 0.0 <= self.corner_fraction <= 1.0:
             raise ConfigError(f"corner_fraction must lie in [0, 1], got {self.corner_fraction}")
         if not 0.0 < self.corner_radius_min_m <= self.corner_radius_max_m:
@@ -291,6 +297,9 @@ def _draw_loop(generator: torch.Generator, cfg: RandomPathConfig) -> tuple[Splin
         if cfg.corner_fraction > 0.0:  # drawn only then, so that configs without corners keep their loops
             pick, frac = torch.rand(2, generator=generator, dtype=torch.float64).tolist()
             corner = pick < cfg.corner_fraction
+        if cfg.mirror_fraction > 0.0:  # drawn only then, so that configs without mirroring keep their loops
+            if torch.rand(1, generator=generator, dtype=torch.float64).item() < cfg.mirror_fraction:
+                points = points * np.array([1.0, -1.0, 1.0])  # both loop builders commute with the mirror
         if corner:
             r_m = cfg.corner_radius_min_m + (cfg.corner_radius_max_m - cfg.corner_radius_min_m) * frac
             loop = _rounded_polygon(points, r_m)
@@ -315,7 +324,23 @@ VALIDATION_PREFIX = "val"
 # The default training geometry plus elongated loops (up to 2.5x, ~30 m long), where the drone
 # has to fly at the target's speed rather than turn on the spot inside a compact loop, and half
 # of them rounded polygons: straights at full speed into sustained tight corners.
-VALIDATION_PATHS = RandomPathConfig(stretch_max=2.5, corner_fraction=0.5)
+# Not mirrored (all turn left), as they were drawn before mirroring existed, so that validation
+# figures stay comparable across versions; the tight family below holds the right turns.
+VALIDATION_PATHS = RandomPathConfig(stretch_max=2.5, corner_fraction=0.5, mirror_fraction=0.0)
+
+
+# Tight loops (held out like the validation loops, from their own seed offset): compact loops of
+# 1-3 m control radius, half of them rounded polygons with 0.6-2 m corners, where the target
+# turns most of the time (at 3 m/s, 4-9 m/s^2 sideways for about half of each lap). The
+# validation loops above turn in short corners between long straights; a policy that lags in a
+# sustained turn loses distance there, which those loops hardly measure (docs/training.md).
+TIGHT_PREFIX = "tight"
+TIGHT_SEED_OFFSET = 1_000
+# Odd-numbered tight loops are mirrored (turn right), even ones not.
+TIGHT_PATHS = RandomPathConfig(
+    radius_min_m=1.0, radius_max_m=3.0, corner_fraction=0.5, corner_radius_min_m=0.6, corner_radius_max_m=2.0,
+    stretch_max=1.5, mirror_fraction=0.0,
+)  # fmt: skip
 
 
 def validation_loop(
@@ -323,13 +348,21 @@ def validation_loop(
     speed_mps: float,
     cfg: RandomPathConfig = VALIDATION_PATHS,
     *,
+    tight: bool = False,
     dtype: torch.dtype = torch.float32,
 ) -> SampledTrajectory:
     """Held-out random loop number ``index`` (>= 0) of geometry ``cfg`` (its speed ranges are
-    ignored), flown at the constant ``speed_mps``; named "val<index>". The same loop every call."""
+    ignored), flown at the constant ``speed_mps``; named "val<index>". ``tight=True``: loop
+    ``index`` of the tight family instead (geometry :data:`TIGHT_PATHS`, mirrored for odd
+    ``index``), named "tight<index>".
+    The same loop every call."""
     if index < 0:
         raise ConfigError(f"validation loop index must be >= 0, got {index}")
     if not speed_mps > 0.0:
         raise ConfigError(f"target speed_mps must be > 0, got {speed_mps}")
-    loop, _ = _draw_loop(torch.Generator().manual_seed(VALIDATION_SEED + index), cfg)
-    return tabulate_loop(loop, speed_mps, dt_s=cfg.dt_s, name=f"{VALIDATION_PREFIX}{index}", dtype=dtype)
+    seed, prefix = VALIDATION_SEED + index, VALIDATION_PREFIX
+    if tight:
+        cfg = dataclasses.replace(TIGHT_PATHS, mirror_fraction=float(index % 2))
+        seed, prefix = seed + TIGHT_SEED_OFFSET, TIGHT_PREFIX
+    loop, _ = _draw_loop(torch.Generator().manual_seed(seed), cfg)
+    return tabulate_loop(loop, speed_mps, dt_s=cfg.dt_s, name=f"{prefix}{index}", dtype=dtype)

@@ -173,6 +173,18 @@ def observation(
     return torch.cat(parts, dim=-1)
 
 
+def _isolate_gradients(bad: Tensor, *inputs: Tensor) -> None:
+    """Exclude agents whose step went non-finite (``bad`` (N,) bool) from every gradient, by
+    selection on the step's inputs. Their reward and terms are already selected away in the
+    forward pass, but the backward pass multiplies that zero by the step's NaN derivatives
+    (0 * NaN = NaN), which would poison the shared weights; the hook replaces those rows of the
+    inputs' gradients by zeros, so nothing of the failed step flows back."""
+    for t in inputs:
+        if t.requires_grad:
+            mask = bad.reshape(-1, *([1] * (t.dim() - 1)))
+            t.register_hook(lambda g, mask=mask: torch.where(mask, torch.zeros_like(g), g))
+
+
 class TrackingTask:
     """Batched tracking environment. See the module docstring."""
 
@@ -392,6 +404,9 @@ class TrackingTask:
         """Advance every agent by one control step under CTBR ``action`` (N, 4) in [-1, 1]."""
         c = self.cfg
         quad = self.quad.step_ctbr(state.quad, action)
+        if torch.is_grad_enabled():
+            bad = ~(quad.is_finite() & torch.isfinite(action).all(-1))
+            _isolate_gradients(bad, action, state.prev_action, *state.quad)
         time_s = state.time_s + self.dt_s
         tgt = self.target_state(time_s)
         noise_step = state.noise_step + 1

@@ -154,6 +154,35 @@ def test_nonfinite_update_is_skipped_not_applied() -> None:
     assert torch.equal(before, after)
 
 
+def _with_nan_agent(algo: SHAC, agent: int) -> None:
+    """Poison one agent's velocity: its first step goes non-finite."""
+    vel = algo.state.quad.vel_w.clone()
+    vel[agent] = float("nan")
+    algo.state = algo.state._replace(quad=algo.state.quad._replace(vel_w=vel))
+
+
+def test_a_nan_agent_is_excluded_by_selection_and_the_update_is_taken() -> None:
+    # One agent's state is NaN at the start of the window. It is reset, contributes nothing, and
+    # no NaN reaches a gradient (0 * NaN through a masked term would poison the shared weights).
+    algo = _tiny()
+    _with_nan_agent(algo, agent=1)
+    loss, buf = algo.rollout_loss()
+    assert torch.isfinite(loss)
+    loss.backward()
+    for name, p in algo.actor.named_parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all(), name
+    assert torch.isfinite(torch.stack(buf["rew"])).all() and torch.isfinite(torch.stack(buf["val"])).all()
+    assert buf["state"].quad.is_finite().all()  # the NaN agent was reset
+    # The whole update goes through (not skipped) and changes the actor.
+    algo = _tiny()
+    _with_nan_agent(algo, agent=1)
+    before = _params(algo)[: sum(p.numel() for p in algo.actor.parameters())].clone()
+    out = algo.window()
+    assert out["charts/skipped_update"] == 0.0 and algo.bad_updates == 0
+    assert not torch.equal(before, _params(algo)[: before.numel()])
+    assert all(torch.isfinite(torch.tensor(v)) for v in out.values())
+
+
 def test_cli_tiny_preset_end_to_end(tmp_path: Path) -> None:
     exe = Path(sys.executable).parent / "stabletracker"
     run = tmp_path / "run"
@@ -288,7 +317,8 @@ def test_quick_preset_is_the_distance_conditioned_recipe() -> None:
     cfg = preset("quick")
     t = cfg.task
     assert t.obs_dim == 18 and t.obs_attitude == "heading" and t.distance_range_m == (1.0, 6.0)
-    assert t.num_agents == 1024 and cfg.actor_hidden == (256, 256) and cfg.total_steps == 6_000_000
+    assert t.num_agents == 1024 and cfg.actor_hidden == (256, 256) and cfg.total_steps == 4_000_000
+    assert t.paths.mirror_fraction == 0.5 and t.reward.image == 0.45 and t.reward.image_smooth_rad == 0.005
     paper = preset("paper")
     assert paper.task.obs_dim == 16 and paper.task.obs_attitude == "world" and paper.actor_hidden == (512, 512, 512)
     assert paper.task.distance_range_m is None and paper.task.distance_m == 3.0

@@ -4,6 +4,7 @@ import math
 from pathlib import Path
 
 import pytest
+import torch
 
 from stabletracker.dynamics import Airframe, Quadrotor, SimConfig, builtin_airframes
 from stabletracker.errors import ConfigError
@@ -48,8 +49,18 @@ def test_builtin_yamls_load() -> None:
     assert big.max_thrust_per_rotor_n == 8.0
     # thrust-to-weight 32 / (0.98 * 9.81) = 3.329 ("about 3.3")
     assert big.thrust_to_weight() == pytest.approx(32.0 / 9.6138, rel=1e-12)
-    for name in builtin_airframes():  # every shipped airframe can build a simulator (hover check)
-        Quadrotor(Airframe.builtin(name))
+    for name in builtin_airframes():  # every shipped airframe builds a simulator that hovers
+        af = Airframe.builtin(name)
+        quad = Quadrotor(af, dtype=torch.float64)
+        # hover: u0 = 2 g / (acc_g g) - 1 gives collective (u0 + 1)/2 * acc_g * g * m = m g
+        assert quad.hover_thrust_n == pytest.approx(af.mass_kg * 9.81, rel=1e-15), name
+        assert quad.hover_action[0].item() == pytest.approx(2.0 / af.ctbr_max_acc_g - 1.0, rel=1e-15), name
+        s = quad.initial_state(1, pos_w=torch.tensor([[0.0, 0.0, 1.0]], dtype=torch.float64))
+        for _ in range(34):  # 1.02 s at the equilibrium command: float64 drift ~1e-13 m
+            s = quad.step_ctbr(s, quad.hover_action[None])
+        assert (s.pos_w[0] - torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64)).abs().max().item() < 1e-9, name
+        assert s.vel_w.abs().max().item() < 1e-9 and s.omega_b.abs().max().item() < 1e-9, name
+        assert torch.allclose(s.motor_thrust_n, torch.full((1, 4), af.mass_kg * 9.81 / 4, dtype=torch.float64)), name
 
 
 def test_builtin_accepts_a_yaml_path(tmp_path: Path) -> None:

@@ -8,7 +8,6 @@ tau_m = 0.033 s; sub-step dt = 5 ms, 6 sub-steps per 30 ms control step.
 """
 
 import math
-import time
 
 import pytest
 import torch
@@ -449,12 +448,12 @@ def test_compiled_step_equals_eager() -> None:
         64, vel_w=torch.randn(64, 3, generator=g), omega_b=0.5 * torch.randn(64, 3, generator=g)
     )
     acts = eager.hover_action + 0.3 * torch.randn(20, 64, 4, generator=g)
-    t0 = time.perf_counter()
     se, sc = s0, comp.step_ctbr(s0, acts[0])
-    compile_s = time.perf_counter() - t0
     se = eager.step_ctbr(se, acts[0])
     for a in acts[1:]:
         se, sc = eager.step_ctbr(se, a), comp.step_ctbr(sc, a)
-    assert comp.compiled and compile_s > 0
+    # The compiled step really replaced the eager one (a silent fallback would compare eager to eager).
+    assert comp.compiled and comp._ctbr_impl is not comp._step_ctbr and eager._ctbr_impl == eager._step_ctbr
+    assert not torch.equal(se.pos_w, s0.pos_w)  # 0.6 s of flight: the comparison is not of the start state
     for x, y in zip(se, sc, strict=True):
         assert torch.allclose(x, y, atol=1e-5, rtol=0)

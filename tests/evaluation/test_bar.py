@@ -96,3 +96,30 @@ def test_the_limits_sit_where_the_issue_puts_them() -> None:
     assert limits["slow (<=1.5 m/s) mean |e_H|"] == limits["d 4.5 m: slow (<=1.5 m/s) mean |e_V|"] == 0.10
     # Without centring=True the 3 m check set is the original bar's seven (older model cards).
     assert "centred: slow (<=1.5 m/s) mean |e_V|" not in check_bar(_grid())["checks"]
+
+
+@pytest.mark.parametrize(
+    ("key", "speed", "under", "over", "name"),
+    [
+        # Six runs at 3 m, five at the grid's 0.02 (e_H, e_V) or 0.1 m (e_d), one set so that the
+        # mean sits 0.001 under / over the limit: 0.149 * 6 - 0.1 = 0.794, 0.151 * 6 - 0.1 = 0.806.
+        ("e_H", 2.5, 0.794, 0.806, "all speeds mean |e_H|"),
+        ("e_V", 2.5, 0.794, 0.806, "all speeds mean |e_V|"),
+        # e_d: the run is a SLOW one (0.5 m/s; no slow e_d check at 3 m), so "all speeds" must
+        # include the slow runs: 0.499 * 6 - 0.5 = 2.494, 0.501 * 6 - 0.5 = 2.506.
+        ("e_d", 0.5, 2.494, 2.506, "all speeds mean |e_d| (m)"),
+    ],
+)
+def test_each_all_speed_limit_just_under_and_just_over(key, speed, under, over, name) -> None:
+    limit = 0.5 if key == "e_d" else 0.15
+    for value, passes in ((under, True), (over, False)):
+        bar = check_bar(_grid({(3.0, speed): {key: value}}), centring=True)
+        c = bar["checks"][name]
+        assert c["limit"] == limit
+        assert abs(c["value"] - (limit - 0.001 if passes else limit + 0.001)) < 1e-12
+        assert c["pass"] is passes and bar["pass"] is passes
+        assert [n for n, chk in bar["checks"].items() if not chk["pass"]] == ([] if passes else [name])
+    # Runs recorded without a distance count as d = 3 m: the same limit applies to them.
+    at3 = [r for r in _grid({(3.0, speed): {key: over}}) if r["distance"] == 3.0]
+    old = [{k: v for k, v in r.items() if k != "distance"} for r in at3]
+    assert not check_bar(old)["checks"][name]["pass"]

@@ -206,3 +206,12 @@ def test_a_learned_policy_run_in_a_batch_equals_the_run_alone(tmp_path) -> None:
         # Another seed is other noise: the runs differ (the noise reaches the policy).
         other = evaluate(policy, specs[:1], seed=4)
         assert not np.array_equal(other.actions[0], batch.actions[0])
+    # Batches across the kernels' block sizes (vector tails, GEMM row paths): 1, 17 and 20 runs
+    # inside one of 36 (before the padding to whole blocks they differed by ~1e-6 after 1 s).
+    grid = [RunSpec(t, 3.0, d, p, 1.0) for t in ("8", "B", "D") for d in (1.5, 3.0, 4.5)
+            for p in (0.0, 90.0, 180.0, 270.0)]  # fmt: skip
+    full = evaluate(policy, grid, seed=0)
+    for idx in ([5], list(range(0, 34, 2)), list(range(20))):
+        part = evaluate(policy, [grid[i] for i in idx], seed=0)
+        assert np.array_equal(part.e_h, full.e_h[idx]) and np.array_equal(part.e_d, full.e_d[idx]), len(idx)
+        assert np.array_equal(part.drone_pos_w, full.drone_pos_w[idx]), len(idx)

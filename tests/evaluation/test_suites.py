@@ -54,6 +54,16 @@ def test_validation_suite_uses_held_out_loops_only() -> None:
         build_target(RunSpec("valx", 1.0))
 
 
+def test_validation_bar_suite_is_the_bar_grid_on_held_out_loops_of_both_turning_senses() -> None:
+    bar, vbar = suite_specs("bar"), suite_specs("validation_bar")
+    assert len(vbar) == 2 * len(bar) == 336 and len(set(vbar)) == len(vbar)
+    assert {s.trajectory for s in vbar} == {"val0", "val5", "tight0", "tight1", "tight3", "tight5"}  # never 8/B/D
+    # Per loop the same grid as the bar per shape.
+    grid = lambda specs, t: sorted((s.speed_mps, s.distance_m, s.perspective_deg) for s in specs if s.trajectory == t)  # noqa: E731
+    assert grid(vbar, "tight1") == grid(bar, "8")
+    assert build_target(RunSpec("tight3", 1.0)).names == ("tight3",)
+
+
 def test_recovery_suite_starts_banked_on_the_validation_loops() -> None:
     specs = suite_specs("recovery")
     assert len(specs) == 16 * 2 * 2 * 2 and len(set(specs)) == len(specs)

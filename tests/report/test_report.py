@@ -134,12 +134,24 @@ def report(inputs, tmp_path_factory) -> tuple[Path, str]:
     return build_report(inputs, out), out
 
 
+def _assert_drawn_png(path: Path) -> None:
+    """A decodable PNG of a real figure: at least 300 x 200 px and not one flat colour (an empty
+    canvas would pass an is_file check)."""
+    from PIL import Image
+
+    with Image.open(path) as im:
+        assert im.format == "PNG" and im.width >= 300 and im.height >= 200, (path, im.size)
+        pixels = np.asarray(im.convert("RGB"))
+    assert len(np.unique(pixels.reshape(-1, 3), axis=0)) > 8, path  # axes, lines, text: many colours
+    assert (pixels < 128).any() and (pixels > 200).any(), path  # dark ink on a light background
+
+
 def test_every_figure_written(report, capsys) -> None:
     path, out = report
     for name in FIGURES:
-        for fmt in ("png", "pdf"):
-            f = out / "figures" / f"{name}.{fmt}"
-            assert f.is_file() and f.stat().st_size > 0, f
+        _assert_drawn_png(out / "figures" / f"{name}.png")
+        pdf = (out / "figures" / f"{name}.pdf").read_bytes()
+        assert pdf.startswith(b"%PDF-") and b"%%EOF" in pdf[-64:], name
     text = path.read_text()
     for name in FIGURES:
         assert f"(figures/{name}.png)" in text
@@ -162,7 +174,8 @@ def test_missing_data_figure_skipped(tmp_path, inputs, capsys) -> None:
     path = build_report([inputs[-1]], tmp_path / "out", formats=("png",))
     printed = capsys.readouterr().out
     assert "skipped figure error_curves:" in printed and "wrote figure training_curves" in printed
-    assert (tmp_path / "out" / "figures" / "training_curves.png").is_file()
+    _assert_drawn_png(tmp_path / "out" / "figures" / "training_curves.png")
+    assert not (tmp_path / "out" / "figures" / "error_curves.png").exists()  # skipped, not drawn empty
     assert "not testable with these inputs" in path.read_text()
 
 
@@ -172,7 +185,15 @@ def test_gif(inputs, tmp_path) -> None:
 
     evals, _ = load(inputs[:2])
     path = write_gif(evals, tmp_path / "run.gif", max_frames=4)
-    assert path.stat().st_size > 0
+    from PIL import Image, ImageChops
+
+    with Image.open(path) as im:  # 4 evenly spaced samples of the T = 50 series: 4 frames, 9 x 4.2 in at 70 dpi
+        assert im.format == "GIF" and im.n_frames == 4 and im.size == (630, 294), (im.n_frames, im.size)
+        frames = []
+        for k in range(im.n_frames):
+            im.seek(k)
+            frames.append(im.convert("RGB"))
+    assert ImageChops.difference(frames[0], frames[-1]).getbbox() is not None  # the drone moves
     assert write_gif([], tmp_path / "none.gif").startswith("no eval output")
 
 

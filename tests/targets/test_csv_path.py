@@ -73,3 +73,30 @@ def test_missing_file(tmp_path):
     with pytest.raises(DataError, match="not found") as info:
         load_csv_path(path)
     assert str(path) in str(info.value)
+
+
+def test_empty_file_gives_the_documented_one_line_error(tmp_path):
+    for name, text in (("empty.csv", ""), ("blank.csv", "\n")):
+        path = tmp_path / name
+        path.write_text(text)
+        with pytest.raises(DataError) as info:
+            load_csv_path(path)
+        text = str(info.value)
+        if name == "empty.csv":  # no header row at all
+            assert text == f"{path}: empty file, expected a header with columns t,x,y,z"
+        else:  # a blank first line is a header without the columns
+            assert text == f"{path}: line 1: header lacks column(s) t,x,y,z (need t,x,y,z)"
+
+
+def test_recording_shorter_than_one_step_gives_the_documented_one_line_error(tmp_path):
+    # Four rows (enough for the cubic) spanning 3 ms, resampled at dt_s = 10 ms: one grid point
+    # only, so no velocity could be resampled. 20 ms at 10 ms gives 3 points and loads.
+    lines = ["t,x,y,z", "0,0,0,1", "0.001,0.001,0,1", "0.002,0.002,0,1", "0.003,0.003,0,1"]
+    path = _write(tmp_path / "blip.csv", lines)
+    with pytest.raises(DataError) as info:
+        load_csv_path(path, dt_s=0.01)
+    assert str(info.value) == f"{path}: recording lasts 0.003 s, shorter than one step dt_s=0.01"
+    ok = _write(tmp_path / "short.csv", ["t,x,y,z", "0,0,0,1", "0.005,0.005,0,1", "0.01,0.01,0,1", "0.02,0.02,0,1"])
+    tr = load_csv_path(ok, dt_s=0.01, dtype=torch.float64)
+    assert int(tr.n_samples[0]) == 3
+    assert torch.allclose(tr.vel_w[0, :3, 0], torch.ones(3, dtype=torch.float64), atol=1e-9)  # x = t exactly

@@ -207,3 +207,44 @@ def test_validation_loops_are_fixed_held_out_and_at_constant_speed():
         validation_loop(-1, 2.0)
     with pytest.raises(ConfigError, match="speed_mps must be > 0"):
         validation_loop(0, 0.0)
+
+
+def _left_right_share(tr, i):
+    """Shares of time turning left / right (sign of the vertical component of v x a)."""
+    n = int(tr.n_samples[i])
+    v, a = tr.vel_w[i, :n].double().numpy(), tr.acc_w[i, :n].double().numpy()
+    turn = v[:, 0] * a[:, 1] - v[:, 1] * a[:, 0]
+    return float(np.mean(turn > 0.05)), float(np.mean(turn < -0.05))
+
+
+def test_mirrored_loops_turn_the_other_way_and_unmirrored_draws_are_unchanged():
+    # Without mirroring every loop goes round by increasing angle: mostly left turns.
+    plain = random_closed_splines(16, torch.Generator().manual_seed(3), dataclasses.replace(FAST, mirror_fraction=0.0))
+    shares = np.array([_left_right_share(plain, i) for i in range(16)])
+    assert (shares[:, 0] > shares[:, 1]).all()
+    # mirror_fraction 1: the same loops (the extra draw comes after a loop's own draws, so the
+    # first loop is the y-mirror of the unmirrored first loop), all turning right.
+    always = dataclasses.replace(FAST, mirror_fraction=1.0)
+    mirrored = random_closed_splines(16, torch.Generator().manual_seed(3), always)
+    m_shares = np.array([_left_right_share(mirrored, i) for i in range(16)])
+    assert (m_shares[:, 1] > m_shares[:, 0]).all()
+    n = int(plain.n_samples[0])
+    flip = torch.tensor([1.0, -1.0, 1.0])
+    assert torch.allclose(mirrored.pos_w[0, :n], plain.pos_w[0, :n] * flip, atol=1e-5)
+    # The default mirrors about half: both senses of turning are trained.
+    both = random_closed_splines(32, torch.Generator().manual_seed(3), FAST)
+    lefts = sum(a > b for a, b in (_left_right_share(both, i) for i in range(32)))
+    assert 8 <= lefts <= 24
+    with pytest.raises(ConfigError, match="mirror_fraction"):
+        RandomPathConfig(mirror_fraction=1.5)
+
+
+def test_tight_loops_alternate_their_sense_of_turning_and_are_compact():
+    for k in range(4):
+        loop = validation_loop(k, 2.0, tight=True)
+        assert loop.names == (f"tight{k}",)
+        left, right = _left_right_share(loop, 0)
+        assert (right > left) == (k % 2 == 1), (k, left, right)
+        # Compact: mostly turning, and unlike the validation loop of the same number.
+        assert max(left, right) > 0.5
+        assert not torch.equal(loop.pos_w[0, :5], validation_loop(k, 2.0).pos_w[0, :5])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -11,7 +12,8 @@ from torch import Tensor
 from stabletracker.algorithms.common.checkpoint import load_checkpoint, save_atomic
 from stabletracker.algorithms.common.networks import GaussianActor
 from stabletracker.config import from_dict, to_dict
-from stabletracker.errors import StableTrackerError
+from stabletracker.dynamics import Airframe
+from stabletracker.errors import ConfigError, StableTrackerError
 from stabletracker.task import ACT_DIM, TaskConfig, TaskState, TrackingTask
 
 
@@ -49,10 +51,36 @@ def save_policy(
             "squash": squash,
             "state_dict": {k: v.detach().cpu() for k, v in actor.state_dict().items()},
             "task": to_dict(task_cfg),
+            # The vehicle itself, not only its name: a later edit of the airframe file must not
+            # make this policy silently "match" a different vehicle (check_airframe).
+            "airframe": Airframe.builtin(task_cfg.airframe).record(),
             "meta": meta or {},
         },
         path,
     )
+
+
+def check_airframe(path: str | Path, data: dict[str, Any], allow_change: bool = False) -> bool:
+    """Compare the airframe a policy file was trained on with what its name resolves to now.
+    Returns True when they are the same vehicle, False for files without the record (written
+    before 2026-12-15: nothing to compare). A different vehicle is a ConfigError naming the
+    changed parameters, or with ``allow_change`` a warning (and False)."""
+    stored = data.get("airframe")
+    if not stored:
+        return False
+    name = (data.get("task") or {}).get("airframe", stored["name"])  # the built-in name or YAML path
+    try:
+        now = Airframe.builtin(name)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: trained on airframe '{name}', which does not resolve here ({exc})") from None
+    if now.fingerprint() == stored["sha256"]:
+        return True
+    changed = "; ".join(now.differences(stored["parameters"]))
+    msg = f"{path}: airframe '{name}' has changed since this policy was trained ({changed})"
+    if not allow_change:
+        raise ConfigError(msg + "; restore it, or pass allow_airframe_change to fly it on the new one")
+    warnings.warn(msg + "; flying it on the new one as asked", stacklevel=2)
+    return False
 
 
 def actor_from_policy_file(data: dict[str, Any]) -> GaussianActor:
@@ -72,10 +100,11 @@ def actor_from_policy_file(data: dict[str, Any]) -> GaussianActor:
     return actor
 
 
-# CPU GEMM kernels pick a different code path (and summation order) for batches of fewer than
-# 16 rows, so a run evaluated alone would differ from the same run in a batch by float round-off
-# (measured: 1e-6 m after 5 s) and then chaotically. Padding small batches to 16 rows keeps each
-# row's result independent of the batch (tests/evaluation/test_rollout.py, alone vs batched).
+# CPU GEMM kernels pick their code path (and summation order) by the number of rows, so a run
+# evaluated alone would differ from the same run in a batch by float round-off (measured: 1e-6 m
+# after 3-5 s, for batches of 1 vs 72 and also 18 or 40 vs 72) and then chaotically. The actor is
+# therefore run on blocks of exactly 16 rows (zero-padded), which keeps each row's result
+# independent of the batch (tests/evaluation/test_rollout.py, alone vs batched).
 BATCH_INVARIANT_ROWS = 16
 
 # The task keys that define what an actor observes, with the paper's values (files that predate them).
@@ -96,9 +125,18 @@ class LearnedPolicy:
         self.task = task or {}
         # Files written before 2026-12-15 lack the keys: the paper's observation.
         self.obs_keys = {k: self.task.get(k, d) for k, d in OBSERVATION_KEYS.items()}
+        # True when the file's stored airframe matched what its name resolves to at load time.
+        self.same_airframe = False
+
+    # The evaluator pads the batch to whole blocks of this many runs (evaluation/rollout.py): a
+    # multiple of every CPU vector width in floats (8 AVX2, 16 AVX-512), so results do not
+    # depend on the batch.
+    batch_block = 32
 
     @classmethod
-    def load(cls, path: str | Path) -> LearnedPolicy:
+    def load(cls, path: str | Path, allow_airframe_change: bool = False) -> LearnedPolicy:
+        """``allow_airframe_change``: warn instead of refusing when the airframe the policy was
+        trained on has changed since (:func:`check_airframe`)."""
         data = load_checkpoint(path)
         if data.get("kind") == "training":  # a run folder's full checkpoint: use its policy part
             data = data["policy"]
@@ -111,7 +149,10 @@ class LearnedPolicy:
                 f"{path}: trained for obs/act dims {data.get('obs_dim')}/"
                 f"{data.get('act_dim')}, its task gives {obs_dim}/{ACT_DIM}"
             )
-        return cls(actor_from_policy_file(data), f"{data['algo']}:{Path(path).stem}", data.get("task"))
+        same_airframe = check_airframe(path, data, allow_airframe_change)
+        policy = cls(actor_from_policy_file(data), f"{data['algo']}:{Path(path).stem}", data.get("task"))
+        policy.same_airframe = same_airframe
+        return policy
 
     def reset(self, task: TrackingTask, state: TaskState) -> None:  # noqa: ARG002 - stateless
         return None
@@ -119,7 +160,11 @@ class LearnedPolicy:
     @torch.no_grad()
     def act(self, task: TrackingTask, state: TaskState, obs: Tensor) -> Tensor:  # noqa: ARG002
         x = obs.to(torch.float32)
-        n = x.shape[0]
-        if n < BATCH_INVARIANT_ROWS:  # see the constant: pad with zero rows, keep the real ones
-            x = torch.cat((x, x.new_zeros(BATCH_INVARIANT_ROWS - n, x.shape[1])))
-        return self.actor(x)[:n].to(obs.dtype)
+        n, rows = x.shape[0], BATCH_INVARIANT_ROWS
+        pad = -n % rows  # see the constant: pad with zero rows to whole blocks, keep the real ones
+        if pad:
+            x = torch.cat((x, x.new_zeros(pad, x.shape[1])))
+        # One GEMM call per block of 16 rows: the kernel's code path depends on the row count, so
+        # each row sees the same one whatever the batch (one call for all differed by 1e-6).
+        out = torch.cat([self.actor(block) for block in x.split(rows)])
+        return out[:n].to(obs.dtype)

@@ -1,8 +1,9 @@
-"""The tracking task behind the two public vector-env boundaries: SB3's ``VecEnv`` and Gymnasium's
-``VectorEnv``. One :class:`~stabletracker.task.TrackingTask` simulates every agent in one batch;
-each agent is one sub-environment, so ``num_envs == task.num_agents``. Both adapters run the
-task's own auto-reset (``task.step(auto_reset=True)``) under ``torch.no_grad`` and convert at the
-boundary only: numpy float32 observations (N, 16), actions (N, 4) in [-1, 1].
+"""The tracking task behind SB3's ``VecEnv`` (Gymnasium's ``VectorEnv`` and ``Env`` are in
+:mod:`stabletracker.envs`, re-exported here). One :class:`~stabletracker.task.TrackingTask`
+simulates every agent in one batch; each agent is one sub-environment, so ``num_envs ==
+task.num_agents``. The adapter runs the task's own auto-reset (``task.step(auto_reset=True)``)
+under ``torch.no_grad`` and converts at the boundary only: numpy float32 observations (N, 16 or
+18), actions (N, 4) in [-1, 1].
 
 Actions are clipped to [-1, 1] here as well: SB3's PPO samples an unbounded Gaussian and clips it
 before ``step_async`` (SAC's tanh already lies in the box), so this clip is a no-op for SB3 and the
@@ -21,100 +22,12 @@ from typing import Any
 import gymnasium
 import numpy as np
 import torch
-from gymnasium import spaces
-from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import VecEnv
-from torch import Tensor
 
-from stabletracker.task import ACT_DIM, RewardTerms, StepResult, TaskState, TrackingTask
+from stabletracker.envs import ACT_SPACE, StepStats, TrackingVectorEnv, _TaskBacked, _TaskStepper, obs_space
+from stabletracker.task import TrackingTask
 
-
-def obs_space(task: TrackingTask) -> spaces.Box:
-    """One agent's observation space (16 numbers, or 18 with the desired distance)."""
-    return spaces.Box(-np.inf, np.inf, (task.cfg.obs_dim,), np.float32)
-
-
-ACT_SPACE = spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
-
-
-class StepStats:
-    """Sums of per-agent-step rewards, reward terms and episode ends since the last :meth:`pop`,
-    kept as tensors on the task's device so that logging costs no host sync per step."""
-
-    def __init__(self) -> None:
-        self._sums: Tensor | None = None  # (2 + terms,) float64: reward, episode ends, terms
-        self._agent_steps = 0
-
-    def add(self, res: StepResult) -> None:
-        parts = [res.reward.detach().double().sum(), (res.terminated | res.truncated).double().sum()]
-        parts += [t.detach().double().sum() for t in res.terms]
-        sums = torch.stack(parts)
-        self._sums = sums if self._sums is None else self._sums + sums
-        self._agent_steps += res.reward.shape[0]
-
-    def pop(self) -> dict[str, float]:
-        """Mean reward and terms per agent-step, episode ends; ``{}`` if nothing was stepped."""
-        if self._sums is None:
-            return {}
-        n, (reward, ends, *terms) = self._agent_steps, self._sums.tolist()
-        self._sums, self._agent_steps = None, 0
-        out = {"reward/mean_per_step": reward / n, "charts/episode_ends": ends}
-        out.update({f"reward/{k}": v / n for k, v in zip(RewardTerms._fields, terms, strict=True)})
-        return out
-
-
-class _TaskStepper:
-    """The shared core: current task state, numpy <-> torch conversion, clipping, statistics."""
-
-    def __init__(self, task: TrackingTask) -> None:
-        self.task = task
-        self.state: TaskState | None = None
-        self.stats = StepStats()
-
-    def reset(self, seed: int | None) -> np.ndarray:
-        if seed is not None:
-            self.task.reseed(seed)
-        with torch.no_grad():
-            self.state, obs = self.task.reset()
-        return self._np(obs)
-
-    def step(self, actions: np.ndarray) -> StepResult:
-        if self.state is None:
-            raise RuntimeError("reset() must be called before step()")
-        act = torch.as_tensor(np.asarray(actions, dtype=np.float32).reshape(-1, ACT_DIM),
-                              device=self.task.device).to(self.task.dtype).clamp(-1.0, 1.0)
-        with torch.no_grad():
-            res = self.task.step(self.state, act, auto_reset=True)
-        self.state = res.state
-        self.stats.add(res)
-        return res
-
-    @staticmethod
-    def _np(x: torch.Tensor) -> np.ndarray:
-        return x.detach().cpu().numpy().astype(np.float32, copy=False)
-
-
-class _TaskBacked:
-    """What both adapters expose of the stepper behind them."""
-
-    _core: _TaskStepper
-
-    @property
-    def task(self) -> TrackingTask:
-        return self._core.task
-
-    @property
-    def state(self) -> TaskState | None:
-        """The task state behind the last observation; assignable (e.g. chosen starts, tests)."""
-        return self._core.state
-
-    @state.setter
-    def state(self, value: TaskState) -> None:
-        self._core.state = value
-
-    @property
-    def stats(self) -> StepStats:
-        return self._core.stats
+__all__ = ["StepStats", "TrackingVecEnv", "TrackingVectorEnv"]
 
 
 class TrackingVecEnv(_TaskBacked, VecEnv):
@@ -139,8 +52,8 @@ class TrackingVecEnv(_TaskBacked, VecEnv):
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Applied at the next ``reset()`` (SB3's contract since gym 0.26)."""
-        if seed is None:
-            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
+        if seed is None:  # fresh OS entropy, not the global numpy stream
+            seed = int(np.random.default_rng().integers(0, np.iinfo(np.uint32).max))
         self._pending_seed = int(seed)
         return [self._pending_seed] * self.num_envs
 
@@ -196,48 +109,3 @@ class TrackingVecEnv(_TaskBacked, VecEnv):
         return [False] * len(self._indices(indices))
 
 
-class TrackingVectorEnv(_TaskBacked, gymnasium.vector.VectorEnv):
-    """Gymnasium 1.x ``VectorEnv`` over one :class:`TrackingTask`, **same-step** autoreset.
-
-    Gymnasium's default is next-step autoreset (an extra no-op step after each episode end);
-    the task resets inside its step, so this adapter declares ``AutoresetMode.SAME_STEP`` in
-    ``metadata["autoreset_mode"]``: the returned obs of a done agent is already its new episode's
-    first observation, and ``infos["final_obs"]`` (object array (N,), None where not done) with
-    mask ``infos["_final_obs"]`` holds the observation that ended the episode; ``final_info`` /
-    ``_final_info`` follow Gymnasium's layout (empty per-agent dicts). Rewards are float32.
-    """
-
-    def __init__(self, task: TrackingTask) -> None:
-        self.metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
-        self._core = _TaskStepper(task)
-        self.num_envs = task.num_agents
-        self.single_observation_space = obs_space(task)
-        self.single_action_space = ACT_SPACE
-        self.observation_space = gymnasium.vector.utils.batch_space(self.single_observation_space, self.num_envs)
-        self.action_space = gymnasium.vector.utils.batch_space(ACT_SPACE, self.num_envs)
-
-    def reset(self, *, seed: int | None = None,
-              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        if options:
-            raise ValueError(f"reset options are not supported, got {sorted(options)}")
-        if seed is not None:  # also seeds np_random / action_space sampling, as Gymnasium's envs do
-            super().reset(seed=seed)
-            self.action_space.seed(seed)
-        return self._core.reset(seed), {}
-
-    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                                 dict[str, Any]]:
-        res = self._core.step(actions)
-        terminated = res.terminated.cpu().numpy()
-        truncated = res.truncated.cpu().numpy()
-        done = terminated | truncated
-        infos: dict[str, Any] = {}
-        if done.any():
-            final = np.full(self.num_envs, None, dtype=object)
-            final_np = _TaskStepper._np(res.final_obs)
-            for i in np.flatnonzero(done).tolist():
-                final[i] = final_np[i]
-            infos = {"final_obs": final, "_final_obs": done.copy(), "final_info": {},
-                     "_final_info": done.copy()}
-        rewards = res.reward.detach().cpu().numpy().astype(np.float32)
-        return _TaskStepper._np(res.obs), rewards, terminated, truncated, infos

@@ -115,18 +115,29 @@ def _quick() -> SHACConfig:
     # * 1024 agents (128 scenes) per window, a 2 x 256 actor and critic, 2 critic passes, actor
     #   learning rate 1e-3: the window costs the simulator's per-step overhead more than its
     #   width, so 4x the agents cost 1.5-2x the window time, and the larger batch allows the
-    #   larger learning rate. Whole trainings, alone with 2 threads: 3.4e4 agent-steps/s, 6 M in
-    #   144-189 s (seeds 0-9; the previous preset 1.7e4). 2 of 10 seeds' final policies pass the
-    #   bar (docs/training.md): the recipe is not yet reliable.
+    #   larger learning rate. Whole trainings, alone with 2 threads: 3.4e4 agent-steps/s (the
+    #   previous preset 1.7e4).
+    # * Since the second iteration (docs/training.md, "Both senses of turning"): half the training
+    #   loops mirrored (RandomPathConfig.mirror_fraction, now the default). Every loop used to go
+    #   round by increasing angle, i.e. turn left; the policies held the distance in left turns
+    #   only (seed 0 of the first recipe: |e_d| 0.14 m on a validation loop at 3 m/s, 0.90 m on its
+    #   mirror image). Judged on the `validation_bar` suite (the bar's checks on held-out loops
+    #   turning both ways, never 8/B/D), then: image 0.45 per rad with a 0.005 rad smoothing
+    #   (a steeper pull in the last few mrad: slow |e_V| 0.063 -> 0.044 on seed 0), c1 = 0.15 per m,
+    #   and 4 M agent-steps so that the recipe fits two minutes. Image 0.5-0.6 centred better
+    #   but lost the target in tight turns at 3 m/s (4.6-68 %); 0.45 with c1 0.15 and the default
+    #   0.02 rad smoothing left slow |e_V| at 0.063 on two of three seeds.
     base = quick_task_d3()
     task = dataclasses.replace(
         base, num_scenes=128, distance_range_m=(1.0, 6.0), distance_changes_per_s=0.1, obs_distance=True,
         obs_attitude="heading",
-        reward=dataclasses.replace(base.reward, image=0.3, distance=0.1, relative_velocity=0.02),
+        reward=dataclasses.replace(
+            base.reward, image=0.45, image_smooth_rad=0.005, distance=0.15, relative_velocity=0.02
+        ),
     )  # fmt: skip
     return SHACConfig(
         task=task,
-        total_steps=6_000_000,
+        total_steps=4_000_000,
         actor_hidden=(256, 256),
         critic_hidden=(256, 256),
         critic_iterations=2,

@@ -1,0 +1,60 @@
+"""Command line: ``stabletracker eval | train | select | ship | export | bench | demo | reproduce | report``.
+
+Every user mistake (bad argument, missing or malformed file, invalid config) prints one line
+``error: ...`` and exits with code 2; no traceback.
+
+One module per command, each with ``add_parser(sub)`` and ``run(args) -> int``: it parses, calls
+the library, prints (``_common`` holds what several share). The numbers, the bar, the model card
+and the suite list live in the library.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from stabletracker.errors import StableTrackerError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (argparse's own code)
+        print(f"error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from stabletracker.cli import bench, demo, evaluate, export, report, reproduce, select, ship, sweep, train
+
+    p = _Parser(prog="stabletracker", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for command in (evaluate, train, sweep, bench, select, ship, export, demo, reproduce, report):  # help order
+        command.add_parser(sub)
+    return p
+
+
+def _check_at_the_door(args: argparse.Namespace) -> None:
+    """A device that does not exist here and an output folder that cannot be written are one-line
+    errors before any work starts (not a traceback minutes later)."""
+    from stabletracker.runtime import check_device, check_output_dir
+
+    if getattr(args, "device", None):
+        check_device(args.device)
+    if getattr(args, "out", None):
+        check_output_dir(args.out)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        _check_at_the_door(args)
+        return args.func(args)
+    except StableTrackerError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+__all__ = ["build_parser", "main"]

@@ -1,0 +1,3 @@
+from stabletracker.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,28 @@
+"""``stabletracker ship``: a run's policy with its model card and measured bar (report/model_card.py)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_parser(sub) -> None:
+    sh = sub.add_parser("ship", help="package a run's policy with a model card and its measured bar")
+    sh.add_argument("run_dir")
+    sh.add_argument("--out", required=True, help="e.g. checkpoints/shac_quick")
+    sh.add_argument("--policy", help="policy file to ship (default RUN_DIR/policy.pt; e.g. RUN_DIR/best_policy.pt "
+                    "from `stabletracker select`)")  # fmt: skip
+    sh.add_argument("--duration", type=float, default=30.0, help="length of each bar run, s (default 30)")
+    sh.add_argument("--sweep", help="sweep.json of the recipe's seeds: its per-seed table goes into the card")
+    sh.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Copy a run's policy into a shippable folder with a model card and its measured bar."""
+    from pathlib import Path
+
+    from stabletracker.report.model_card import ship_policy
+
+    _, card = ship_policy(Path(args.run_dir), Path(args.out), Path(args.policy) if args.policy else None,
+                          args.duration, Path(args.sweep) if args.sweep else None)  # fmt: skip
+    print(card)
+    return 0

@@ -1,0 +1,100 @@
+"""One training run of any algorithm (SHAC, PPO, SAC): what ``stabletracker train`` and
+``stabletracker reproduce`` both call, so a reproduction trains exactly as ``train`` does.
+
+:func:`plan_training` checks what the run needs before any work (the algorithm, the run folder,
+the YAML and key=value overrides, a resume) and returns a :class:`TrainingPlan`; the caller sets
+the process flags (:func:`stabletracker.runtime.configure_process` with ``plan.flush_denormal``)
+and calls :meth:`TrainingPlan.run`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from stabletracker.errors import StableTrackerError
+
+ALGOS = ("shac", "ppo", "sac")
+
+
+def default_run_dir(algo: str, preset: str, seed: int) -> Path:
+    return Path(f"runs/{algo}_{preset}_s{seed}")
+
+
+@dataclass(frozen=True)
+class TrainingPlan:
+    """A checked training run. ``cfg`` is SHAC's resolved config (PPO and SAC resolve theirs in
+    :func:`~stabletracker.algorithms.sb3.train_sb3`); ``command`` is what the run records."""
+
+    algo: str
+    preset: str
+    run_dir: Path
+    seed: int
+    command: str
+    resume: bool
+    overrides: dict[str, Any] = field(default_factory=dict)
+    cfg: Any = None
+
+    @property
+    def flush_denormal(self) -> bool:
+        """SHAC's BPTT gradients decay into subnormal floats (runtime.py); SB3 trains as it always has."""
+        return self.algo == "shac"
+
+    def banner(self) -> str:
+        """One line: what is trained where (SHAC: its budget, agents, scenes and seed)."""
+        head = f"training {self.algo} ({self.preset if not self.resume else 'resumed'}) -> {self.run_dir}"
+        if self.cfg is None:
+            return head
+        task = self.cfg.task
+        return (f"{head}: {self.cfg.total_steps:,} agent-steps, {task.num_agents} agents in {task.num_scenes} scenes, "
+                f"seed {self.seed}")  # fmt: skip
+
+    def run(self, device: str = "cpu", progress: bool = True) -> dict[str, Any]:
+        """Train (or resume); returns the run's summary (``summary.json``)."""
+        if self.algo == "shac":
+            from stabletracker.algorithms.shac.run import train_shac
+
+            return train_shac(self.cfg, self.run_dir, self.seed, self.command, device, resume=self.resume,
+                              progress=progress)  # fmt: skip
+        from stabletracker.algorithms.sb3 import train_sb3
+
+        return train_sb3(self.algo, self.preset, self.run_dir, self.seed, self.command, self.overrides,
+                         resume=self.resume, device=device, progress=progress)  # fmt: skip
+
+
+def plan_training(
+    algo: str,
+    preset: str,
+    run_dir: Path,
+    seed: int,
+    command: str,
+    config_yaml: str | None = None,
+    overrides: Sequence[str] = (),
+    resume: bool = False,
+) -> TrainingPlan:
+    """Check a run before any work: ``algo`` in :data:`ALGOS`, the run folder (a fresh run must
+    not hold one, a resume must), the overrides (YAML file, then ``key=value`` items, strict keys)
+    and, for SHAC, the resolved config; a resume keeps the run's config, seed and first command."""
+    from stabletracker.config import apply_overrides, load_yaml
+
+    if algo not in ALGOS:
+        raise StableTrackerError(f"unknown algorithm '{algo}' (available: {', '.join(ALGOS)})")
+    if algo != "shac":  # train_sb3 checks the folder and resolves the config itself
+        tree = apply_overrides(load_yaml(config_yaml) if config_yaml else {}, list(overrides))
+        return TrainingPlan(algo, preset, run_dir, seed, command, resume, tree)
+    from stabletracker.algorithms.runner import check_run_dir
+    from stabletracker.algorithms.shac.run import resolve_config, resumed
+
+    check_run_dir(run_dir, resume=resume)  # before any work
+    tree = apply_overrides(load_yaml(config_yaml) if config_yaml else {}, list(overrides))
+    if resume:
+        cfg, seed, first_command = resumed(run_dir, tree)
+        command = f"{first_command} [resumed: {command}]"  # keep the command that started the run
+    else:
+        cfg = resolve_config(preset, tree)
+    return TrainingPlan(algo, preset, run_dir, seed, command, resume, tree, cfg)
+
+
+__all__ = ["ALGOS", "TrainingPlan", "default_run_dir", "plan_training"]

@@ -1,0 +1,98 @@
+"""Wiring of the tracking task: what the step feeds the reward (the previous action), and which way
+an evaluation start is banked. Expected values are worked out by hand or with scipy's rotations.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from stabletracker.targets import SampledTrajectory
+from stabletracker.task import RewardWeights, TaskConfig, TrackingTask
+
+H = 1.5  # target height, m
+
+
+def _line_task(n_scenes: int, vel=(1.0, 0.0, 0.0), **cfg) -> TrackingTask:
+    """Every scene a straight line p(t) = (0, 0, H) + v t, tabulated at 10 ms for 40 s."""
+    dt = 0.01
+    t = np.arange(4001)[:, None] * dt
+    v = np.asarray(vel, float)
+    pos = np.array([0.0, 0.0, H]) + v * t
+    one = SampledTrajectory.from_arrays(pos, np.tile(v, (len(t), 1)), np.zeros_like(pos), np.zeros(len(t)),
+                                        dt_s=dt, periodic=False, name="line")  # fmt: skip
+    c = TaskConfig(num_scenes=n_scenes, agents_per_scene=1, **cfg)
+    return TrackingTask(c, target=SampledTrajectory.stack([one] * n_scenes), generator=torch.Generator().manual_seed(0))
+
+
+def test_action_change_term_is_the_change_from_the_state_previous_action() -> None:
+    """Agent k steps with a_k = a_prev,k + d_k, |d_k| chosen: the logged action-change term must be
+    -c4 sqrt(|d_k|^2 + 1e-12) (reward.safe_norm), whatever the two actions themselves are. With
+    c4 = 0.5: d = (0.2, 0.4, -0.4, 0.8) has |d| = 1 -> -0.5; d = 0 -> -0.5e-6; d = (0, 0.3, 0, 0.4)
+    -> -0.25. A step that fed the action as its own previous action would log -0.5e-6 for all."""
+    task = _line_task(3, reward=RewardWeights(action_change=0.5), obs_noise_pos_m=0.0, obs_noise_vel_mps=0.0)
+    state, _ = task.reset_at(torch.zeros(3), torch.full((3,), 3.0))
+    hover = task.quad.hover_action
+    prev = hover + torch.tensor([[0.1, -0.2, 0.3, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.1, 0.0, -0.1]])
+    d = torch.tensor([[0.2, 0.4, -0.4, 0.8], [0.0, 0.0, 0.0, 0.0], [0.0, 0.3, 0.0, 0.4]])
+    state = state._replace(prev_action=prev)
+    res = task.step(state, prev + d)
+    want = torch.tensor([-0.5, -0.5 * 1e-6, -0.25])
+    assert torch.allclose(res.terms.action_change, want, rtol=0, atol=1e-6), res.terms.action_change
+    # Not done: the next state's previous action is this step's action, and the next step's term
+    # is measured from it.
+    assert not (res.terminated | res.truncated).any()
+    assert torch.equal(res.state.prev_action, prev + d)
+    res2 = task.step(res.state, prev + d + torch.tensor([0.0, 0.0, 0.6, 0.0]))
+    assert torch.allclose(res2.terms.action_change, torch.full((3,), -0.3), rtol=0, atol=1e-6)
+    # and the total reward contains exactly that term
+    others = sum(t for name, t in zip(res.terms._fields, res.terms, strict=True) if name != "action_change")
+    assert torch.allclose(res.reward, others + want, rtol=0, atol=1e-6)
+
+
+def _body_axes_world(quat_wxyz: torch.Tensor) -> np.ndarray:
+    """(N, 3, 3) rotation matrices with scipy (scalar-last quaternions): columns are body x, y, z."""
+    q = quat_wxyz.detach().double().numpy()
+    return Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_matrix()
+
+
+@pytest.mark.parametrize("perspective_deg", [0.0, 90.0, 180.0, 270.0])
+def test_reset_at_banks_right_side_down_about_the_forward_axis(perspective_deg: float) -> None:
+    """reset_at(tilt_deg=t) banks by t about the drone's forward axis, right side down: body y
+    (FLU: left) then points up by sin(t), body x stays horizontal and still points at the target,
+    and body z leans to the drone's right (world z of body z = cos t)."""
+    task = _line_task(3)
+    tilt = torch.tensor([0.0, 45.0, 75.0])
+    state, _ = task.reset_at(torch.full((3,), perspective_deg), torch.full((3,), 3.0), tilt_deg=tilt)
+    r = _body_axes_world(state.quad.quat_wxyz)
+    rad = np.radians(tilt.numpy())
+    x_b, y_b, z_b = r[:, :, 0], r[:, :, 1], r[:, :, 2]
+    np.testing.assert_allclose(y_b[:, 2], np.sin(rad), atol=1e-6)  # left side up = right side down
+    np.testing.assert_allclose(z_b[:, 2], np.cos(rad), atol=1e-6)
+    np.testing.assert_allclose(x_b[:, 2], 0.0, atol=1e-6)
+    to_target = task.target_state(state.time_s).pos_w.double().numpy() - state.quad.pos_w.double().numpy()
+    to_target /= np.linalg.norm(to_target, axis=1, keepdims=True)
+    np.testing.assert_allclose((x_b * to_target).sum(1), 1.0, atol=1e-6)
+    # body z leans towards the drone's right, i.e. -y_level = forward x up (horizontal part)
+    right = np.cross(x_b, np.array([0.0, 0.0, 1.0]))
+    np.testing.assert_allclose((z_b * right).sum(1), np.sin(rad), atol=1e-6)
+
+
+def test_recovery_runs_start_right_side_down_through_the_evaluation_rollout() -> None:
+    """The recovery suite's bank reaches the simulator with its sign: after the first 30 ms step
+    the body-y axis of a 75 deg run still points up by about sin 75 = 0.966 (the follower's roll
+    rate is at most 3 rad/s, 5.2 deg in one step: >= sin 69.8 = 0.939)."""
+    from stabletracker.baselines.follower import FollowerPolicy
+    from stabletracker.evaluation.rollout import RunSpec, evaluate
+    from stabletracker.evaluation.suites import suite_specs
+
+    spec = next(s for s in suite_specs("recovery") if s.start_tilt_deg == 75.0)
+    short = RunSpec(spec.trajectory, spec.speed_mps, spec.distance_m, spec.perspective_deg, 0.06,
+                    start_tilt_deg=spec.start_tilt_deg)  # fmt: skip
+    result = evaluate(FollowerPolicy(), [short])
+    y_up = _body_axes_world(torch.as_tensor(result.drone_quat_wxyz[:, 0]))[0, 2, 1]
+    assert y_up >= math.sin(math.radians(75.0 - 5.2)), y_up
