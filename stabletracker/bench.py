@@ -137,7 +137,7 @@ def _window_phases(algo) -> dict[str, float]:
     out["rollout"] = time.perf_counter() - t0
     algo.actor_opt.zero_grad(set_to_none=True)
     out["backward"] = _timed(loss.backward)
-    obs, rew, val, cut = (torch.stack(buf[k]) for k in ("obs", "rew", "val", "cut"))
+    obs, rew, val, cut = (torch.stack(getattr(buf, k)) for k in ("obs", "rew", "val", "cut"))
     out["critic"] = _timed(lambda: algo._update_critic(obs, rew, val, cut)) if algo.cfg.use_critic else 0.0
 
     def actor_only() -> None:

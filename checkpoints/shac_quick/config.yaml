@@ -1,6 +1,40 @@
-seed: 0
-command: 'stabletracker train --preset quick --seed 0 --out runs/sweep_quick/s0 [in:
-  stabletracker sweep --preset quick --seeds 0-9 --snapshots --out runs/sweep_quick]'
+seed: 1
+command: 'stabletracker train --preset quick --seed 1 --out runs/sweep_quick2/s1 [in:
+  stabletracker sweep --preset quick --seeds 0-9 --snapshots --out runs/sweep_quick2]'
+airframe_record:
+  name: visfly
+  parameters:
+    mass_kg: 0.46
+    inertia_kgm2:
+    - 0.00101
+    - 0.00153
+    - 0.00203
+    arm_length_m: 0.075
+    yaw_torque_coeff_m: 0.016
+    max_thrust_per_rotor_n: 5.0
+    motor_time_constant_s: 0.033
+    drag_lin_nspm:
+    - 0.005
+    - 0.005
+    - 0.00575
+    drag_quad_ns2pm2:
+    - 0.0031
+    - 0.0031
+    - 0.0092
+    ctbr_max_acc_g: 3.0
+    ctbr_max_rate_radps:
+    - 3.0
+    - 3.0
+    - 3.0
+    rate_kp_per_s:
+    - 60.0
+    - 50.0
+    - 55.0
+    rate_kd_s:
+    - 0.001
+    - 0.001
+    - 0.001
+  sha256: 0b8eff917b4939333d7fb4e1dbda53c2e755a837d7bf829eb574f2a37389b189
 task:
   num_scenes: 128
   agents_per_scene: 8
@@ -35,14 +69,14 @@ task:
   reward:
     alive: 0.1
     perception: 0.25
-    distance: 0.1
+    distance: 0.15
     velocity: 0.002
     body_rate: 0.004
     action_change: 0.001
     tilt: 0.0
     tilt_free_deg: 60.0
-    image: 0.3
-    image_smooth_rad: 0.02
+    image: 0.45
+    image_smooth_rad: 0.005
     relative_velocity: 0.02
   camera:
     width_px: 640
@@ -58,6 +92,7 @@ task:
     corner_radius_min_m: 0.5
     corner_radius_max_m: 2.5
     stretch_max: 1.0
+    mirror_fraction: 0.5
     angle_jitter: 0.35
     speed_min_mps: 0.5
     speed_max_mps: 5.0
@@ -68,7 +103,7 @@ task:
     holdout_min_distance: 0.15
     dt_s: 0.01
     max_tries: 100
-total_steps: 6000000
+total_steps: 4000000
 horizon: 32
 gamma: 0.99
 td_lambda: 0.95

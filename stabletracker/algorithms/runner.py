@@ -11,7 +11,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import torch
 import yaml
@@ -78,9 +78,73 @@ def test_mode(
     }
 
 
+def run_metadata(command: str, seed: int, **extra: Any) -> dict[str, Any]:
+    """What every checkpoint and model card records about the run and the machine (one place
+    for SHAC and the SB3 baselines): command, seed, commit, machine, CPU, versions, threads."""
+    return {
+        "command": command,
+        "seed": seed,
+        "git_commit": git_commit(),
+        "machine": platform.node(),
+        "cpu": platform.processor() or platform.machine(),
+        "torch": str(torch.__version__),
+        "threads": torch.get_num_threads(),
+        "python": sys.version.split()[0],
+        **extra,
+    }
+
+
+def write_run_config(run_dir: Path, cfg: Any, seed: int, command: str, algo: str | None = None) -> None:
+    """``config.yaml``: (algo,) seed, command, the resolved airframe and the resolved config. The
+    airframe's parameters and fingerprint are there so that a resume notices an edited airframe
+    file instead of continuing on a different vehicle (:func:`resumed_config`)."""
+    head = {"algo": algo} if algo else {}
+    vehicle = Airframe.builtin(cfg.task.airframe).record()
+    record = {**head, "seed": seed, "command": command, "airframe_record": vehicle, **to_dict(cfg)}
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(record, sort_keys=False))
+
+
+def progress_bar(total_steps: int, done_steps: int) -> Any:
+    """The training progress bar (agent-steps) on stderr, for SHAC's loop and SB3's callback."""
+    from tqdm import tqdm
+
+    return tqdm(total=total_steps, initial=done_steps, unit="step", unit_scale=True, dynamic_ncols=True,
+                file=sys.stderr, mininterval=2.0)  # fmt: skip
+
+
+class RunConfig(Protocol):
+    """The part of an algorithm's config the runner reads."""
+
+    task: TaskConfig
+    total_steps: int
+    test_every_steps: int
+    test_steps: int
+    checkpoint_every_steps: int
+
+
+class Trainer(Protocol):
+    """What :func:`train` drives (SHAC's trainer; a new algorithm implements the same)."""
+
+    global_steps: int  # agent-steps so far, over all ranks
+    actor: torch.nn.Module  # the policy test mode evaluates
+    device: torch.device
+
+    def window(self) -> dict[str, float]:
+        """One update; returns the scalars to log."""
+        ...
+
+    def save(self, run_dir: Path, meta: dict[str, Any]) -> None:
+        """``checkpoint.pt`` (everything to resume) and ``policy.pt``, atomically."""
+        ...
+
+    def load_state_dict(self, data: dict[str, Any]) -> None:
+        """Restore from a loaded ``checkpoint.pt``."""
+        ...
+
+
 def train(
-    algo: Any,
-    cfg: Any,
+    algo: Trainer,
+    cfg: RunConfig,
     run_dir: Path,
     seed: int,
     command: str,
@@ -99,43 +163,15 @@ def train(
     if resume:
         algo.load_state_dict(load_checkpoint(run_dir / "checkpoint.pt", expect_kind="training"))
         if lead:  # drop rows logged after the checkpoint by the interrupted process
-            _truncate_csv(run_dir / "metrics.csv", algo.global_steps)
+            truncate_metrics(run_dir, algo.global_steps)
     if lead:
-        # The resolved airframe too (parameters and fingerprint), so that a resume notices an
-        # edited airframe file instead of continuing on a different vehicle.
-        vehicle = Airframe.builtin(cfg.task.airframe).record()
-        (run_dir / "config.yaml").write_text(
-            yaml.safe_dump(
-                {"seed": seed, "command": command, "airframe_record": vehicle, **to_dict(cfg)}, sort_keys=False
-            )
-        )
+        write_run_config(run_dir, cfg, seed, command)
     logger = ScalarLogger(run_dir) if lead else None
-    meta = {
-        "command": command,
-        "seed": seed,
-        "git_commit": git_commit(),
-        "machine": platform.node(),
-        "cpu": platform.processor() or platform.machine(),
-        "torch": str(torch.__version__),
-        "threads": torch.get_num_threads(),
-        "python": sys.version.split()[0],
-    }
+    meta = run_metadata(command, seed)
     t_start, steps_start = time.perf_counter(), algo.global_steps
     next_test = (algo.global_steps // cfg.test_every_steps + 1) * cfg.test_every_steps
     next_ckpt = (algo.global_steps // cfg.checkpoint_every_steps + 1) * cfg.checkpoint_every_steps
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(
-            total=cfg.total_steps,
-            initial=algo.global_steps,
-            unit="step",
-            unit_scale=True,
-            dynamic_ncols=True,
-            file=sys.stderr,
-            mininterval=2.0,
-        )
+    bar = progress_bar(cfg.total_steps, algo.global_steps) if progress else None
     scalars: dict[str, float] = {}
     last_test = float("nan")  # shown until the next test-mode evaluation
     try:
@@ -181,7 +217,9 @@ def train(
     return summary
 
 
-def _truncate_csv(path: Path, max_step: int) -> None:
+def truncate_metrics(run_dir: Path, max_step: int) -> None:
+    """Drop the rows of ``metrics.csv`` logged after ``max_step`` (by the interrupted process)."""
+    path = run_dir / "metrics.csv"
     if not path.is_file():
         return
     lines = path.read_text().splitlines(keepends=True)

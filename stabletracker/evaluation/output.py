@@ -10,14 +10,13 @@ exactly this (see :mod:`stabletracker.report`).
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from stabletracker.atomic import write_atomic
 from stabletracker.evaluation.rollout import EvalResult
 from stabletracker.task import CameraConfig
 
@@ -55,25 +54,14 @@ def aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def _atomic_write(path: Path, write: Callable[[str], None]) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def save_series(path: Path, result: EvalResult) -> None:
     """Write ``result.arrays()`` as an uncompressed npz, atomically."""
 
-    def write(tmp: str) -> None:
-        with open(tmp, "wb") as f:
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as f:  # a file object: np.savez would append .npz to a name
             np.savez(f, **result.arrays())
 
-    _atomic_write(path, write)
+    write_atomic(path, write)
 
 
 def save_evaluation(out_dir: Path, doc: dict[str, Any], results: dict[str, EvalResult]) -> Path:
@@ -82,7 +70,7 @@ def save_evaluation(out_dir: Path, doc: dict[str, Any], results: dict[str, EvalR
     for label, result in results.items():
         save_series(out_dir / f"{label}.npz", result)
     path = out_dir / "eval.json"
-    _atomic_write(path, lambda tmp: Path(tmp).write_text(json.dumps(doc, indent=1)))
+    write_atomic(path, lambda tmp: tmp.write_text(json.dumps(doc, indent=1)))
     return path
 
 

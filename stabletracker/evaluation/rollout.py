@@ -33,7 +33,7 @@ from stabletracker.targets import (
     maneuver_sequence,
     validation_loop,
 )
-from stabletracker.task import TaskConfig, TaskState, TrackingTask, target_in_camera
+from stabletracker.task import StepResult, TaskConfig, TaskState, TrackingTask, target_in_camera
 from stabletracker.task.noise import key_of
 
 SCENARIOS = {"accel": accel_decel, "maneuver": maneuver_sequence}
@@ -221,6 +221,81 @@ def _desired_distances(specs: list[RunSpec], steps: int, dt_s: float) -> Tensor:
     return torch.from_numpy(np.stack(cols, axis=1))
 
 
+def _eval_task(
+    policy: Policy, batch: list[RunSpec], base: TaskConfig, steps: int, seed: int, device: str
+) -> tuple[TrackingTask, TaskState, Tensor]:
+    """The evaluation task of ``batch`` (one run per scene) and its start state and observation."""
+    # The observation the policy was trained on (a distance-conditioned actor takes 18 numbers);
+    # the noise draws do not depend on it, so every policy still sees identical conditions.
+    cfg = dataclasses.replace(
+        base, num_scenes=len(batch), agents_per_scene=1, episode_steps=steps + 1, redraw_every_steps=0,
+        **getattr(policy, "obs_keys", {}), distance_range_m=None, distance_changes_per_s=0.0,
+    )  # fmt: skip
+    target = SampledTrajectory.stack([build_target(s) for s in batch])
+    gen = torch.Generator(device=device).manual_seed(seed)
+    task = TrackingTask(cfg, target=target, generator=gen, device=device)
+    dist = torch.tensor([s.distance_m for s in batch], dtype=task.dtype)
+    persp = torch.tensor([s.perspective_deg for s in batch], dtype=task.dtype)
+    tilt = torch.tensor([s.start_tilt_deg for s in batch], dtype=task.dtype)
+    # Each run's noise stream is keyed by (seed, run): identical alone or in any batch, and for
+    # every policy evaluated on the same runs.
+    keys = torch.tensor([key_of("eval", seed, s) for s in batch], dtype=torch.long)
+    state, obs = task.reset_at(persp, dist, tilt_deg=tilt if bool((tilt > 0).any()) else None, noise_key=keys)
+    return task, state, obs
+
+
+class _Recorder:
+    """Collects the per-step series of :class:`EvalResult`. A terminated run ended at its
+    terminal state: its drone record (and e_d) stays there, and its image errors count as the
+    worst (|e| = 1) and lost from then on. (The simulator keeps stepping it, which would add e.g.
+    a free fall through the floor.)"""
+
+    def __init__(self, num_runs: int, device: torch.device) -> None:
+        self.dead = torch.zeros(num_runs, dtype=torch.bool, device=device)
+        self.frozen: tuple[Tensor, Tensor, Tensor, Tensor] | None = None
+        self.series: dict[str, list[Tensor]] = {
+            f.name: [] for f in dataclasses.fields(EvalResult) if f.name not in ("specs", "dt_s")
+        }
+
+    def add(self, task: TrackingTask, res: StepResult, action: Tensor) -> None:
+        state, was_dead = res.state, self.dead
+        self.dead = dead = was_dead | res.terminated
+        e_h, e_v, e_d, lost = task.metrics(state)
+        worst = torch.ones_like(e_h)
+        tgt = task.target_state(state.time_s)
+        q = state.quad
+        frozen = self.frozen or (q.pos_w, q.vel_w, q.quat_wxyz, e_d)
+        keep = was_dead.unsqueeze(-1)
+        self.frozen = pos_w, vel_w, quat_wxyz, e_d = (
+            torch.where(keep, frozen[0], q.pos_w),
+            torch.where(keep, frozen[1], q.vel_w),
+            torch.where(keep, frozen[2], q.quat_wxyz),
+            torch.where(was_dead, frozen[3], e_d),
+        )
+        rec = self.series
+        rec["e_h"].append(torch.where(dead, worst * e_h.sign().where(e_h != 0, worst), e_h))
+        rec["e_v"].append(torch.where(dead, worst * e_v.sign().where(e_v != 0, worst), e_v))
+        rec["e_d"].append(e_d)
+        rec["lost"].append(lost | dead)
+        rec["drone_pos_w"].append(pos_w)
+        rec["drone_vel_w"].append(vel_w)
+        rec["drone_quat_wxyz"].append(quat_wxyz)
+        rec["target_pos_w"].append(tgt.pos_w)
+        rec["target_vel_w"].append(tgt.vel_w)
+        rec["target_cam"].append(target_in_camera(task.cfg.camera, pos_w, quat_wxyz, tgt.pos_w))
+        rec["actions"].append(action)
+        rec["curvature_inv_m"].append(task.target.curvature(state.time_s))
+        rec["desired_distance_m"].append(state.distance_m)
+
+    def arrays(self, num_runs: int) -> dict[str, np.ndarray]:
+        """(runs, T, ...) numpy series of the first ``num_runs`` runs (float64; ``lost`` bool)."""
+        out = {}
+        for k, v in self.series.items():
+            x = torch.stack(v, dim=1)[:num_runs]
+            out[k] = (x if k == "lost" else x.double()).cpu().numpy()
+        return out
+
+
 def evaluate(
     policy: Policy,
     specs: list[RunSpec],
@@ -250,30 +325,11 @@ def evaluate(
     # batched to float round-off.
     batch = specs + [specs[0]] * (-len(specs) % getattr(policy, "batch_block", 1))
     steps = round(specs[0].duration_s / base.sim.ctrl_dt_s)
-    # The observation the policy was trained on (a distance-conditioned actor takes 18 numbers);
-    # the noise draws do not depend on it, so every policy still sees identical conditions.
-    cfg = dataclasses.replace(
-        base, num_scenes=len(batch), agents_per_scene=1, episode_steps=steps + 1, redraw_every_steps=0,
-        **getattr(policy, "obs_keys", {}), distance_range_m=None, distance_changes_per_s=0.0,
-    )  # fmt: skip
-    target = SampledTrajectory.stack([build_target(s) for s in batch])
-    gen = torch.Generator(device=device).manual_seed(seed)
-    task = TrackingTask(cfg, target=target, generator=gen, device=device)
-    dist = torch.tensor([s.distance_m for s in batch], dtype=task.dtype)
-    persp = torch.tensor([s.perspective_deg for s in batch], dtype=task.dtype)
-    tilt = torch.tensor([s.start_tilt_deg for s in batch], dtype=task.dtype)
-    # Each run's noise stream is keyed by (seed, run): identical alone or in any batch, and for
-    # every policy evaluated on the same runs.
-    keys = torch.tensor([key_of("eval", seed, s) for s in batch], dtype=torch.long)
-    state, obs = task.reset_at(persp, dist, tilt_deg=tilt if bool((tilt > 0).any()) else None, noise_key=keys)
+    task, state, obs = _eval_task(policy, batch, base, steps, seed, device)
     desired = _desired_distances(batch, steps, task.dt_s).to(task.device, task.dtype)  # (T, B)
     policy.reset(task, state)
-    n = len(specs)
-    dead = torch.zeros(len(batch), dtype=torch.bool, device=task.device)
-    keys = [f.name for f in dataclasses.fields(EvalResult) if f.name not in ("specs", "dt_s")]
-    rec: dict[str, list[Tensor]] = {k: [] for k in keys}
-    bar = _Progress(f"eval {getattr(policy, 'name', '?')} ({n} runs)", steps) if progress else None
-    frozen: tuple[Tensor, Tensor, Tensor, Tensor] | None = None
+    rec = _Recorder(len(batch), task.device)
+    bar = _Progress(f"eval {getattr(policy, 'name', '?')} ({len(specs)} runs)", steps) if progress else None
     with torch.no_grad():
         for k in range(steps):
             if k and not torch.equal(desired[k], desired[k - 1]):  # a scheduled change: observed next
@@ -281,43 +337,9 @@ def evaluate(
             action = policy.act(task, state, obs)
             res = task.step(state, action, auto_reset=False)
             state, obs = res.state, res.obs
-            was_dead = dead
-            dead = dead | res.terminated
-            e_h, e_v, e_d, lost = task.metrics(state)
-            worst = torch.ones_like(e_h)
-            tgt = task.target_state(state.time_s)
-            # A terminated run ended at its terminal state: its drone record (and e_d) stays there.
-            # (The simulator keeps stepping it, which would add e.g. a free fall through the floor.)
-            q = state.quad
-            if frozen is None:
-                frozen = (q.pos_w, q.vel_w, q.quat_wxyz, e_d)
-            keep = was_dead.unsqueeze(-1)
-            frozen = (
-                torch.where(keep, frozen[0], q.pos_w),
-                torch.where(keep, frozen[1], q.vel_w),
-                torch.where(keep, frozen[2], q.quat_wxyz),
-                torch.where(was_dead, frozen[3], e_d),
-            )
-            pos_w, vel_w, quat_wxyz, e_d = frozen
-            rec["e_h"].append(torch.where(dead, worst * e_h.sign().where(e_h != 0, worst), e_h))
-            rec["e_v"].append(torch.where(dead, worst * e_v.sign().where(e_v != 0, worst), e_v))
-            rec["e_d"].append(e_d)
-            rec["lost"].append(lost | dead)
-            rec["drone_pos_w"].append(pos_w)
-            rec["drone_vel_w"].append(vel_w)
-            rec["drone_quat_wxyz"].append(quat_wxyz)
-            rec["target_pos_w"].append(tgt.pos_w)
-            rec["target_vel_w"].append(tgt.vel_w)
-            rec["target_cam"].append(target_in_camera(cfg.camera, pos_w, quat_wxyz, tgt.pos_w))
-            rec["actions"].append(action)
-            rec["curvature_inv_m"].append(task.target.curvature(state.time_s))
-            rec["desired_distance_m"].append(state.distance_m)
+            rec.add(task, res, action)
             if bar is not None:
                 bar.update(1)
     if bar is not None:
         bar.close()
-    stack = {
-        k: torch.stack(v, dim=1)[:n].double().cpu().numpy() if k != "lost" else torch.stack(v, 1)[:n].cpu().numpy()
-        for k, v in rec.items()
-    }
-    return EvalResult(specs=specs, dt_s=task.dt_s, **stack)
+    return EvalResult(specs=specs, dt_s=task.dt_s, **rec.arrays(len(specs)))

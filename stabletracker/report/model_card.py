@@ -110,8 +110,13 @@ def model_card(name: str, policy_file: dict[str, Any], config: dict[str, Any], s
         f"- observation: {16 + 2 * bool(task.get('obs_distance'))} numbers (attitude in the "
         f"{task.get('obs_attitude', 'world')} frame"
         f"{'; desired distance and range error appended' if task.get('obs_distance') else ''})",
+        f"- airframe: {task.get('airframe', '?')}"
+        + (f" (parameters in the policy file, sha256 {policy_file['airframe']['sha256'][:16]}...)"
+           if policy_file.get("airframe") else " (name only: the file predates the airframe record)"),
         f"- training task: {task['num_scenes']} scenes x {task['agents_per_scene']} agents, random closed paths "
-        f"(never the test shapes), re-drawn every {task['redraw_every_steps']} control steps, "
+        f"(never the test shapes; {100 * task.get('paths', {}).get('mirror_fraction', 0.0):.0f} % of them "
+        "mirrored, i.e. turning right), "
+        f"re-drawn every {task['redraw_every_steps']} control steps, "
         + (f"d drawn per agent from {rng[0]:g}-{rng[1]:g} m (changing {task.get('distance_changes_per_s', 0):g} "
            "times per s on average)" if rng else f"d = {task['distance_m']} m"),
     ]

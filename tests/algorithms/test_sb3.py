@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,7 +27,7 @@ from stabletracker.algorithms.sb3 import (
     replace_nested,
     train_sb3,
 )
-from stabletracker.algorithms.sb3.train import _atomic, _load
+from stabletracker.algorithms.sb3.train import _load
 from stabletracker.algorithms.shac import preset as shac_preset
 from stabletracker.errors import ConfigError, StableTrackerError
 from stabletracker.evaluation.rollout import RunSpec, evaluate
@@ -223,7 +222,10 @@ def test_quick_presets_train_on_the_paper_faithful_quick_task() -> None:
     sq = shac_preset("quick")
     ppo, sac = preset("ppo", "quick"), preset("sac", "quick")
     assert isinstance(ppo, PPOConfig) and isinstance(sac, SACConfig)
-    assert ppo.task == quick_task_d3() == sac.task and ppo.total_steps == sq.total_steps == 6_000_000
+    # The baselines keep 6 M agent-steps; SHAC's recipe needs 4 M since 2026-12-15 (the baselines
+    # get 1.5x SHAC's budget, which can only favour them).
+    assert ppo.task == quick_task_d3() == sac.task and ppo.total_steps == sac.total_steps == 6_000_000
+    assert sq.total_steps == 4_000_000
     assert ppo.task.num_agents == 256 and ppo.task.redraw_every_steps == 1000
     assert ppo.task.obs_dim == 16 and ppo.task.distance_range_m is None and ppo.task.obs_attitude == "world"
     assert sq.task.obs_dim == 18 and sq.task.paths == ppo.task.paths and sq.task.start_tilt_max_deg == 90.0
@@ -239,19 +241,6 @@ def test_quick_presets_train_on_the_paper_faithful_quick_task() -> None:
     assert replace_nested(sac, {"task": {"episode_steps": 50}}).task.episode_steps == 50
     with pytest.raises(ConfigError):
         preset("td3", "quick")
-
-
-def test_atomic_write_keeps_the_old_file_on_failure(tmp_path: Path) -> None:
-    path = tmp_path / "model.zip"
-    path.write_bytes(b"old")
-
-    def broken(p: Path) -> None:
-        p.write_bytes(b"half")
-        raise RuntimeError("disk full")
-
-    with pytest.raises(RuntimeError):
-        _atomic(broken, path)
-    assert path.read_bytes() == b"old" and sorted(tmp_path.iterdir()) == [path]
 
 
 # ---------------------------------------------------------------------- tiny runs

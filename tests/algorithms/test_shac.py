@@ -59,7 +59,7 @@ def test_gradients_reach_every_actor_parameter_through_the_dynamics() -> None:
 def test_plain_bptt_ablation_has_no_critic_bootstrap() -> None:
     algo = _tiny(use_critic=False)
     _, buf = algo.rollout_loss()
-    assert all(float(v.abs().sum()) == 0.0 for v in buf["val"])
+    assert all(float(v.abs().sum()) == 0.0 for v in buf.val)
 
 
 def test_one_update_lowers_the_actor_loss_on_the_same_rollout() -> None:
@@ -171,8 +171,8 @@ def test_a_nan_agent_is_excluded_by_selection_and_the_update_is_taken() -> None:
     loss.backward()
     for name, p in algo.actor.named_parameters():
         assert p.grad is not None and torch.isfinite(p.grad).all(), name
-    assert torch.isfinite(torch.stack(buf["rew"])).all() and torch.isfinite(torch.stack(buf["val"])).all()
-    assert buf["state"].quad.is_finite().all()  # the NaN agent was reset
+    assert torch.isfinite(torch.stack(buf.rew)).all() and torch.isfinite(torch.stack(buf.val)).all()
+    assert buf.state.quad.is_finite().all()  # the NaN agent was reset
     # The whole update goes through (not skipped) and changes the actor.
     algo = _tiny()
     _with_nan_agent(algo, agent=1)

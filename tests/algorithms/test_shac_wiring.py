@@ -91,9 +91,9 @@ def test_window_loss_closes_terminated_and_truncated_episodes_by_hand() -> None:
     assert float(loss.detach()) == pytest.approx(-25.25 / 9, rel=1e-6)
     # The critic's buffers: the next value is zeroed at the termination only, and the window is
     # cut at both episode ends and at its last step.
-    assert torch.stack(buf["val"]).tolist() == [[8.0, 8.0, 8.0], [8.0, 0.0, 8.0], [8.0, 8.0, 8.0]]
-    assert torch.stack(buf["cut"]).tolist() == [[False, False, True], [False, True, False], [True, True, True]]
-    assert torch.equal(torch.stack(buf["rew"]), rewards)
+    assert torch.stack(buf.val).tolist() == [[8.0, 8.0, 8.0], [8.0, 0.0, 8.0], [8.0, 8.0, 8.0]]
+    assert torch.stack(buf.cut).tolist() == [[False, False, True], [False, True, False], [True, True, True]]
+    assert torch.equal(torch.stack(buf.rew), rewards)
 
 
 def test_td_lambda_targets_where_gamma_and_lambda_differ() -> None:

@@ -453,7 +453,34 @@ def test_compiled_step_equals_eager() -> None:
     for a in acts[1:]:
         se, sc = eager.step_ctbr(se, a), comp.step_ctbr(sc, a)
     # The compiled step really replaced the eager one (a silent fallback would compare eager to eager).
-    assert comp.compiled and comp._ctbr_impl is not comp._step_ctbr and eager._ctbr_impl == eager._step_ctbr
+    assert comp.compiled and comp._ctbr_impl != comp._step_ctbr and eager._ctbr_impl == eager._step_ctbr
     assert not torch.equal(se.pos_w, s0.pos_w)  # 0.6 s of flight: the comparison is not of the start state
     for x, y in zip(se, sc, strict=True):
         assert torch.allclose(x, y, atol=1e-5, rtol=0)
+
+
+def test_compiled_substep_forward_and_backward_equal_eager() -> None:
+    # The compiled path training uses (granularity "substep", with autograd), in the default run:
+    # a small case (8 agents, one sub-step per control step, 3 steps) so that it compiles in
+    # seconds; values and gradients w.r.t. the actions and the start state against eager.
+    sim = SimConfig(physics_dt_s=0.03)
+    eager, comp = Quadrotor(sim=sim), Quadrotor(sim=sim).compile(granularity="substep")
+    g = torch.Generator().manual_seed(4)
+    vel0 = torch.randn(8, 3, generator=g)
+    acts0 = eager.hover_action + 0.2 * torch.randn(3, 8, 4, generator=g)
+
+    def run(quad: Quadrotor) -> tuple[torch.Tensor, ...]:
+        vel = vel0.clone().requires_grad_(True)
+        acts = acts0.clone().requires_grad_(True)
+        s = quad.initial_state(8, vel_w=vel, omega_b=0.3 * vel0)
+        for a in acts:
+            s = quad.step_ctbr(s, a)
+        loss = (s.pos_w**2).sum() + s.quat_wxyz[:, 1:].sum() + s.omega_b.sum()
+        loss.backward()
+        return s.pos_w.detach(), s.quat_wxyz.detach(), acts.grad, vel.grad
+
+    ref, out = run(eager), run(comp)
+    assert comp.compiled and comp._controlled_substep != comp._controlled_substep_eager  # bound methods: ==
+    for x, y in zip(ref, out, strict=True):
+        assert torch.isfinite(x).all() and x.abs().sum() > 0
+        assert torch.allclose(x, y, atol=1e-5, rtol=1e-5)

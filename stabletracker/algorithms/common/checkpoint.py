@@ -2,46 +2,26 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 import torch
 
+from stabletracker.atomic import write_atomic
 from stabletracker.errors import StableTrackerError
 
 FORMAT_VERSION = 1
 
 
-def _write_atomic(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
-    """``write`` into a temporary file in ``path``'s folder, fsync, then rename over ``path``: a
-    crash mid-write leaves the old file intact, never a truncated one."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
 def save_atomic(obj: dict[str, Any], path: str | Path) -> None:
     """torch.save ``obj`` (with the format version) to ``path`` atomically."""
-    _write_atomic(path, lambda f: torch.save({"format_version": FORMAT_VERSION, **obj}, f))
+    write_atomic(path, lambda tmp: torch.save({"format_version": FORMAT_VERSION, **obj}, tmp))
 
 
 def copy_atomic(src: str | Path, dst: str | Path) -> Path:
     """Copy the file ``src`` to ``dst`` atomically."""
     data = Path(src).read_bytes()
-    return _write_atomic(dst, lambda f: f.write(data))
+    return write_atomic(dst, lambda tmp: tmp.write_bytes(data))
 
 
 def snapshot_policy(run_dir: str | Path, global_steps: int) -> Path:

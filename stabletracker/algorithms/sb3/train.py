@@ -27,17 +27,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import platform
-import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-import yaml
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
@@ -49,9 +44,18 @@ from stabletracker.algorithms.common.checkpoint import load_checkpoint, save_ato
 from stabletracker.algorithms.common.logger import ScalarLogger
 from stabletracker.algorithms.common.networks import GaussianActor
 from stabletracker.algorithms.common.policy import SQUASH_ACTORS, save_policy
-from stabletracker.algorithms.runner import _truncate_csv, check_run_dir, git_commit, resumed_config, test_mode
+from stabletracker.algorithms.runner import (
+    check_run_dir,
+    progress_bar,
+    resumed_config,
+    run_metadata,
+    test_mode,
+    truncate_metrics,
+    write_run_config,
+)
 from stabletracker.algorithms.sb3.config import CONFIGS, PPOConfig, SACConfig, preset, replace_nested
 from stabletracker.algorithms.sb3.vec_env import TrackingVecEnv
+from stabletracker.atomic import write_atomic
 from stabletracker.config import to_dict
 from stabletracker.errors import ConfigError, StableTrackerError
 from stabletracker.task import ACT_DIM, TrackingTask
@@ -153,19 +157,6 @@ def actor_from_sb3(model: BaseAlgorithm, env: VecNormalize) -> GaussianActor:
 
 
 # ---------------------------------------------------------------------- files
-def _atomic(write: Callable[[Path], Any], path: Path) -> None:
-    """``write`` to a temporary sibling, fsync, rename over ``path``."""
-    tmp = path.with_name(f"{path.stem}.tmp{path.suffix}")
-    try:
-        write(tmp)
-        with tmp.open("rb+") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 class _Run:
     """Run-folder bookkeeping driven by the callback: logging, evaluation, checkpoints, progress."""
 
@@ -180,12 +171,7 @@ class _Run:
         self.next_log, self.next_test = up(cfg.log_every_steps), up(cfg.test_every_steps)
         self.next_ckpt = up(cfg.checkpoint_every_steps)
         self.scalars: dict[str, float] = {}
-        self.bar = None
-        if progress:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=cfg.total_steps, initial=start_steps, unit="step", unit_scale=True,
-                            dynamic_ncols=True, file=sys.stderr, mininterval=2.0)
+        self.bar = progress_bar(cfg.total_steps, start_steps) if progress else None
         self._bar_steps = start_steps
 
     def after_update(self, model: BaseAlgorithm, final: bool = False) -> None:
@@ -226,11 +212,11 @@ class _Run:
         n, sb3_dir = model.num_timesteps, self.run_dir / "sb3"
         sb3_dir.mkdir(exist_ok=True)
         files = {"model": f"sb3/model_{n}.zip", "vec_normalize": f"sb3/vec_normalize_{n}.pkl"}
-        _atomic(lambda p: model.save(p), self.run_dir / files["model"])
-        _atomic(lambda p: self.env.save(str(p)), self.run_dir / files["vec_normalize"])
+        write_atomic(self.run_dir / files["model"], lambda p: model.save(p))
+        write_atomic(self.run_dir / files["vec_normalize"], lambda p: self.env.save(str(p)))
         if isinstance(model, SAC):
             files["replay_buffer"] = f"sb3/replay_buffer_{n}.pkl"
-            _atomic(lambda p: model.save_replay_buffer(p), self.run_dir / files["replay_buffer"])
+            write_atomic(self.run_dir / files["replay_buffer"], lambda p: model.save_replay_buffer(p))
         meta = {**self.meta, "global_steps": n, "wall_time_s": time.perf_counter() - self.t_start}
         save_policy(self.run_dir / "policy.pt", actor_from_sb3(model, self.env), self.algo,
                     self.cfg.hidden, False, self.cfg.task, meta, squash=SQUASH[self.algo])
@@ -302,21 +288,18 @@ def train_sb3(algo_name: str, preset: str, run_dir: Path, seed: int, command: st
     check_run_dir(run_dir, resume)
     cfg, seed, command = _resolve(algo_name, preset, run_dir, seed, command, overrides or {}, resume)
     run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.yaml").write_text(yaml.safe_dump(
-        {"algo": algo_name, "seed": seed, "command": command, **to_dict(cfg)}, sort_keys=False))
+    write_run_config(run_dir, cfg, seed, command, algo=algo_name)
     if resume:
         raw = TrackingVecEnv(TrackingTask(cfg.task, device=device))
         model, env = _load(algo_name, run_dir, raw, device)
-        _truncate_csv(run_dir / "metrics.csv", model.num_timesteps)  # rows after the checkpoint
+        truncate_metrics(run_dir, model.num_timesteps)  # rows after the checkpoint
         # SB3's load re-seeds with the run's seed; move on from (seed, steps) instead.
         model.set_random_seed((seed * 1_000_003 + model.num_timesteps) % 2**31)
     else:
         raw, env = make_env(cfg, seed, device)
         model = build_model(algo_name, cfg, env, seed, device)
     model.set_logger(Logger(folder=None, output_formats=[]))  # our logger writes; SB3's collects
-    meta = {"command": command, "seed": seed, "git_commit": git_commit(), "machine": platform.node(),
-            "torch": str(torch.__version__), "threads": torch.get_num_threads(),
-            "python": sys.version.split()[0], "sb3": _sb3_version()}
+    meta = run_metadata(command, seed, sb3=_sb3_version())
     start = model.num_timesteps
     run = _Run(algo_name, cfg, run_dir, raw, env, meta, start, progress, device)
     end = min(cfg.total_steps, stop_at_steps or cfg.total_steps)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import math
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +38,22 @@ def _decay_gradient(state: TaskState, factor: float) -> TaskState:
         return state
     q = QuadState(*(factor * t + (1.0 - factor) * t.detach() for t in state.quad))
     return state._replace(quad=q)
+
+
+@dataclass
+class Window:
+    """What one BPTT window leaves for the critic and the logs (detached), per step of the
+    horizon: the observation acted on, the reward, the bootstrap value V'(s_{t+1}) (0 after a
+    termination) and whether the return is cut there; and the window's end state."""
+
+    obs: list[Tensor] = field(default_factory=list)  # (N, obs_dim) each
+    rew: list[Tensor] = field(default_factory=list)  # (N,)
+    val: list[Tensor] = field(default_factory=list)  # (N,)
+    cut: list[Tensor] = field(default_factory=list)  # (N,) bool: episode end or window end
+    terms: Tensor | None = None  # (terms,) sums over the window of the per-step means
+    done: int = 0  # episode ends in the window
+    state: TaskState | None = None  # after the last step (graph live)
+    last_obs: Tensor | None = None
 
 
 class SHAC:
@@ -101,7 +118,7 @@ class SHAC:
         return cfg.actor_lr * scale
 
     # ------------------------------------------------------------------ one update
-    def rollout_loss(self) -> tuple[Tensor, dict[str, Any]]:
+    def rollout_loss(self) -> tuple[Tensor, Window]:
         """Roll out one window from the current (detached) state with the graph live.
 
         Returns the actor loss -(sum_t gamma^t r_t + gamma^h V'(s_h)) / (h N), with episodes that
@@ -114,7 +131,7 @@ class SHAC:
         rew_acc = torch.zeros(n, device=self.device)
         discount = torch.ones(n, device=self.device)
         loss = torch.zeros((), device=self.device)
-        buf: dict[str, Any] = {"obs": [], "rew": [], "val": [], "cut": [], "terms": None, "done": 0}
+        buf = Window()
         for t in range(cfg.horizon):
             action = self.actor.sample(obs, self.policy_gen)
             res = task.step(state, action)
@@ -132,15 +149,15 @@ class SHAC:
             )
             rew_acc = torch.where(cut, torch.zeros_like(rew_acc), rew_acc)
             discount = torch.where(cut, torch.ones_like(discount), discount * gamma)
-            buf["obs"].append(obs.detach())
-            buf["rew"].append(res.reward.detach())
-            buf["val"].append(next_v.detach())
-            buf["cut"].append(cut)
+            buf.obs.append(obs.detach())
+            buf.rew.append(res.reward.detach())
+            buf.val.append(next_v.detach())
+            buf.cut.append(cut)
             term_means = torch.stack([x.detach().mean() for x in res.terms])
-            buf["terms"] = term_means if buf["terms"] is None else buf["terms"] + term_means
-            buf["done"] += int(done.sum())
+            buf.terms = term_means if buf.terms is None else buf.terms + term_means
+            buf.done += int(done.sum())
             state, obs = _decay_gradient(res.state, cfg.gradient_decay), res.obs
-        buf["state"], buf["last_obs"] = state, obs
+        buf.state, buf.last_obs = state, obs
         return loss / (cfg.horizon * n), buf
 
     def window(self) -> dict[str, float]:
@@ -148,9 +165,9 @@ class SHAC:
         cfg, task, n = self.cfg, self.task, self.task.num_agents
         lr = self._set_lr()
         loss, buf = self.rollout_loss()
-        state, obs = buf["state"], buf["last_obs"]
-        obs_buf, rew_buf, val_buf, cut_buf = buf["obs"], buf["rew"], buf["val"], buf["cut"]
-        terms_sum, done_count = buf["terms"], buf["done"]
+        state, obs = buf.state, buf.last_obs
+        obs_buf, rew_buf, val_buf, cut_buf = buf.obs, buf.rew, buf.val, buf.cut
+        terms_sum, done_count = buf.terms, buf.done
 
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
