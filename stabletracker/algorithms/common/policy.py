@@ -100,11 +100,12 @@ def actor_from_policy_file(data: dict[str, Any]) -> GaussianActor:
     return actor
 
 
-# CPU GEMM kernels pick their code path (and summation order) by the number of rows, so a run
-# evaluated alone would differ from the same run in a batch by float round-off (measured: 1e-6 m
-# after 3-5 s, for batches of 1 vs 72 and also 18 or 40 vs 72) and then chaotically. The actor is
-# therefore run on blocks of exactly 16 rows (zero-padded), which keeps each row's result
-# independent of the batch (tests/evaluation/test_rollout.py, alone vs batched).
+# CPU GEMM kernels pick a different code path (and summation order) for batches of fewer than
+# 16 rows, so a run evaluated alone would differ from the same run in a batch by float round-off
+# (measured: 1e-6 m after 5 s) and then chaotically; small batches are padded to 16 rows. (The
+# evaluator also pads a learned policy's batch to whole blocks of 32 runs, `batch_block`, for the
+# elementwise kernels; with that, one GEMM call on 32, 64 or 96 rows gave bit-identical rows,
+# measured, tests/evaluation/test_rollout.py.)
 BATCH_INVARIANT_ROWS = 16
 
 # The task keys that define what an actor observes, with the paper's values (files that predate them).
@@ -160,11 +161,7 @@ class LearnedPolicy:
     @torch.no_grad()
     def act(self, task: TrackingTask, state: TaskState, obs: Tensor) -> Tensor:  # noqa: ARG002
         x = obs.to(torch.float32)
-        n, rows = x.shape[0], BATCH_INVARIANT_ROWS
-        pad = -n % rows  # see the constant: pad with zero rows to whole blocks, keep the real ones
-        if pad:
-            x = torch.cat((x, x.new_zeros(pad, x.shape[1])))
-        # One GEMM call per block of 16 rows: the kernel's code path depends on the row count, so
-        # each row sees the same one whatever the batch (one call for all differed by 1e-6).
-        out = torch.cat([self.actor(block) for block in x.split(rows)])
-        return out[:n].to(obs.dtype)
+        n = x.shape[0]
+        if n < BATCH_INVARIANT_ROWS:  # see the constant: pad with zero rows, keep the real ones
+            x = torch.cat((x, x.new_zeros(BATCH_INVARIANT_ROWS - n, x.shape[1])))
+        return self.actor(x)[:n].to(obs.dtype)
