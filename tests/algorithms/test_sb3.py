@@ -228,7 +228,11 @@ def test_quick_presets_train_on_the_paper_faithful_quick_task() -> None:
     assert sq.total_steps == 4_000_000
     assert ppo.task.num_agents == 256 and ppo.task.redraw_every_steps == 1000
     assert ppo.task.obs_dim == 16 and ppo.task.distance_range_m is None and ppo.task.obs_attitude == "world"
-    assert sq.task.obs_dim == 18 and sq.task.paths == ppo.task.paths and sq.task.start_tilt_max_deg == 90.0
+    assert sq.task.obs_dim == 18 and sq.task.start_tilt_max_deg == 90.0
+    # The same paths, but SHAC's recipe mirrors half of them; the baselines keep the loops they
+    # were trained on (all turning left), so that their recorded commands reproduce them.
+    assert dataclasses.replace(sq.task.paths, mirror_fraction=0.0) == ppo.task.paths
+    assert sq.task.paths.mirror_fraction == 0.5 and ppo.task.paths.mirror_fraction == 0.0
     assert ppo.hidden == sac.hidden == (512, 512, 512)
     assert ppo.rollout_steps == 25_600 and ppo.rollout_steps // ppo.batch_size == 4
     assert sac.updates_per_agent_step == pytest.approx(1 / 256)

@@ -87,9 +87,11 @@ def quick_task_d3() -> TaskConfig:
     # validation medians fell too (2.2 -> 1.2 % overall, 8.8 -> 4.7 % at 4 m/s; docs/training.md).
     # Targets re-drawn every 1000 control steps (one 30 s episode) so that ~6 M steps still see
     # hundreds of different paths.
+    # Unmirrored loops (all turning left), as the shipped PPO/SAC policies were trained, so that
+    # their recorded commands still reproduce them; SHAC's quick preset mirrors half (below).
     return TaskConfig(num_scenes=32, agents_per_scene=8, redraw_every_steps=1000,
                       reward=RewardWeights(perception=0.25),
-                      paths=RandomPathConfig(speed_min_mps=0.5, speed_max_mps=5.0),
+                      paths=RandomPathConfig(speed_min_mps=0.5, speed_max_mps=5.0, mirror_fraction=0.0),
                       start_tilt_max_deg=90.0)
 
 
@@ -118,7 +120,7 @@ def _quick() -> SHACConfig:
     #   larger learning rate. Whole trainings, alone with 2 threads: 3.4e4 agent-steps/s (the
     #   previous preset 1.7e4).
     # * Since the second iteration (docs/training.md, "Both senses of turning"): half the training
-    #   loops mirrored (RandomPathConfig.mirror_fraction, now the default). Every loop used to go
+    #   loops mirrored (RandomPathConfig.mirror_fraction, the default now). Every loop used to go
     #   round by increasing angle, i.e. turn left; the policies held the distance in left turns
     #   only (seed 0 of the first recipe: |e_d| 0.14 m on a validation loop at 3 m/s, 0.90 m on its
     #   mirror image). Judged on the `validation_bar` suite (the bar's checks on held-out loops
@@ -130,7 +132,7 @@ def _quick() -> SHACConfig:
     base = quick_task_d3()
     task = dataclasses.replace(
         base, num_scenes=128, distance_range_m=(1.0, 6.0), distance_changes_per_s=0.1, obs_distance=True,
-        obs_attitude="heading",
+        obs_attitude="heading", paths=dataclasses.replace(base.paths, mirror_fraction=0.5),
         reward=dataclasses.replace(
             base.reward, image=0.45, image_smooth_rad=0.005, distance=0.15, relative_velocity=0.02
         ),
