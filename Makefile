@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-all lint bench clean
+.PHONY: demo test test-all lint bench mutation clean
 
 $(STAMP): requirements.lock pyproject.toml
 	@command -v $(PY) >/dev/null 2>&1 || { echo "error: $(PY) not found (Python 3.11 is required)"; exit 2; }
@@ -23,6 +23,14 @@ test: $(STAMP)
 
 test-all: $(STAMP)
 	$(BIN)/python -m pytest -q -m ""
+
+# Mutation testing of the core modules with mutmut (config: [tool.mutmut] in pyproject.toml);
+# not part of `make test`. Prints the score per module (docs/testing.md).
+mutation: $(STAMP)
+	$(BIN)/python -m pip install --quiet mutmut==3.10.0
+	rm -rf mutants
+	$(BIN)/mutmut run --max-children 2 > mutants.log 2>&1 || { tail -20 mutants.log; exit 1; }
+	$(BIN)/python benchmarks/mutation_score.py mutants
 
 lint: $(STAMP)
 	$(BIN)/ruff check stabletracker tests benchmarks
