@@ -33,9 +33,9 @@ def main(argv: list[str]) -> int:
         survived = sum(x in SURVIVED for x in status)
         other = len(codes) - killed - survived
         total_k, total_s = total_k + killed, total_s + survived
-        score = 100 * killed / max(killed + survived, 1)
+        score = f"{100 * killed / (killed + survived):6.1f}%" if killed + survived else "      -"
         module = str(meta.relative_to(root)).removesuffix(".meta")
-        print(f"{module:<48} {killed:>7} {survived:>9} {other:>6} {score:>6.1f}%")
+        print(f"{module:<48} {killed:>7} {survived:>9} {other:>6} {score:>7}")
     print(f"{'all':<48} {total_k:>7} {total_s:>9} {'':>6} {100 * total_k / max(total_k + total_s, 1):>6.1f}%")
     print("survivors: `.venv/bin/mutmut results`; one mutant's diff: `.venv/bin/mutmut show NAME`")
     return 0
