@@ -96,3 +96,24 @@ def test_recovery_runs_start_right_side_down_through_the_evaluation_rollout() ->
     result = evaluate(FollowerPolicy(), [short])
     y_up = _body_axes_world(torch.as_tensor(result.drone_quat_wxyz[:, 0]))[0, 2, 1]
     assert y_up >= math.sin(math.radians(75.0 - 5.2)), y_up
+
+
+def test_metrics_are_the_papers_image_errors_range_error_and_lost_by_hand() -> None:
+    """TrackingTask.metrics on hand-placed drones (level, facing +x; default camera 640 x 480,
+    90 deg horizontal FOV, so fx = fy = 320 px): target at (3, 0.3, -0.2) m relative -> right
+    -0.3, down 0.2, depth 3 -> e_H = 2 * 320 * (-0.1) / 640 = -0.1, e_V = 2 * 320 * (0.2 / 3) / 480
+    = 0.0889, e_d = |(3, 0.3, -0.2)| - d. Target behind (-3, 0.3, 0.2): lost, e_H = sign(right) =
+    -1, e_V = sign(down) = -1. Target at depth 1 m, 2 m to the left (right = -2): e_H raw -2,
+    outside the image, so lost and clipped to -1; e_V 0. d per agent 3, 2.5 and 4 m."""
+    task = _line_task(3)
+    state, _ = task.reset_at(torch.zeros(3), torch.tensor([3.0, 2.5, 4.0]))
+    tgt = task.target_state(state.time_s).pos_w
+    rel = torch.tensor([[3.0, 0.3, -0.2], [-3.0, 0.3, 0.2], [1.0, 2.0, 0.0]])
+    level = torch.tensor([1.0, 0.0, 0.0, 0.0]).expand(3, 4)
+    state = state._replace(quad=state.quad._replace(pos_w=tgt - rel, quat_wxyz=level.clone()))
+    e_h, e_v, e_d, lost = task.metrics(state)
+    want_d = torch.tensor([math.sqrt(9.13) - 3.0, math.sqrt(9.13) - 2.5, math.sqrt(5.0) - 4.0])
+    assert torch.allclose(e_h, torch.tensor([-0.1, -1.0, -1.0]), atol=1e-6), e_h
+    assert torch.allclose(e_v, torch.tensor([0.2 / 3 * 640 / 480, -1.0, 0.0]), atol=1e-6), e_v
+    assert torch.allclose(e_d, want_d, atol=1e-5), e_d
+    assert lost.tolist() == [False, True, True]
