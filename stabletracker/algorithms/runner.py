@@ -18,6 +18,7 @@ import yaml
 
 from stabletracker.algorithms.common.checkpoint import load_checkpoint, snapshot_policy
 from stabletracker.algorithms.common.logger import ScalarLogger
+from stabletracker.atomic import write_atomic
 from stabletracker.config import to_dict
 from stabletracker.dynamics import Airframe
 from stabletracker.errors import ConfigError, StableTrackerError
@@ -101,7 +102,7 @@ def write_run_config(run_dir: Path, cfg: Any, seed: int, command: str, algo: str
     head = {"algo": algo} if algo else {}
     vehicle = Airframe.builtin(cfg.task.airframe).record()
     record = {**head, "seed": seed, "command": command, "airframe_record": vehicle, **to_dict(cfg)}
-    (run_dir / "config.yaml").write_text(yaml.safe_dump(record, sort_keys=False))
+    write_atomic(run_dir / "config.yaml", lambda tmp: tmp.write_text(yaml.safe_dump(record, sort_keys=False)))
 
 
 def progress_bar(total_steps: int, done_steps: int) -> Any:
@@ -249,14 +250,12 @@ def resumed_config(
     first_command = str(saved.pop("command", "?")).split(" [resumed: ")[0]
     vehicle = saved.pop("airframe_record", None)  # absent in runs written before 2026-12-15
     cfg = from_dict(config_cls, saved)
-    if vehicle is not None:
-        now = Airframe.builtin(cfg.task.airframe)
-        if now.fingerprint() != vehicle["sha256"]:
-            changed = "; ".join(now.differences(vehicle["parameters"]))
-            raise ConfigError(
-                f"{run_dir}: airframe '{cfg.task.airframe}' has changed since the run started ({changed}); "
-                "restore it to resume"
-            )
+    changed = vehicle and Airframe.builtin(cfg.task.airframe).changes_since(vehicle)
+    if changed:
+        raise ConfigError(
+            f"{run_dir}: airframe '{cfg.task.airframe}' has changed since the run started ({changed}); "
+            "restore it to resume"
+        )
     if overrides:
         allowed = [k for k in RESUME_KEYS if k in {f.name for f in dataclasses.fields(config_cls)}]
         bad = sorted(k for k in overrides if k not in allowed)

@@ -13,6 +13,8 @@ def add_parser(sub) -> None:
                     "from `stabletracker select`)")  # fmt: skip
     sh.add_argument("--duration", type=float, default=30.0, help="length of each bar run, s (default 30)")
     sh.add_argument("--sweep", help="sweep.json of the recipe's seeds: its per-seed table goes into the card")
+    sh.add_argument("--why", help="one line for the card: how this policy was chosen among the seeds (a rule on "
+                    "held-out suites, never on 8/B/D)")  # fmt: skip
     sh.set_defaults(func=run)
 
 
@@ -23,6 +25,6 @@ def run(args: argparse.Namespace) -> int:
     from stabletracker.report.model_card import ship_policy
 
     _, card = ship_policy(Path(args.run_dir), Path(args.out), Path(args.policy) if args.policy else None,
-                          args.duration, Path(args.sweep) if args.sweep else None)  # fmt: skip
+                          args.duration, Path(args.sweep) if args.sweep else None, args.why)  # fmt: skip
     print(card)
     return 0

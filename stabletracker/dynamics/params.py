@@ -107,6 +107,13 @@ class Airframe:
         """What checkpoints store about the vehicle: name, parameters and fingerprint."""
         return {"name": self.name, "parameters": self.parameters(), "sha256": self.fingerprint()}
 
+    def changes_since(self, record: dict[str, Any]) -> str | None:
+        """None if this is the vehicle ``record`` (a :meth:`record`) describes, else the changed
+        parameters as ``"key: then -> now; ..."``: what checkpoints and runs compare on load."""
+        if self.fingerprint() == record["sha256"]:
+            return None
+        return "; ".join(self.differences(record["parameters"]))
+
     def differences(self, parameters: dict[str, Any]) -> list[str]:
         """``"key: stored -> now"`` for each parameter that differs from ``parameters``."""
         now = self.parameters()

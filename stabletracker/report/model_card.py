@@ -21,7 +21,7 @@ from stabletracker.evaluation.bar import check_bar
 from stabletracker.evaluation.output import aggregate
 from stabletracker.evaluation.policies import load_policy
 from stabletracker.evaluation.rollout import evaluate
-from stabletracker.evaluation.suites import suite_specs
+from stabletracker.evaluation.suites import suite_runs
 
 # The policies shipped in the repository: folders under checkpoints/, in table order.
 SHIPPED = ("shac_quick", "ppo_quick", "sac_quick")
@@ -89,8 +89,8 @@ def training_curve_lines(metrics_csv: Path) -> list[str]:
 
 def model_card(name: str, policy_file: dict[str, Any], config: dict[str, Any], summary: dict[str, Any],
                runs: list[dict[str, Any]], bar: dict[str, Any], selection: dict | None = None,
-               sweep: dict | None = None, shipped_dir: str = "") -> str:  # fmt: skip
-    """MODEL_CARD.md text."""
+               sweep: dict | None = None, shipped_dir: str = "", why: str | None = None) -> str:  # fmt: skip
+    """MODEL_CARD.md text. ``why``: how this policy was chosen among the recipe's seeds (one line)."""
     meta = policy_file.get("meta", {})
     task = config["task"]
     steps = meta.get("global_steps", summary.get("global_steps", "?"))
@@ -120,6 +120,8 @@ def model_card(name: str, policy_file: dict[str, Any], config: dict[str, Any], s
         + (f"d drawn per agent from {rng[0]:g}-{rng[1]:g} m (changing {task.get('distance_changes_per_s', 0):g} "
            "times per s on average)" if rng else f"d = {task['distance_m']} m"),
     ]
+    if why:
+        lines.append(f"- why this policy: {why}")
     if selection is not None:
         lines.append(
             f"- policy: snapshot `{selection['best']['snapshot']}` of the run, chosen by `stabletracker select` "
@@ -147,11 +149,10 @@ def model_card(name: str, policy_file: dict[str, Any], config: dict[str, Any], s
 
 
 def ship_policy(run: Path, out: Path, policy_path: Path | None = None, duration_s: float = 30.0,
-                sweep_json: Path | None = None) -> tuple[dict[str, Any], str]:  # fmt: skip
+                sweep_json: Path | None = None, why: str | None = None) -> tuple[dict[str, Any], str]:  # fmt: skip
     """Evaluate ``policy_path`` (default ``run/policy.pt``) on the ``bar`` suite, copy it and the
-    run's record to ``out`` and write the model card; returns (bar, card text)."""
-    import dataclasses
-
+    run's record to ``out`` and write the model card (``why``: how the policy was chosen, a line
+    of the card); returns (bar, card text)."""
     policy_path = policy_path or run / "policy.pt"
     data = load_checkpoint(policy_path, expect_kind="policy")
     selection = None  # a policy chosen by `stabletracker select` carries its record
@@ -160,7 +161,7 @@ def ship_policy(run: Path, out: Path, policy_path: Path | None = None, duration_
     summary = json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() else {}
     config = yaml.safe_load((run / "config.yaml").read_text())
     sweep = json.loads(sweep_json.read_text()) if sweep_json is not None else None
-    specs = [dataclasses.replace(s, duration_s=duration_s) for s in suite_specs("bar")]
+    specs = suite_runs("bar", duration_s=duration_s)
     print(f"evaluating {policy_path} on the bar suite ({len(specs)} runs of {duration_s:g} s: 8/B/D at "
           "1.5, 3 and 4.5 m)...", file=sys.stderr)  # fmt: skip
     runs = evaluate(load_policy(str(policy_path)), specs, seed=0).summary()
@@ -177,7 +178,7 @@ def ship_policy(run: Path, out: Path, policy_path: Path | None = None, duration_
         (out / "sweep.json").write_text(json.dumps(sweep, indent=1))
     record = {"policy": str(out / "policy.pt"), "runs": runs, "bar": bar}
     (out / "bar_eval.json").write_text(json.dumps(record, indent=1))
-    card = model_card(out.name, data, config, summary, runs, bar, selection, sweep, str(out))
+    card = model_card(out.name, data, config, summary, runs, bar, selection, sweep, str(out), why)
     (out / "MODEL_CARD.md").write_text(card)
     return bar, card
 

@@ -404,17 +404,16 @@ class TrackingTask:
         """Advance every agent by one control step under CTBR ``action`` (N, 4) in [-1, 1]."""
         c = self.cfg
         quad = self.quad.step_ctbr(state.quad, action)
-        if torch.is_grad_enabled():
-            bad = ~(quad.is_finite() & torch.isfinite(action).all(-1))
-            _isolate_gradients(bad, action, state.prev_action, *state.quad)
         time_s = state.time_s + self.dt_s
         tgt = self.target_state(time_s)
         noise_step = state.noise_step + 1
         noise = self._noise(state.noise_key, noise_step)
         distance_m = self._changed_distance(state.distance_m)
-        terms, reward, terminated, obs = self._outcome(
+        terms, reward, terminated, obs, finite = self._outcome(
             quad, action, state.prev_action, tgt.pos_w, tgt.vel_w, distance_m, noise
         )
+        if torch.is_grad_enabled():  # hooks act in the backward pass, so registering them now is in time
+            _isolate_gradients(~finite, action, state.prev_action, *state.quad)
         episode_step = state.episode_step + 1
         truncated = (episode_step >= c.episode_steps) & ~terminated
         nxt = TaskState(quad, time_s, action, episode_step, distance_m, state.noise_key, noise_step)
@@ -454,8 +453,9 @@ class TrackingTask:
     def _outcome_eager(
         self, quad: QuadState, action: Tensor, prev_action: Tensor, tgt_pos_w: Tensor, tgt_vel_w: Tensor,
         distance_m: Tensor, noise: tuple[Tensor, Tensor] | None,
-    ) -> tuple[RewardTerms, Tensor, Tensor, Tensor]:  # fmt: skip
-        """Reward terms, reward, termination and observation after the dynamics (pure)."""
+    ) -> tuple[RewardTerms, Tensor, Tensor, Tensor, Tensor]:  # fmt: skip
+        """Reward terms, reward, termination, observation and the (N,) finite mask after the
+        dynamics (pure)."""
         c = self.cfg
         cam = target_in_camera(c.camera, quad.pos_w, quad.quat_wxyz, tgt_pos_w) if c.reward.image > 0 else None
         terms = reward_terms(
@@ -469,7 +469,7 @@ class TrackingTask:
         # state is a reset (NaNs never propagate).
         terms = RewardTerms(*(torch.where(finite, t, torch.zeros_like(t)) for t in terms))
         reward = terms.total()
-        return terms, reward, terminated, self._observation(quad, tgt_pos_w, tgt_vel_w, noise, distance_m)
+        return terms, reward, terminated, self._observation(quad, tgt_pos_w, tgt_vel_w, noise, distance_m), finite
 
     def _reset_mix_eager(
         self, quad: QuadState, action: Tensor, episode_step: Tensor, obs: Tensor, done: Tensor,

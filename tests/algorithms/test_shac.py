@@ -224,8 +224,9 @@ def test_cli_tiny_preset_end_to_end(tmp_path: Path) -> None:
     )
     assert again.returncode == 2 and again.stderr.startswith("error:")
     shipped = tmp_path / "shipped"
-    ship = subprocess.run([str(exe), "ship", str(run), "--out", str(shipped), "--duration", "1"],
-                          capture_output=True, text=True, timeout=120)
+    ship = subprocess.run([str(exe), "ship", str(run), "--out", str(shipped), "--duration", "1",
+                           "--why", "the lowest seed passing validation_bar"],
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
     assert ship.returncode == 0, ship.stderr
     for name in ("policy.pt", "metrics.csv", "config.yaml", "bar_eval.json", "MODEL_CARD.md"):
         assert (shipped / name).is_file(), name
@@ -234,6 +235,7 @@ def test_cli_tiny_preset_end_to_end(tmp_path: Path) -> None:
     bar_runs = json.loads((shipped / "bar_eval.json").read_text())["runs"]
     assert len(bar_runs) == 168 and {r["distance"] for r in bar_runs} == {1.5, 3.0, 4.5}  # the bar suite
     assert "at d = 1.5 m" in card and "at d = 4.5 m" in card and "centred: slow" in card
+    assert "- why this policy: the lowest seed passing validation_bar" in card
     # Snapshots at every checkpoint (tiny: every 32 agent-steps of 64) and selection on them.
     snaps = sorted(p.name for p in (run / "snapshots").glob("policy_*.pt"))
     assert snaps == ["policy_0000000032.pt", "policy_0000000064.pt"]

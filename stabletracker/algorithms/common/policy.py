@@ -73,9 +73,9 @@ def check_airframe(path: str | Path, data: dict[str, Any], allow_change: bool = 
         now = Airframe.builtin(name)
     except ConfigError as exc:
         raise ConfigError(f"{path}: trained on airframe '{name}', which does not resolve here ({exc})") from None
-    if now.fingerprint() == stored["sha256"]:
+    changed = now.changes_since(stored)
+    if changed is None:
         return True
-    changed = "; ".join(now.differences(stored["parameters"]))
     msg = f"{path}: airframe '{name}' has changed since this policy was trained ({changed})"
     if not allow_change:
         raise ConfigError(msg + "; restore it, or pass allow_airframe_change to fly it on the new one")
