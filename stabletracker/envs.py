@@ -131,7 +131,7 @@ def default_task(num_agents: int = 1, task: TaskConfig | dict[str, Any] | None =
     return replace_nested(cfg, task) if task else cfg
 
 
-class TrackingEnv(gymnasium.Env):
+class TrackingEnv(_TaskBacked, gymnasium.Env):
     """One agent of the tracking task as a ``gymnasium.Env`` (``gymnasium.make(ENV_ID)``).
 
     ``reset(seed=s)`` re-seeds the task (a new random target path, start and noise stream);
@@ -148,10 +148,6 @@ class TrackingEnv(gymnasium.Env):
         self._core = _TaskStepper(TrackingTask(cfg, device=device))
         self.observation_space = obs_space(self._core.task)
         self.action_space = ACT_SPACE
-
-    @property
-    def task(self) -> TrackingTask:
-        return self._core.task
 
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:

@@ -82,7 +82,7 @@ def run_training(plan: TrainingPlan, threads: int, device: str, progress: bool) 
     print(json.dumps({k: v for k, v in summary.items() if not k.startswith("losses/")}, indent=2, default=str))
 
 
-def select_best(run: Path, seed: int, max_runs: int | None, duration_s: float | None) -> Path:
+def select_and_print(run: Path, seed: int, max_runs: int | None, duration_s: float | None) -> Path:
     """Score every snapshot of ``run`` on the selection suites and write ``best_policy.pt`` (and
     ``selection.json``); returns the path of the best policy."""
     from stabletracker.evaluation.select import select_best as select

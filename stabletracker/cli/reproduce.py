@@ -9,7 +9,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from stabletracker.cli._common import command_line, evaluate_and_report, run_training, select_best, suite_args
+from stabletracker.cli._common import command_line, evaluate_and_report, run_training, select_and_print, suite_args
 from stabletracker.errors import StableTrackerError
 from stabletracker.training import ALGOS
 
@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
         i = args.algos.index("shac")
         best = train_dirs[i] / "best_policy.pt"
         if not (best.is_file() and (train_dirs[i] / "selection.json").is_file()):
-            best = select_best(train_dirs[i], args.seed, args.max_runs, args.duration)
+            best = select_and_print(train_dirs[i], args.seed, args.max_runs, args.duration)
         else:
             print(f"[select shac] already selected: {best}", file=sys.stderr)
         names[i] = str(best)

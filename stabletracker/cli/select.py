@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from stabletracker.cli._common import select_best
+from stabletracker.cli._common import select_and_print
 from stabletracker.errors import StableTrackerError
 
 
@@ -31,5 +31,5 @@ def run(args: argparse.Namespace) -> int:
         import torch
 
         torch.set_num_threads(args.threads)
-    select_best(run_dir, args.seed, args.max_runs, args.duration)
+    select_and_print(run_dir, args.seed, args.max_runs, args.duration)
     return 0

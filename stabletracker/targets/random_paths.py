@@ -346,13 +346,12 @@ TIGHT_PATHS = RandomPathConfig(
 def validation_loop(
     index: int,
     speed_mps: float,
-    cfg: RandomPathConfig = VALIDATION_PATHS,
     *,
     tight: bool = False,
     dtype: torch.dtype = torch.float32,
 ) -> SampledTrajectory:
-    """Held-out random loop number ``index`` (>= 0) of geometry ``cfg`` (its speed ranges are
-    ignored), flown at the constant ``speed_mps``; named "val<index>". ``tight=True``: loop
+    """Held-out random loop number ``index`` (>= 0) of geometry :data:`VALIDATION_PATHS` (its
+    speed ranges are ignored), flown at the constant ``speed_mps``; named "val<index>". ``tight=True``: loop
     ``index`` of the tight family instead (geometry :data:`TIGHT_PATHS`, mirrored for odd
     ``index``), named "tight<index>".
     The same loop every call."""
@@ -360,7 +359,7 @@ def validation_loop(
         raise ConfigError(f"validation loop index must be >= 0, got {index}")
     if not speed_mps > 0.0:
         raise ConfigError(f"target speed_mps must be > 0, got {speed_mps}")
-    seed, prefix = VALIDATION_SEED + index, VALIDATION_PREFIX
+    cfg, seed, prefix = VALIDATION_PATHS, VALIDATION_SEED + index, VALIDATION_PREFIX
     if tight:
         cfg = dataclasses.replace(TIGHT_PATHS, mirror_fraction=float(index % 2))
         seed, prefix = seed + TIGHT_SEED_OFFSET, TIGHT_PREFIX
