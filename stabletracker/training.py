@@ -84,10 +84,10 @@ def plan_training(
     if algo != "shac":  # train_sb3 checks the folder and resolves the config itself
         tree = apply_overrides(load_yaml(config_yaml) if config_yaml else {}, list(overrides))
         return TrainingPlan(algo, preset, run_dir, seed, command, resume, tree)
-    from stabletracker.algorithms.runner import check_run_dir
+    from stabletracker.algorithms.run_folder import RunFolder
     from stabletracker.algorithms.shac.run import resolve_config, resumed
 
-    check_run_dir(run_dir, resume=resume)  # before any work
+    RunFolder(run_dir).check(resume)  # before any work
     tree = apply_overrides(load_yaml(config_yaml) if config_yaml else {}, list(overrides))
     if resume:
         cfg, seed, first_command = resumed(run_dir, tree)

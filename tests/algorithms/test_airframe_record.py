@@ -12,7 +12,7 @@ import torch
 
 from stabletracker.algorithms.common.networks import GaussianActor
 from stabletracker.algorithms.common.policy import LearnedPolicy, save_policy
-from stabletracker.algorithms.runner import resumed_config
+from stabletracker.algorithms.run_folder import RunFolder
 from stabletracker.algorithms.shac import SHACConfig, preset
 from stabletracker.algorithms.shac.run import train_shac
 from stabletracker.dynamics import Airframe
@@ -72,7 +72,7 @@ def test_resume_refuses_a_run_whose_airframe_changed(tmp_path: Path) -> None:
     cfg = dataclasses.replace(cfg, task=dataclasses.replace(cfg.task, airframe=str(frame)))
     run = tmp_path / "run"
     train_shac(cfg, seed=0, run_dir=run, command="test", progress=False)
-    assert resumed_config(run, SHACConfig, None)[1] == 0
+    assert RunFolder(run).resumed_config(SHACConfig, None)[1] == 0
     _edit_mass(frame, 0.55)
     with pytest.raises(ConfigError, match="has changed since the run started.*mass_kg"):
-        resumed_config(run, SHACConfig, None)
+        RunFolder(run).resumed_config(SHACConfig, None)

@@ -24,13 +24,6 @@ def copy_atomic(src: str | Path, dst: str | Path) -> Path:
     return write_atomic(dst, lambda tmp: tmp.write_bytes(data))
 
 
-def snapshot_policy(run_dir: str | Path, global_steps: int) -> Path:
-    """Copy the run's current ``policy.pt`` to ``snapshots/policy_<steps>.pt``, so that a policy
-    from any point of training can be evaluated and chosen later (``stabletracker select``)."""
-    run = Path(run_dir)
-    return copy_atomic(run / "policy.pt", run / "snapshots" / f"policy_{global_steps:010d}.pt")
-
-
 def load_checkpoint(path: str | Path, expect_kind: str | None = None) -> dict[str, Any]:
     """Load a checkpoint safely; any problem is one StableTrackerError line naming the file."""
     path = Path(path)

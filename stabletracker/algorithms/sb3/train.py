@@ -25,9 +25,7 @@ state in its files) with generators re-seeded from (seed, steps), so no start se
 
 from __future__ import annotations
 
-import json
 import math
-import time
 from pathlib import Path
 from typing import Any
 
@@ -41,20 +39,13 @@ from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 from torch import nn
 
 from stabletracker.algorithms.common.checkpoint import load_checkpoint, save_atomic
-from stabletracker.algorithms.common.logger import ScalarLogger
 from stabletracker.algorithms.common.networks import GaussianActor
 from stabletracker.algorithms.common.policy import SQUASH_ACTORS, save_policy
-from stabletracker.algorithms.runner import (
-    check_run_dir,
-    progress_bar,
-    resumed_config,
-    run_metadata,
-    test_mode,
-    truncate_metrics,
-    write_run_config,
-)
+from stabletracker.algorithms.run_folder import RunFolder
+from stabletracker.algorithms.runner import test_mode
 from stabletracker.algorithms.sb3.config import CONFIGS, PPOConfig, SACConfig, preset, replace_nested
 from stabletracker.algorithms.sb3.vec_env import TrackingVecEnv
+from stabletracker.algorithms.session import Session, run_metadata
 from stabletracker.atomic import write_atomic
 from stabletracker.config import to_dict
 from stabletracker.errors import ConfigError, StableTrackerError
@@ -158,32 +149,22 @@ def actor_from_sb3(model: BaseAlgorithm, env: VecNormalize) -> GaussianActor:
 
 # ---------------------------------------------------------------------- files
 class _Run:
-    """Run-folder bookkeeping driven by the callback: logging, evaluation, checkpoints, progress."""
+    """What the callback does after each SB3 update, on the session every algorithm uses
+    (:class:`~stabletracker.algorithms.session.Session`: schedule, logger, progress bar)."""
 
-    def __init__(self, algo: str, cfg: PPOConfig | SACConfig, run_dir: Path, raw: TrackingVecEnv,
-                 env: VecNormalize, meta: dict[str, Any], start_steps: int, progress: bool,
-                 device: str) -> None:
-        self.algo, self.cfg, self.run_dir, self.raw, self.env = algo, cfg, run_dir, raw, env
-        self.meta, self.device = meta, device
-        self.logger = ScalarLogger(run_dir)
-        self.t_start, self.start_steps = time.perf_counter(), start_steps
-        up = lambda every: (start_steps // every + 1) * every  # noqa: E731
-        self.next_log, self.next_test = up(cfg.log_every_steps), up(cfg.test_every_steps)
-        self.next_ckpt = up(cfg.checkpoint_every_steps)
-        self.scalars: dict[str, float] = {}
-        self.bar = progress_bar(cfg.total_steps, start_steps) if progress else None
-        self._bar_steps = start_steps
+    def __init__(self, algo: str, cfg: PPOConfig | SACConfig, session: Session, raw: TrackingVecEnv,
+                 env: VecNormalize, device: str) -> None:
+        self.algo, self.cfg, self.session, self.raw, self.env = algo, cfg, session, raw, env
+        self.run_dir, self.device = session.folder.path, device
 
     def after_update(self, model: BaseAlgorithm, final: bool = False) -> None:
-        n = model.num_timesteps
-        if self.bar is not None:
-            self.bar.update(n - self._bar_steps)
-            self._bar_steps = n
-        if final or n >= self.next_log or n >= self.next_test:
-            self._log(model, evaluate=final or n >= self.next_test)
-        if final or n >= self.next_ckpt:
+        n, session = model.num_timesteps, self.session
+        session.advance(n)
+        if final or session.log.due(n) or session.test.due(n):
+            self._log(model, evaluate=final or session.test.due(n))
+        if final or session.checkpoint.due(n):
             self.save(model)
-            self.next_ckpt = (n // self.cfg.checkpoint_every_steps + 1) * self.cfg.checkpoint_every_steps
+            session.checkpoint.done(n)
 
     def _log(self, model: BaseAlgorithm, evaluate: bool) -> None:
         n = model.num_timesteps
@@ -194,17 +175,11 @@ class _Run:
         if model.ep_info_buffer:
             scalars["charts/episode_return"] = float(np.mean([e["r"] for e in model.ep_info_buffer]))
             scalars["charts/episode_length"] = float(np.mean([e["l"] for e in model.ep_info_buffer]))
-        scalars["charts/agent_steps_per_s"] = (n - self.start_steps) / max(time.perf_counter() - self.t_start, 1e-9)
+        scalars["charts/agent_steps_per_s"] = self.session.steps_per_s(n)
         if evaluate:
             actor = actor_from_sb3(model, self.env).to(self.device)
             scalars.update(test_mode(actor, self.cfg.task, self.cfg.test_steps, torch.device(self.device)))
-            self.next_test = (n // self.cfg.test_every_steps + 1) * self.cfg.test_every_steps
-        self.logger.log(n, scalars)
-        self.scalars = scalars
-        self.next_log = (n // self.cfg.log_every_steps + 1) * self.cfg.log_every_steps
-        if self.bar is not None and "reward/mean_per_step" in scalars:
-            self.bar.set_postfix(reward=f"{scalars['reward/mean_per_step']:.4f}",
-                                 test=f"{scalars.get('eval/reward_per_step', float('nan')):.4f}")
+        self.session.record(n, scalars)
 
     def save(self, model: BaseAlgorithm) -> None:
         """SB3 files under new names, then policy.pt, then checkpoint.pt naming them; then the
@@ -217,7 +192,7 @@ class _Run:
         if isinstance(model, SAC):
             files["replay_buffer"] = f"sb3/replay_buffer_{n}.pkl"
             write_atomic(self.run_dir / files["replay_buffer"], lambda p: model.save_replay_buffer(p))
-        meta = {**self.meta, "global_steps": n, "wall_time_s": time.perf_counter() - self.t_start}
+        meta = {**self.session.meta_now(), "global_steps": n}
         save_policy(self.run_dir / "policy.pt", actor_from_sb3(model, self.env), self.algo,
                     self.cfg.hidden, False, self.cfg.task, meta, squash=SQUASH[self.algo])
         save_atomic({"kind": "training", "algo": self.algo, "config": to_dict(self.cfg),
@@ -227,11 +202,6 @@ class _Run:
         for old in sb3_dir.iterdir():
             if old.name not in keep:
                 old.unlink(missing_ok=True)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-        self.logger.close()
 
 
 class _Callback(BaseCallback):
@@ -258,7 +228,7 @@ def _resolve(algo: str, preset_name: str, run_dir: Path, seed: int, command: str
     if not resume:
         cfg = preset(algo, preset_name)
         return (replace_nested(cfg, overrides) if overrides else cfg), seed, command
-    cfg, seed, first = resumed_config(run_dir, CONFIGS[algo], overrides, algo=algo)
+    cfg, seed, first = RunFolder(run_dir).resumed_config(CONFIGS[algo], overrides, algo=algo)
     return cfg, seed, f"{first} [resumed: {command}]"
 
 
@@ -284,37 +254,33 @@ def train_sb3(algo_name: str, preset: str, run_dir: Path, seed: int, command: st
     ``run_dir``, or continue the run there (``resume``: its saved config and seed; only
     interval/budget keys may be overridden). ``stop_at_steps`` ends early, checkpointed.
     Returns the summary (also written to ``summary.json``)."""
-    run_dir = Path(run_dir)
-    check_run_dir(run_dir, resume)
+    run_dir, folder = Path(run_dir), RunFolder(run_dir)
+    folder.check(resume)
     cfg, seed, command = _resolve(algo_name, preset, run_dir, seed, command, overrides or {}, resume)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    write_run_config(run_dir, cfg, seed, command, algo=algo_name)
+    folder.create()
+    folder.write_config(cfg, seed, command, algo=algo_name)
     if resume:
         raw = TrackingVecEnv(TrackingTask(cfg.task, device=device))
         model, env = _load(algo_name, run_dir, raw, device)
-        truncate_metrics(run_dir, model.num_timesteps)  # rows after the checkpoint
+        folder.truncate_metrics(model.num_timesteps)  # rows after the checkpoint
         # SB3's load re-seeds with the run's seed; move on from (seed, steps) instead.
         model.set_random_seed((seed * 1_000_003 + model.num_timesteps) % 2**31)
     else:
         raw, env = make_env(cfg, seed, device)
         model = build_model(algo_name, cfg, env, seed, device)
     model.set_logger(Logger(folder=None, output_formats=[]))  # our logger writes; SB3's collects
-    meta = run_metadata(command, seed, sb3=_sb3_version())
     start = model.num_timesteps
-    run = _Run(algo_name, cfg, run_dir, raw, env, meta, start, progress, device)
+    session = Session(folder, cfg, run_metadata(command, seed, sb3=_sb3_version()), start, progress)
+    run = _Run(algo_name, cfg, session, raw, env, device)
     end = min(cfg.total_steps, stop_at_steps or cfg.total_steps)
     try:
         if end > start:
             model.learn(end - start, callback=_Callback(run), reset_num_timesteps=False)
         run.after_update(model, final=True)
     finally:
-        run.close()
-    wall = time.perf_counter() - run.t_start
-    summary = {"global_steps": model.num_timesteps, "wall_time_s": wall,
-               "agent_steps_per_s": (model.num_timesteps - start) / max(wall, 1e-9), **run.scalars}
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        session.close()
     env.close()
-    return summary
+    return session.finish(model.num_timesteps)
 
 
 def _sb3_version() -> str:

@@ -2,7 +2,7 @@
 and ``stabletracker sweep`` both call, so the two can never train differently.
 
 A resumed run keeps the resolved config saved in its ``config.yaml``; overrides given with a
-resume may change only the runner's ``RESUME_KEYS`` (the same rule as for PPO and SAC).
+resume may change only ``RESUME_KEYS`` (:mod:`~stabletracker.algorithms.run_folder`) (the same rule as for PPO and SAC).
 """
 
 from __future__ import annotations
@@ -10,7 +10,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from stabletracker.algorithms.runner import check_run_dir, resumed_config, train
+from stabletracker.algorithms.run_folder import RunFolder
+from stabletracker.algorithms.runner import train
 from stabletracker.algorithms.shac.config import SHACConfig, preset, replace_nested
 from stabletracker.algorithms.shac.trainer import SHAC
 
@@ -23,8 +24,8 @@ def resolve_config(preset_name: str, overrides: dict[str, Any] | None = None) ->
 
 def resumed(run_dir: Path, overrides: dict[str, Any] | None = None) -> tuple[SHACConfig, int, str]:
     """(config, seed, first command) of the SHAC run in ``run_dir``, with the overrides a resume
-    allows (:data:`~stabletracker.algorithms.runner.RESUME_KEYS`)."""
-    return resumed_config(run_dir, SHACConfig, overrides)
+    allows (:data:`~stabletracker.algorithms.run_folder.RESUME_KEYS`)."""
+    return RunFolder(run_dir).resumed_config(SHACConfig, overrides)
 
 
 def train_shac(
@@ -37,7 +38,7 @@ def train_shac(
     progress: bool = True,
 ) -> dict[str, Any]:
     """Train (or resume) SHAC in ``run_dir``; returns the run's summary (``summary.json``)."""
-    check_run_dir(run_dir, resume=resume)
+    RunFolder(run_dir).check(resume)
     algo = SHAC(cfg, seed=seed, device=device)
     return train(algo, cfg, run_dir, seed, command, resume=resume, progress=progress)
 
