@@ -1,4 +1,4 @@
-"""Command line: ``stabletracker eval | train | select | ship | export | bench | demo | reproduce | report``.
+"""Command line: ``stabletracker eval|train|select|ship|export|bench|demo|reproduce|report|fly|sim-vehicle``.
 
 Every user mistake (bad argument, missing or malformed file, invalid config) prints one line
 ``error: ...`` and exits with code 2; no traceback.
@@ -24,11 +24,24 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from stabletracker.cli import bench, demo, evaluate, export, report, reproduce, select, ship, sweep, train
+    from stabletracker.cli import (
+        bench,
+        demo,
+        evaluate,
+        export,
+        fly,
+        report,
+        reproduce,
+        select,
+        ship,
+        sim_vehicle,
+        sweep,
+        train,
+    )  # fmt: skip
 
     p = _Parser(prog="stabletracker", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for command in (evaluate, train, sweep, bench, select, ship, export, demo, reproduce, report):  # help order
+    for command in (evaluate, train, sweep, bench, select, ship, export, demo, reproduce, report, fly, sim_vehicle):
         command.add_parser(sub)
     return p
 

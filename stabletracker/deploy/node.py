@@ -1,0 +1,216 @@
+"""The fly loop: vehicle state and target in, policy, SET_ATTITUDE_TARGET out, faults handled.
+
+All I/O goes through a :class:`Link` (the pymavlink one is ``deploy/mavlink.py``), time through
+a clock, so tests drive the node without sockets. One cycle, on a vehicle state sample: build
+the training observation, run the policy, check the action, map it to normalised thrust + FRD
+body rates, send, log. In real time the node acts on the first state at or after each control
+tick (``ctrl_dt_s`` of the policy's training); ``lockstep`` acts on every state (a stand-in
+vehicle that waits for each setpoint before it steps).
+
+Phases: ``prestream`` (setpoints stream, PX4 needs > 2 Hz of them before it accepts OFFBOARD),
+then, after ``prestream_s``, the OFFBOARD and ARM commands if asked, ``flying``; ``stopped``
+after a fault, the flight duration or Ctrl-C. Every stop sends one safe command and no rate
+setpoint after it (the faults latch: a person re-engages):
+
+| fault | safe command |
+|---|---|
+| vehicle state older than ``stale_odometry_ms`` | ``failsafe`` (hold, or land) |
+| a non-finite action (NaN/inf; never sent) | ``failsafe`` |
+| target older than ``stale_target_ms`` | hold |
+| flight duration reached, Ctrl-C | hold |
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from stabletracker.deploy.log import FlightLog
+from stabletracker.deploy.policy import PolicyController
+from stabletracker.deploy.samples import TargetSample, VehicleSample
+from stabletracker.errors import ConfigError, StableTrackerError
+
+SAFE_COMMANDS = ("hold", "land")
+
+
+class Link(Protocol):
+    """The node's I/O."""
+
+    def poll(self, timeout_s: float) -> list[VehicleSample | TargetSample]:
+        """Samples that arrived, waiting up to ``timeout_s`` for the first."""
+        ...
+
+    def send_rates(self, answer_usec: int, thrust: float, rates_frd_radps: np.ndarray) -> None:
+        """SET_ATTITUDE_TARGET; ``answer_usec`` is the stamp of the state it answers."""
+        ...
+
+    def command(self, name: str) -> None:
+        """"offboard", "arm", "hold" or "land"."""
+        ...
+
+
+@dataclass(frozen=True)
+class FlyConfig:
+    stale_odometry_ms: float = 200.0  # older vehicle state: stop, failsafe
+    stale_target_ms: float = 500.0  # older target: stop, hold
+    failsafe: str = "hold"  # safe command on stale odometry or a non-finite action: hold or land
+    prestream_s: float = 1.0  # setpoints streamed before OFFBOARD/ARM are sent
+    offboard: bool = False  # send the OFFBOARD mode switch after the pre-stream
+    arm: bool = False  # send ARM after the pre-stream
+    lockstep: bool = False  # act on every state sample (stand-in vehicle), not at the control rate
+    duration_s: float | None = None  # vehicle time flown after the pre-stream, then hold (None: until stopped)
+    wait_s: float = 10.0  # for the first vehicle state and target, then an error
+
+    def __post_init__(self) -> None:
+        if self.failsafe not in SAFE_COMMANDS:
+            raise ConfigError(f"failsafe must be one of {', '.join(SAFE_COMMANDS)}, got '{self.failsafe}'")
+        for key in ("stale_odometry_ms", "stale_target_ms", "wait_s"):
+            if not 0 < getattr(self, key) < math.inf:
+                raise ConfigError(f"{key} must be > 0 and finite, got {getattr(self, key)}")
+        if not 0 <= self.prestream_s < math.inf:
+            raise ConfigError(f"prestream_s must be >= 0 and finite, got {self.prestream_s}")
+        if self.duration_s is not None and not 0 < self.duration_s < math.inf:
+            raise ConfigError(f"duration_s must be > 0 and finite, got {self.duration_s}")
+
+
+@dataclass
+class FlyReport:
+    cycles: int
+    stop_reason: str
+    safe_command: str
+    latency_ms: np.ndarray  # (cycles,) state received -> setpoint sent
+
+    def latency_line(self) -> str:
+        if not len(self.latency_ms):
+            return "no control cycles"
+        p50, p99 = np.percentile(self.latency_ms, [50, 99])
+        return f"{self.cycles} cycles, loop latency (state in -> setpoint out) p50 {p50:.2f} ms, p99 {p99:.2f} ms"
+
+
+class FlyNode:
+    """See the module docstring. ``say`` prints the node's log lines (default: stderr)."""
+
+    def __init__(
+        self, controller: PolicyController, link: Link, cfg: FlyConfig | None = None, log: FlightLog | None = None,
+        clock: Callable[[], float] = time.perf_counter, say: Callable[[str], None] | None = None,
+    ) -> None:  # fmt: skip
+        self.controller, self.link, self.cfg, self.log, self.clock = controller, link, cfg or FlyConfig(), log, clock
+        self.say = say or (lambda line: print(line, file=sys.stderr, flush=True))
+        self.phase = "prestream"
+        self.vehicle: VehicleSample | None = None
+        self.target: TargetSample | None = None
+        self._target_vel = np.zeros(3)
+        self._latency_ms: list[float] = []
+        self._next_tick_s = -math.inf
+        self._prestream_start_s: float | None = None
+        self._flight_start_usec: int | None = None
+        self.stop_reason, self.safe_command = "", ""
+
+    # ----------------------------------------------------------------- the loop
+    def run(self, poll_s: float = 0.002) -> FlyReport:
+        """Until a stop (fault, duration, Ctrl-C); the vehicle is left in the safe command's mode."""
+        start_s = self.clock()
+        try:
+            while self.phase != "stopped":
+                for sample in self.link.poll(poll_s):
+                    self.handle(sample)
+                    if self.phase == "stopped":
+                        break
+                self.check_faults(start_s)
+        except KeyboardInterrupt:
+            self.stop("interrupted (Ctrl-C)", "hold")
+        return self.report()
+
+    def report(self) -> FlyReport:
+        return FlyReport(len(self._latency_ms), self.stop_reason, self.safe_command, np.array(self._latency_ms))
+
+    def handle(self, sample: VehicleSample | TargetSample) -> None:
+        if self.phase == "stopped":
+            return
+        if isinstance(sample, TargetSample):
+            self._on_target(sample)
+            return
+        self.vehicle = sample
+        if self.target is None:
+            return  # nothing to track yet (a missing target is a fault after wait_s)
+        if self.cfg.lockstep or sample.recv_s >= self._next_tick_s:
+            self._cycle(sample)
+
+    def _on_target(self, sample: TargetSample) -> None:
+        prev, self.target = self.target, sample
+        if sample.vel_ned_mps is not None:
+            self._target_vel = np.asarray(sample.vel_ned_mps, dtype=np.float64)
+        elif prev is not None and sample.time_s > prev.time_s:  # a detector without velocity
+            self._target_vel = (sample.pos_ned_m - prev.pos_ned_m) / (sample.time_s - prev.time_s)
+
+    def _cycle(self, vehicle: VehicleSample) -> None:
+        assert self.target is not None
+        dt_s = self.controller.ctrl_dt_s
+        # The next tick one period on; a state up to a quarter period early counts (message jitter).
+        self._next_tick_s = max(self._next_tick_s + dt_s, vehicle.recv_s) - 0.25 * dt_s
+        obs = self.controller.observation(vehicle, self.target, self._target_vel)
+        action = self.controller.action(obs)
+        if not np.all(np.isfinite(action)) or not np.all(np.isfinite(obs)):
+            self.stop(f"non-finite {'action' if np.all(np.isfinite(obs)) else 'observation'} {action}",
+                      self.cfg.failsafe)  # fmt: skip
+            return
+        thrust, rates_frd = self.controller.thrust_map.setpoint(action)
+        self.link.send_rates(vehicle.time_usec, thrust, rates_frd)
+        latency_ms = (self.clock() - vehicle.recv_s) * 1e3
+        self._latency_ms.append(latency_ms)
+        if self.log is not None:
+            self.log.cycle(vehicle.time_usec * 1e-6, self.phase, obs, action, thrust, rates_frd, latency_ms)
+        self._advance_phase(vehicle)
+
+    def _advance_phase(self, vehicle: VehicleSample) -> None:
+        now = self.clock()
+        if self.phase == "prestream":
+            if self._prestream_start_s is None:
+                self._prestream_start_s = now
+            if now - self._prestream_start_s >= self.cfg.prestream_s:
+                for name, wanted in (("offboard", self.cfg.offboard), ("arm", self.cfg.arm)):
+                    if wanted:
+                        self.link.command(name)
+                        self.event(f"sent {name.upper()}")
+                self.phase, self._flight_start_usec = "flying", vehicle.time_usec
+        elif self.cfg.duration_s is not None and self._flight_start_usec is not None:
+            if (vehicle.time_usec - self._flight_start_usec) * 1e-6 >= self.cfg.duration_s - 1e-9:
+                self.stop(f"flight duration {self.cfg.duration_s:g} s reached", "hold")
+
+    def check_faults(self, start_s: float) -> None:
+        """Stale vehicle state or target (and nothing at all within ``wait_s``)."""
+        if self.phase == "stopped":
+            return
+        now, c = self.clock(), self.cfg
+        if self.vehicle is None or self.target is None:
+            if now - start_s > c.wait_s:
+                missing = "vehicle state" if self.vehicle is None else "target"
+                self.stop(f"no {missing} within {c.wait_s:g} s", c.failsafe if self.vehicle is None else "hold")
+                raise StableTrackerError(f"no {missing} received within {c.wait_s:g} s")
+            return
+        odom_age_ms = (now - self.vehicle.recv_s) * 1e3
+        if odom_age_ms > c.stale_odometry_ms:
+            self.stop(f"vehicle state stale ({odom_age_ms:.0f} ms > {c.stale_odometry_ms:g} ms)", c.failsafe)
+            return
+        target_age_ms = (now - self.target.recv_s) * 1e3
+        if target_age_ms > c.stale_target_ms:
+            self.stop(f"target lost ({target_age_ms:.0f} ms > {c.stale_target_ms:g} ms)", "hold")
+
+    def stop(self, reason: str, safe_command: str) -> None:
+        """No rate setpoint after this; one safe command, logged."""
+        if self.phase == "stopped":
+            return
+        self.phase, self.stop_reason, self.safe_command = "stopped", reason, safe_command
+        self.link.command(safe_command)
+        self.event(f"STOP: {reason}; rate setpoints stopped, sent {safe_command.upper()}")
+
+    def event(self, line: str) -> None:
+        self.say(f"fly: {line}")
+        if self.log is not None:
+            self.log.event(line)
