@@ -10,7 +10,10 @@ import stabletracker.cli as cli
 from stabletracker.evaluation.suites import SUITES
 
 CLI_DIR = Path(cli.__file__).parent
-COMMANDS = ["eval", "train", "sweep", "bench", "select", "ship", "export", "demo", "reproduce", "report"]
+COMMANDS = [
+    "eval", "train", "sweep", "bench", "select", "ship", "export", "demo", "reproduce", "report", "fly", "sim-vehicle",
+    "flylog",
+]  # fmt: skip
 
 
 def test_no_cli_module_exceeds_150_lines() -> None:

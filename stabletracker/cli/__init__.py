@@ -1,4 +1,4 @@
-"""Command line: ``stabletracker eval|train|select|ship|export|bench|demo|reproduce|report|fly|sim-vehicle``.
+"""Command line: ``stabletracker eval|train|select|ship|export|bench|demo|reproduce|report|fly|sim-vehicle|flylog``.
 
 Every user mistake (bad argument, missing or malformed file, invalid config) prints one line
 ``error: ...`` and exits with code 2; no traceback.
@@ -30,6 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
         evaluate,
         export,
         fly,
+        flylog,
         report,
         reproduce,
         select,
@@ -41,7 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _Parser(prog="stabletracker", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for command in (evaluate, train, sweep, bench, select, ship, export, demo, reproduce, report, fly, sim_vehicle):
+    commands = (evaluate, train, sweep, bench, select, ship, export, demo, reproduce, report, fly, sim_vehicle, flylog)
+    for command in commands:  # help order
         command.add_parser(sub)
     return p
 

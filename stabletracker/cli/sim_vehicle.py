@@ -16,6 +16,8 @@ def add_parser(sub) -> None:
     v.add_argument("--realtime", action="store_true", help="real time (default: lock-stepped to the setpoints)")
     v.add_argument("--hover-throttle", type=float, help="the vehicle's hover throttle (default 1 / thrust-to-weight)")
     v.add_argument("--offboard-loss-s", type=float, default=0.5, help="real time: no setpoint this long -> hold")
+    v.add_argument("--max-wall-s", type=float, default=600.0, help="give up after this long (wall clock), s")
+    v.add_argument("--out", help="write the image-error series and their MAE to this JSON file")
     v.set_defaults(func=run)
 
 
@@ -26,10 +28,12 @@ def run(args: argparse.Namespace) -> int:
 
     configure_process(threads=1)
     cfg = VehicleConfig(lockstep=not args.realtime, hover_throttle=args.hover_throttle,
-                        offboard_loss_s=args.offboard_loss_s)  # fmt: skip
+                        offboard_loss_s=args.offboard_loss_s, max_wall_s=args.max_wall_s)  # fmt: skip
     res = serve_vehicle(args.connect, args.trajectory, args.speed, args.duration_s, args.distance_m, cfg)
     mae = res.mae()
     print(f"{res.steps} steps flown; modes: {' -> '.join(res.modes) or 'none'}")
     if mae:
         print(f"image errors MAE: e_H {mae['e_h']:.4f}, e_V {mae['e_v']:.4f}, e_d {mae['e_d']:.3f} m")
+    if args.out:
+        print(f"wrote {res.save(args.out)}")
     return 0

@@ -18,12 +18,15 @@ level; land lowers it at ``land_speed_mps`` to the ground and disarms.
 from __future__ import annotations
 
 import dataclasses
+import json
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import torch
 
+from stabletracker.atomic import write_atomic
 from stabletracker.deploy.frames import frd_flu, ned_enu, quat_ned_enu, rotate_wxyz
 from stabletracker.deploy.mavlink import (
     MAV_CMD_COMPONENT_ARM_DISARM,
@@ -72,6 +75,11 @@ class VehicleResult:
 
     def mae(self) -> dict[str, float]:
         return {k: float(np.mean(np.abs(getattr(self, k)))) for k in ("e_h", "e_v", "e_d")} if self.steps else {}
+
+    def save(self, path: str | Path) -> Path:
+        """JSON: the series, their mean absolute values and the modes."""
+        doc = {**dataclasses.asdict(self), "mae": self.mae()}
+        return write_atomic(path, lambda tmp: tmp.write_text(json.dumps(doc)))
 
 
 class SimVehicle:
