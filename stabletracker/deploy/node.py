@@ -51,7 +51,7 @@ class Link(Protocol):
         ...
 
     def command(self, name: str) -> None:
-        """"offboard", "arm", "hold" or "land"."""
+        """One of "offboard", "arm", "hold", "land"."""
         ...
 
 
@@ -107,7 +107,7 @@ class FlyNode:
         self.target: TargetSample | None = None
         self._target_vel = np.zeros(3)
         self._latency_ms: list[float] = []
-        self._next_tick_s = -math.inf
+        self._tick_s = -math.inf  # the next control tick, node clock s
         self._prestream_start_s: float | None = None
         self._flight_start_usec: int | None = None
         self.stop_reason, self.safe_command = "", ""
@@ -139,7 +139,9 @@ class FlyNode:
         self.vehicle = sample
         if self.target is None:
             return  # nothing to track yet (a missing target is a fault after wait_s)
-        if self.cfg.lockstep or sample.recv_s >= self._next_tick_s:
+        self.check_faults()  # a stale target is never flown on
+        due = self.cfg.lockstep or sample.recv_s >= self._tick_s - 0.25 * self.controller.ctrl_dt_s
+        if self.phase != "stopped" and due:
             self._cycle(sample)
 
     def _on_target(self, sample: TargetSample) -> None:
@@ -151,9 +153,12 @@ class FlyNode:
 
     def _cycle(self, vehicle: VehicleSample) -> None:
         assert self.target is not None
+        # Control ticks one period apart; a state up to a quarter period early or late is on time
+        # (message jitter), a later one (or the first) restarts the ticks from itself.
         dt_s = self.controller.ctrl_dt_s
-        # The next tick one period on; a state up to a quarter period early counts (message jitter).
-        self._next_tick_s = max(self._next_tick_s + dt_s, vehicle.recv_s) - 0.25 * dt_s
+        if vehicle.recv_s - self._tick_s > 0.25 * dt_s:
+            self._tick_s = vehicle.recv_s
+        self._tick_s += dt_s
         obs = self.controller.observation(vehicle, self.target, self._target_vel)
         action = self.controller.action(obs)
         if not np.all(np.isfinite(action)) or not np.all(np.isfinite(obs)):
@@ -183,13 +188,14 @@ class FlyNode:
             if (vehicle.time_usec - self._flight_start_usec) * 1e-6 >= self.cfg.duration_s - 1e-9:
                 self.stop(f"flight duration {self.cfg.duration_s:g} s reached", "hold")
 
-    def check_faults(self, start_s: float) -> None:
-        """Stale vehicle state or target (and nothing at all within ``wait_s``)."""
+    def check_faults(self, start_s: float | None = None) -> None:
+        """Stale vehicle state or target (and, given the node's ``start_s``, nothing at all within
+        ``wait_s``)."""
         if self.phase == "stopped":
             return
         now, c = self.clock(), self.cfg
         if self.vehicle is None or self.target is None:
-            if now - start_s > c.wait_s:
+            if start_s is not None and now - start_s > c.wait_s:
                 missing = "vehicle state" if self.vehicle is None else "target"
                 self.stop(f"no {missing} within {c.wait_s:g} s", c.failsafe if self.vehicle is None else "hold")
                 raise StableTrackerError(f"no {missing} received within {c.wait_s:g} s")

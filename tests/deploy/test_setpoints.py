@@ -1,0 +1,77 @@
+"""The thrust map and the SET_ATTITUDE_TARGET / COMMAND_LONG fields on the wire for known actions."""
+
+import time
+
+import numpy as np
+import pytest
+
+from stabletracker.deploy.mavlink import MavlinkLink, connect
+from stabletracker.deploy.thrust import ThrustMap
+from stabletracker.dynamics import Airframe
+from stabletracker.errors import ConfigError
+
+# VisFly: m = 0.46 kg, 4 x 5 N, a_max = 3 g, rates 3 rad/s. Hover throttle = m g / 20 N = 0.22563.
+TM = ThrustMap.for_airframe(Airframe.builtin("visfly"), 9.81)
+HOVER = 0.46 * 9.81 / 20.0
+
+
+@pytest.mark.parametrize(
+    ("action", "thrust", "rates_frd"),
+    [
+        ((-1 / 3, 0, 0, 0), HOVER, (0, 0, 0)),  # the hover action: (u0 + 1) / 2 * 3 m g = m g
+        ((1, 1, -0.5, 0.25), 3 * HOVER, (3, 1.5, -0.75)),  # 3 m g; FLU (3, -1.5, 0.75) rad/s -> FRD
+        ((-1, 0, 0, -1), 0.0, (0, 0, 3)),  # no thrust; FLU yaw right -3 rad/s = FRD +3
+        ((2, -3, 0, 0), 3 * HOVER, (-3, 0, 0)),  # out of [-1, 1]: clipped to the airframe's limits
+    ],
+)
+def test_thrust_map(action, thrust, rates_frd) -> None:
+    t, r = TM.setpoint(np.array(action, dtype=np.float64))
+    assert t == pytest.approx(thrust, abs=1e-12)
+    np.testing.assert_allclose(r, rates_frd, atol=1e-12)
+    np.testing.assert_allclose(TM.action(t, r), np.clip(action, -1, 1), atol=1e-12)  # the vehicle's inverse
+
+
+def test_hover_throttle_calibration_and_limits() -> None:
+    tm = ThrustMap.for_airframe(Airframe.builtin("visfly"), 9.81, hover_throttle=0.5)
+    assert tm.setpoint(np.array([-1 / 3, 0, 0, 0]))[0] == pytest.approx(0.5)  # hover -> MPC_THR_HOVER
+    assert tm.setpoint(np.array([1.0, 0, 0, 0]))[0] == 1.0  # 1.5 clipped to full throttle
+    with pytest.raises(ConfigError, match="hover throttle"):
+        ThrustMap.for_airframe(Airframe.builtin("visfly"), 9.81, hover_throttle=1.5)
+
+
+def _received(peer, kind: str, timeout_s: float = 5.0):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        msg = peer.recv_match(type=kind, blocking=True, timeout=0.1)
+        if msg is not None:
+            return msg
+    raise AssertionError(f"no {kind} within {timeout_s} s")
+
+
+def test_set_attitude_target_and_commands_on_the_wire(port) -> None:
+    link = MavlinkLink(f"udpin:127.0.0.1:{port}")
+    peer = connect(f"udpout:127.0.0.1:{port}", 1, 1)  # the vehicle side
+    try:
+        peer.mav.heartbeat_send(2, 12, 1, 0, 4)  # udpin learns where the vehicle is from its first packet
+        link.poll(0.5)
+        thrust, rates = TM.setpoint(np.array([1.0, 1.0, -0.5, 0.25]))
+        link.send_rates(1_234_567, thrust, rates)
+        m = _received(peer, "SET_ATTITUDE_TARGET")
+        assert m.type_mask == 128  # ATTITUDE_IGNORE: body rates and thrust only
+        assert (m.target_system, m.target_component, m.time_boot_ms) == (1, 1, 1234)  # the answered state, ms
+        assert [m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate] == pytest.approx([3.0, 1.5, -0.75])
+        assert m.thrust == pytest.approx(3 * HOVER, rel=1e-6)
+        for name, expected in (("offboard", (176, 1, 6, 0)), ("hold", (176, 1, 4, 3)), ("land", (176, 1, 4, 6)),
+                               ("arm", (400, 1, 0, 0))):  # fmt: skip
+            link.command(name)
+            c = _received(peer, "COMMAND_LONG")
+            assert (c.command, c.param1, c.param2, c.param3) == expected, name
+    finally:
+        link.close()
+        peer.close()
+
+
+@pytest.mark.parametrize("url", ["udp:nohost", "127.0.0.1:14540", "udpin:127.0.0.1:x", "http://x:1"])
+def test_malformed_url_is_a_config_error(url) -> None:
+    with pytest.raises(ConfigError, match="bad MAVLink URL"):
+        connect(url, 1, 1)
