@@ -17,7 +17,7 @@ def add_parser(sub) -> None:
     v.add_argument("--hover-throttle", type=float, help="the vehicle's hover throttle (default 1 / thrust-to-weight)")
     v.add_argument("--offboard-loss-s", type=float, default=0.5, help="real time: no setpoint this long -> hold")
     v.add_argument("--max-wall-s", type=float, default=600.0, help="give up after this long (wall clock), s")
-    v.add_argument("--out", help="write the image-error series and their MAE to this JSON file")
+    v.add_argument("--result", help="write the image-error series and their MAE to this JSON file")
     v.set_defaults(func=run)
 
 
@@ -34,6 +34,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"{res.steps} steps flown; modes: {' -> '.join(res.modes) or 'none'}")
     if mae:
         print(f"image errors MAE: e_H {mae['e_h']:.4f}, e_V {mae['e_v']:.4f}, e_d {mae['e_d']:.3f} m")
-    if args.out:
-        print(f"wrote {res.save(args.out)}")
+    if args.result:
+        print(f"wrote {res.save(args.result)}")
     return 0
