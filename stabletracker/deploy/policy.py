@@ -69,8 +69,9 @@ class PolicyController:
 
         from stabletracker.export import export_onnx
 
+        checkpoint = Path(name) / "policy.pt" if Path(name).is_dir() else Path(name)  # as load_policy reads it
         path = Path(tempfile.mkdtemp(prefix="stabletracker_fly_")) / "policy.onnx"
-        export_onnx(name, path)
+        export_onnx(checkpoint, path)
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = 1
         return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])

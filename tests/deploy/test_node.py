@@ -184,3 +184,9 @@ def test_observation_is_the_tasks_for_the_same_state(controller) -> None:
                                  ned_enu(tgt.vel_w[0].double().numpy()))  # fmt: skip
     assert got.shape == (18,)
     np.testing.assert_allclose(got, expected, atol=2e-6)
+
+
+def test_onnx_runtime_gives_the_torch_action(shipped) -> None:
+    torch_ctrl, onnx_ctrl = PolicyController(shipped), PolicyController(shipped, runtime="onnx")
+    obs = torch_ctrl.observation(vehicle(0.0, 0.0), target(0.0), np.array([1.5, 0.0, 0.0]))
+    np.testing.assert_allclose(onnx_ctrl.action(obs), torch_ctrl.action(obs), atol=1e-5)
