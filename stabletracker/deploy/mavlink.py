@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from stabletracker.deploy.frames import geodetic_to_ned, ned_enu
+from stabletracker.deploy.frames import geodetic_to_ned, ned_enu, rotate_wxyz
 from stabletracker.deploy.samples import TargetSample, VehicleSample
 from stabletracker.errors import ConfigError
 
@@ -163,9 +163,11 @@ class MavlinkLink:
         return None
 
     def _mavlink_target(self, msg, kind: str, now_s: float) -> TargetSample | None:
-        if kind == "ODOMETRY":  # a second vehicle's local NED (same origin assumed), NED velocity
-            return TargetSample(now_s, msg.time_usec * 1e-6, np.array([msg.x, msg.y, msg.z]),
-                                np.array([msg.vx, msg.vy, msg.vz]))  # fmt: skip
+        if kind == "ODOMETRY":  # a second vehicle's local NED (the same origin assumed)
+            vel = np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64)
+            if msg.child_frame_id == MAV_FRAME_BODY_FRD:  # a PX4 target: body velocity
+                vel = rotate_wxyz(np.array(msg.q, dtype=np.float64), vel)
+            return TargetSample(now_s, msg.time_usec * 1e-6, np.array([msg.x, msg.y, msg.z]), vel)
         if kind == "LOCAL_POSITION_NED":
             return TargetSample(now_s, msg.time_boot_ms * 1e-3, np.array([msg.x, msg.y, msg.z]),
                                 np.array([msg.vx, msg.vy, msg.vz]))  # fmt: skip

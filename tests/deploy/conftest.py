@@ -22,3 +22,9 @@ def shipped() -> str:
 @pytest.fixture
 def port() -> int:
     return free_udp_port()
+
+
+@pytest.fixture
+def udp_port() -> int:
+    """A second free port (a detector's stream)."""
+    return free_udp_port()

@@ -1,5 +1,6 @@
 """The thrust map and the SET_ATTITUDE_TARGET / COMMAND_LONG fields on the wire for known actions."""
 
+import socket
 import time
 
 import numpy as np
@@ -75,3 +76,50 @@ def test_set_attitude_target_and_commands_on_the_wire(port) -> None:
 def test_malformed_url_is_a_config_error(url) -> None:
     with pytest.raises(ConfigError, match="bad MAVLink URL"):
         connect(url, 1, 1)
+
+
+def _poll_until(link, n: int, timeout_s: float = 5.0) -> list:
+    got, deadline = [], time.monotonic() + timeout_s
+    while len(got) < n and time.monotonic() < deadline:
+        got += link.poll(0.05)
+    return got
+
+
+def test_split_state_messages_and_a_geodetic_target(port) -> None:
+    link = MavlinkLink(f"udpin:127.0.0.1:{port}", target="mavlink:2", state_messages="split",
+                       origin=(47.0, 8.0, 400.0))  # fmt: skip
+    peer = connect(f"udpout:127.0.0.1:{port}", 1, 1)
+    try:
+        peer.mav.local_position_ned_send(1000, 1.0, 2.0, -3.0, 0.1, 0.2, 0.3)
+        peer.mav.attitude_quaternion_send(1010, 1.0, 0.0, 0.0, 0.0, 0.01, 0.02, 0.03)
+        peer.mav.srcSystem = 2
+        peer.mav.global_position_int_send(1020, 470000100, 80000000, 410000, 10000, 150, 0, -20, 0)
+        vehicle, target = _poll_until(link, 2)
+        assert vehicle.time_usec == 1_010_000 and not vehicle.vel_in_body
+        np.testing.assert_allclose(vehicle.pos_ned_m, [1.0, 2.0, -3.0])
+        np.testing.assert_allclose(vehicle.omega_frd_radps, [0.01, 0.02, 0.03], rtol=1e-6)
+        np.testing.assert_allclose(target.pos_ned_m, [1.11319, 0.0, -10.0], atol=1e-4)  # 1e-5 deg north, 10 m up
+        np.testing.assert_allclose(target.vel_ned_mps, [1.5, 0.0, -0.2])  # cm/s
+    finally:
+        link.close()
+        peer.close()
+
+
+def test_detector_json_lines(port, udp_port) -> None:
+    from stabletracker.deploy.mavlink import parse_target_line
+
+    s = parse_target_line('{"t": 2.5, "pos": [1, 2, 3], "vel": [0.5, 0, 0], "frame": "enu"}', 7.0)
+    assert s.recv_s == 7.0 and s.time_s == 2.5
+    np.testing.assert_array_equal(s.pos_ned_m, [2, 1, -3])
+    np.testing.assert_array_equal(s.vel_ned_mps, [0, 0.5, 0])
+    assert parse_target_line('{"t": 1, "pos": [1, 2, 3]}', 0.0).vel_ned_mps is None  # velocity estimated later
+    for bad in ("not json", '{"t": 1}', '{"t": 1, "pos": [1, 2]}', '{"t": 1, "pos": [1, 2, 3], "frame": "xyz"}',
+                '{"t": 1, "pos": [NaN, 2, 3]}'):  # fmt: skip
+        assert parse_target_line(bad, 0.0) is None, bad
+    udp = udp_port
+    link = MavlinkLink(f"udpin:127.0.0.1:{port}", target=f"udp:127.0.0.1:{udp}")
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+        tx.sendto(b'{"t": 0.1, "pos": [3, 0, -1]}\n{"t": 0.2, "pos": [3, 1, -1]}\n', ("127.0.0.1", udp))
+        got = _poll_until(link, 2)
+    link.close()
+    assert [g.time_s for g in got] == [0.1, 0.2]
