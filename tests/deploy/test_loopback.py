@@ -12,6 +12,7 @@ import threading
 
 import numpy as np
 import pytest
+import torch
 
 from stabletracker.cli import main
 from stabletracker.evaluation.policies import load_policy
@@ -21,8 +22,18 @@ from stabletracker.task import TaskConfig
 TOLERANCE = {"e_h": 1e-3, "e_v": 1e-3, "e_d": 1e-2}
 
 
+@pytest.fixture
+def one_torch_thread():
+    """The commands set one torch thread for the process (as they run alone); the reference
+    evaluation runs on it too, and the suite's own setting comes back afterwards."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.mark.timeout(150)
-def test_closed_loop_circle_agrees_with_eval(tmp_path, port, shipped, capsys) -> None:
+def test_closed_loop_circle_agrees_with_eval(tmp_path, port, shipped, capsys, one_torch_thread) -> None:
     out, log = tmp_path / "vehicle.json", tmp_path / "fly.jsonl"
     codes: dict[str, int] = {}
     fly = ["fly", "--policy", shipped, "--connect", f"udpin:127.0.0.1:{port}", "--lockstep", "--offboard", "--arm",
@@ -52,8 +63,9 @@ def test_closed_loop_circle_agrees_with_eval(tmp_path, port, shipped, capsys) ->
         assert abs(flown["mae"][key] - np.abs(want).mean()) <= tol, key
     assert not any(flown["lost"])
 
-    assert main(["flylog", str(log)]) == 0
+    assert main(["flylog", str(log), "--plot", str(tmp_path / "flight.png")]) == 0
     summary = capsys.readouterr().out
+    assert (tmp_path / "flight.png").stat().st_size > 0
     assert "event: sent OFFBOARD" in summary and "event: STOP: flight duration 20 s reached" in summary
     p50 = float(summary.split("latency p50 ")[1].split(" ms")[0])
     assert p50 <= 5.0  # the acceptance bar: median state-in -> setpoint-out
