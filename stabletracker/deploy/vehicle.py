@@ -136,7 +136,8 @@ class SimVehicle:
             if stepped or now - last_sent >= self.cfg.resend_s:
                 self._send_state()
                 last_sent = now
-            done = self.step >= self.steps_total or (self.mode in ("hold", "land") and self.result.steps)
+            # The run ends with the scenario, or in hold/land after OFFBOARD (the node has let go).
+            done = self.step >= self.steps_total or (self.mode in ("hold", "land") and "offboard" in self.result.modes)
             ended_at = ended_at or (now if done else None)
             if ended_at is not None and now - ended_at >= self.cfg.linger_s:
                 break

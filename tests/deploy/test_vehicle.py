@@ -1,0 +1,70 @@
+"""The stand-in vehicle on its own (stabletracker/deploy/vehicle.py): PX4-like mode replies and
+its offboard-loss hold, driven by a bare pymavlink peer on 127.0.0.1."""
+
+import threading
+import time
+
+import pytest
+
+from stabletracker.deploy.mavlink import MAV_CMD_DO_SET_MODE, connect, px4_mode_name
+from stabletracker.deploy.vehicle import SimVehicle, VehicleConfig
+from stabletracker.evaluation.rollout import RunSpec
+
+
+def _wait_for(peer, kind: str, timeout_s: float = 10.0, where=lambda m: True):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        m = peer.recv_match(type=kind, blocking=True, timeout=0.1)
+        if m is not None and where(m):
+            return m
+    raise AssertionError(f"no {kind} within {timeout_s} s")
+
+
+@pytest.mark.timeout(60)
+def test_real_time_offboard_without_setpoints_falls_back_to_hold(port) -> None:
+    peer = connect(f"udpin:127.0.0.1:{port}", 255, 191)  # where a fly node would listen
+    cfg = VehicleConfig(lockstep=False, offboard_loss_s=0.3, linger_s=0.3, max_wall_s=30)
+    vehicle = SimVehicle(f"udpout:127.0.0.1:{port}", RunSpec("circle", 1.5, duration_s=5.0), cfg=cfg)
+    thread = threading.Thread(target=vehicle.run, daemon=True)
+    thread.start()
+    try:
+        odom = _wait_for(peer, "ODOMETRY", where=lambda m: m.get_srcSystem() == 1)
+        assert odom.time_usec == 0 and odom.child_frame_id == 12  # waiting at the start; body FRD velocity
+        _wait_for(peer, "ODOMETRY", where=lambda m: m.get_srcSystem() == 2)  # the scripted target
+        peer.mav.command_long_send(1, 1, MAV_CMD_DO_SET_MODE, 0, 1, 6, 0, 0, 0, 0, 0)  # OFFBOARD, then silence
+        ack = _wait_for(peer, "COMMAND_ACK")
+        assert (ack.command, ack.result) == (MAV_CMD_DO_SET_MODE, 0)
+        beat = _wait_for(peer, "HEARTBEAT", where=lambda m: px4_mode_name(m.custom_mode) == "hold")
+        assert beat.base_mode & 128  # still armed, holding
+    finally:
+        thread.join(timeout=20)
+        peer.close()
+    assert not thread.is_alive()
+    assert vehicle.result.modes == ["offboard", "hold"] and vehicle.result.steps == 0
+
+
+@pytest.mark.timeout(60)
+def test_vehicle_gone_mid_flight_ends_the_node_in_its_failsafe(port, shipped) -> None:
+    """Over the sockets: the stand-in stops after 1 s of flight (as a dead link would); the node,
+    given no duration, finds the state stale and sends the failsafe, and nothing after it."""
+    from stabletracker.deploy.mavlink import MavlinkLink
+    from stabletracker.deploy.node import FlyConfig, FlyNode
+    from stabletracker.deploy.policy import PolicyController
+
+    link = MavlinkLink(f"udpin:127.0.0.1:{port}")
+    sent = []
+    send_rates, command = link.send_rates, link.command
+    link.send_rates = lambda *a: (sent.append("rates"), send_rates(*a))
+    link.command = lambda name: (sent.append(name), command(name))
+    cfg = VehicleConfig(linger_s=0.1, max_wall_s=30)
+    vehicle = SimVehicle(f"udpout:127.0.0.1:{port}", RunSpec("circle", 1.5, duration_s=1.0), cfg=cfg)
+    thread = threading.Thread(target=vehicle.run, daemon=True)
+    thread.start()
+    node = FlyNode(PolicyController(shipped), link, FlyConfig(prestream_s=0.1, offboard=True, lockstep=True,
+                                                              failsafe="land", wait_s=20), say=lambda line: None)
+    report = node.run()
+    link.close()
+    thread.join(timeout=20)
+    assert vehicle.result.steps == 33  # round(1 s / 30 ms): the scenario flown, then gone
+    assert "vehicle state stale" in report.stop_reason and report.safe_command == "land"
+    assert sent[-1] == "land" and "rates" not in sent[sent.index("land"):]
