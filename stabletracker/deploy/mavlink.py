@@ -30,6 +30,10 @@ ATTITUDE_IGNORE = 128  # ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE: body rates + 
 MAV_CMD_DO_SET_MODE, MAV_CMD_COMPONENT_ARM_DISARM = 176, 400
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 MAV_FRAME_BODY_FRD = 12
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+ODOMETRY_ID, LOCAL_POSITION_NED_ID, ATTITUDE_QUATERNION_ID = 331, 32, 31
+MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID = 18, 8
+STATE_RATE_HZ = 100.0  # the node acts at the control rate (33 Hz) on the first state after each tick
 _URL = re.compile(r"^(udpin|udpout|udp|udpbcast|tcp|tcpin):[^:\s]+:\d{1,5}$|^(/dev/|COM)\S+$")
 
 
@@ -92,7 +96,8 @@ class MavlinkLink:
             self._udp.setblocking(False)
         self.conn = connect(url, 255, 191)  # a ground station id, MAV_COMP_ID_ONBOARD_COMPUTER
         self._lpn = None  # latest LOCAL_POSITION_NED of the vehicle (split state messages)
-        self.t0 = time.monotonic()
+        self._heard_vehicle = False
+        self._last_heartbeat_s = -math.inf
 
     # ----------------------------------------------------------------- Link
     def poll(self, timeout_s: float) -> list[VehicleSample | TargetSample]:
@@ -104,7 +109,20 @@ class MavlinkLink:
                 out.append(sample)
             msg = self.conn.recv_match(blocking=False)
         out.extend(self._udp_targets())
+        now = time.monotonic()
+        if self._heard_vehicle and now - self._last_heartbeat_s >= 1.0:  # PX4 tracks its peers by these
+            self.conn.mav.heartbeat_send(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, 4)
+            self._last_heartbeat_s = now
         return out
+
+    def _request_state_stream(self) -> None:
+        """Ask the vehicle for its state messages at STATE_RATE_HZ (MAV_CMD_SET_MESSAGE_INTERVAL):
+        PX4 streams them slower on some links. Sent once the vehicle is heard (a udpin link
+        knows where to send only then)."""
+        ids = (ODOMETRY_ID,) if self.state_messages == "odometry" else (LOCAL_POSITION_NED_ID, ATTITUDE_QUATERNION_ID)
+        for msg_id in ids:
+            self.conn.mav.command_long_send(self.vehicle_sysid, 1, MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id,
+                                            1e6 / STATE_RATE_HZ, 0, 0, 0, 0, 0)  # fmt: skip
 
     def send_rates(self, answer_usec: int, thrust: float, rates_frd_radps: np.ndarray) -> None:
         # time_boot_ms carries the stamp of the state answered (ms): PX4 ignores it, our
@@ -143,6 +161,9 @@ class MavlinkLink:
         return None
 
     def _vehicle(self, msg, kind: str, now_s: float) -> VehicleSample | None:
+        if not self._heard_vehicle:
+            self._heard_vehicle = True
+            self._request_state_stream()
         if kind == "GPS_GLOBAL_ORIGIN" and self.origin is None:
             self.origin = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
         if kind == "ODOMETRY" and self.state_messages == "odometry":

@@ -55,6 +55,8 @@ def test_set_attitude_target_and_commands_on_the_wire(port) -> None:
     try:
         peer.mav.heartbeat_send(2, 12, 1, 0, 4)  # udpin learns where the vehicle is from its first packet
         link.poll(0.5)
+        req = _received(peer, "COMMAND_LONG")  # once heard: ODOMETRY (331) every 10 000 us, please
+        assert (req.command, req.param1, req.param2) == (511, 331, 10_000)
         thrust, rates = TM.setpoint(np.array([1.0, 1.0, -0.5, 0.25]))
         link.send_rates(1_234_567, thrust, rates)
         m = _received(peer, "SET_ATTITUDE_TARGET")
