@@ -197,10 +197,11 @@ class SimVehicle:
         """Hold: freeze where it is, level, same yaw. Land: that, lowered to the ground, disarmed."""
         q = self.state.quad
         yaw_quat = quat_from_yaw(yaw_of(q.quat_wxyz))
-        pos = q.pos_w.clone()
+        pos = q.pos_w
         if self.mode == "land":
-            pos[:, 2] = (pos[:, 2] - self.cfg.land_speed_mps * self.task.dt_s).clamp(min=0.0)
-            self.armed = bool(pos[0, 2] > 0)
+            z = (pos[:, 2:] - self.cfg.land_speed_mps * self.task.dt_s).clamp(min=0.0)
+            pos = torch.cat((pos[:, :2], z), dim=-1)
+            self.armed = bool(z[0, 0] > 0)
         zero = torch.zeros_like(q.vel_w)
         self.state = self.state._replace(quad=q._replace(pos_w=pos, quat_wxyz=yaw_quat, vel_w=zero, omega_b=zero))
 

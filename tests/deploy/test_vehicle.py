@@ -1,13 +1,16 @@
 """The stand-in vehicle on its own (stabletracker/deploy/vehicle.py): PX4-like mode replies and
 its offboard-loss hold, driven by a bare pymavlink peer on 127.0.0.1."""
 
+import math
 import threading
 import time
 
 import pytest
+import torch
 
 from stabletracker.deploy.mavlink import MAV_CMD_DO_SET_MODE, connect, px4_mode_name
 from stabletracker.deploy.vehicle import SimVehicle, VehicleConfig
+from stabletracker.dynamics.rotations import quat_from_axis_angle, quat_mul, yaw_of
 from stabletracker.evaluation.rollout import RunSpec
 
 
@@ -68,3 +71,29 @@ def test_vehicle_gone_mid_flight_ends_the_node_in_its_failsafe(port, shipped) ->
     assert vehicle.result.steps == 33  # round(1 s / 30 ms): the scenario flown, then gone
     assert "vehicle state stale" in report.stop_reason and report.safe_command == "land"
     assert sent[-1] == "land" and "rates" not in sent[sent.index("land"):]
+
+
+def test_stand_in_hold_freezes_level_and_land_lowers_and_disarms(port) -> None:
+    v = SimVehicle(f"udpout:127.0.0.1:{port}", RunSpec("circle", 1.5, duration_s=2.0))
+    try:
+        q = v.state.quad
+        tilt = quat_from_axis_angle(torch.tensor([[1.0, 0.0, 0.0]]), torch.tensor([0.3]))
+        moving = q._replace(quat_wxyz=quat_mul(q.quat_wxyz, tilt), vel_w=torch.tensor([[1.0, 0.0, 0.5]]))
+        v.state = v.state._replace(quad=moving)
+        yaw = float(yaw_of(moving.quat_wxyz)[0])
+        v.mode = "hold"
+        v._stand_in_mode()
+        held = v.state.quad
+        assert torch.equal(held.pos_w, q.pos_w) and float(held.vel_w.abs().max()) == 0.0
+        assert math.isclose(float(yaw_of(held.quat_wxyz)[0]), yaw, abs_tol=1e-6)  # level, same heading
+        assert float(held.quat_wxyz[0, 1].abs() + held.quat_wxyz[0, 2].abs()) < 1e-6
+        v.mode = "land"
+        z0 = float(held.pos_w[0, 2])  # 1.5 m: 0.5 m/s for 30 ms steps reaches the ground in 100 steps
+        for _ in range(99):
+            v._stand_in_mode()
+        assert v.armed and math.isclose(float(v.state.quad.pos_w[0, 2]), z0 - 99 * 0.015, abs_tol=1e-4)
+        v._stand_in_mode()
+        v._stand_in_mode()
+        assert float(v.state.quad.pos_w[0, 2]) == 0.0 and not v.armed
+    finally:
+        v.conn.close()
