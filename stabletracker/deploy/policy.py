@@ -62,15 +62,16 @@ class PolicyController:
         self.runtime = runtime
         self._session = self._onnx_session(name) if runtime == "onnx" else None
 
-    @staticmethod
-    def _onnx_session(name: str):
-        """The policy exported to ONNX (checked against torch by export_onnx), one thread."""
+    def _onnx_session(self, name: str):
+        """The policy exported to ONNX (checked against torch by export_onnx), one thread. The
+        file lives in a temporary folder removed with the controller."""
         import onnxruntime as ort
 
         from stabletracker.export import export_onnx
 
         checkpoint = Path(name) / "policy.pt" if Path(name).is_dir() else Path(name)  # as load_policy reads it
-        path = Path(tempfile.mkdtemp(prefix="stabletracker_fly_")) / "policy.onnx"
+        self._onnx_dir = tempfile.TemporaryDirectory(prefix="stabletracker_fly_")
+        path = Path(self._onnx_dir.name) / "policy.onnx"
         export_onnx(checkpoint, path)
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = 1
