@@ -25,8 +25,11 @@ def add_parser(sub) -> None:
         "validation (256 runs on held-out random loops val0-val15 at 1-4 m/s: for model selection), "
         "validation_bar (336: the bar's grid on held-out loops turning both ways, never 8/B/D), "
         "recovery (128 runs of 10 s on those loops from starts banked 45 or 75 deg), "
-        "distance_step (32 runs on those loops: d 3 -> 1.5 m at 10 s -> 5 m at 20 s)",
+        "distance_step (32 runs on those loops: d 3 -> 1.5 m at 10 s -> 5 m at 20 s), "
+        "perception (72: the bar's d = 3 m grid, realistic sensor unless --sensor)",
     )
+    e.add_argument("--sensor", help="ideal (privileged target state, the default) or realistic[,KEY=VALUE...]: "
+                   "camera detector + Kalman filter + own-state noise (docs/perception.md)")
     e.add_argument("--trajectory", nargs="+",
                    help="one or more of 8, B, D, circle, accel, maneuver, valK / tightK (held-out loops), or a "
                    "CSV path with columns t,x,y,z (default 8)")
@@ -95,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from stabletracker.evaluation.compare import evaluate_policies
+    from stabletracker.evaluation.suites import suite_sensor
 
     suite, specs = _specs(args)
     names = args.policy or ["follower"]
@@ -103,7 +107,8 @@ def run(args: argparse.Namespace) -> int:
         raise StableTrackerError(f"--out {out} exists and is not a folder")
     doc = evaluate_policies(names, specs, suite=suite, seed=args.seed, out_dir=out,
                             progress=not args.json and sys.stderr.isatty(),
-                            allow_airframe_change=args.allow_airframe_change)
+                            allow_airframe_change=args.allow_airframe_change,
+                            sensor=args.sensor or suite_sensor(args.suite))
     if args.bar:
         from stabletracker.evaluation.bar import check_bar
 

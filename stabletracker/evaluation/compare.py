@@ -16,6 +16,7 @@ from stabletracker.errors import ConfigError
 from stabletracker.evaluation.output import aggregate, camera_block, save_evaluation
 from stabletracker.evaluation.policies import labels_for, load_policy, task_config_for
 from stabletracker.evaluation.rollout import EvalResult, RunSpec, evaluate
+from stabletracker.task.perception import PerceptionConfig
 
 
 def evaluate_policies(
@@ -26,16 +27,19 @@ def evaluate_policies(
     out_dir: Path | None = None,
     progress: bool = False,
     allow_airframe_change: bool = False,
+    sensor: str = "ideal",
 ) -> dict[str, Any]:
     """Evaluate every policy in ``names`` on ``specs``; write ``out_dir`` if given; return the doc.
     ``allow_airframe_change``: fly a policy whose airframe file changed since training (a warning
-    instead of an error).
+    instead of an error). ``sensor``: "ideal", or "realistic[,key=value...]" for the camera
+    detector and estimators (:meth:`PerceptionConfig.from_spec`), recorded in the doc.
 
     All policies are loaded (and checked for a compatible task) before any simulation starts, so a
     bad name fails in a second, not after an hour of evaluation.
     """
     if not names:
         raise ConfigError("no policy given")
+    perception = PerceptionConfig.from_spec(sensor)  # a bad spec fails before any loading
     policies = [load_policy(n, allow_airframe_change) for n in names]
     labels = labels_for(names, policies)
     task_cfg = task_config_for(names, policies)
@@ -45,12 +49,13 @@ def evaluate_policies(
         "dt_s": task_cfg.sim.ctrl_dt_s,
         "duration_s": specs[0].duration_s if specs else 0.0,
         "camera": camera_block(task_cfg.camera),
+        "sensor": sensor,
         "policies": [],
     }
     results: dict[str, EvalResult] = {}
     for name, label, policy in zip(names, labels, policies, strict=True):
         t0 = time.perf_counter()
-        result = evaluate(policy, specs, task_cfg=task_cfg, seed=seed, progress=progress)
+        result = evaluate(policy, specs, task_cfg=task_cfg, seed=seed, progress=progress, perception=perception)
         runs = result.summary()
         entry: dict[str, Any] = {
             "label": label,

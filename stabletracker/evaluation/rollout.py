@@ -4,6 +4,13 @@ A run is (trajectory, speed, distance, start perspective, duration). Runs go thr
 simulator together; given the seed, results are deterministic. A run whose drone terminates
 (crash, too far, non-finite) counts as lost from then on, with the worst image errors, and its
 drone record and distance error stay at the terminal state.
+
+Sensing: by default (and with ``PerceptionConfig`` kind "ideal") the policy observes the task's
+privileged observation. With the realistic sensor the target part and the own state of the
+observation come from the detector and the estimators (task/perception.py), built by the same
+:func:`~stabletracker.task.tracking.observation`, so the layout is the training one; the
+perception series (detections, estimate) are recorded too. Policies that read the true state
+rather than the observation (the follower, the planner) are not affected by it.
 """
 
 from __future__ import annotations
@@ -35,6 +42,8 @@ from stabletracker.targets import (
 )
 from stabletracker.task import StepResult, TaskConfig, TaskState, TrackingTask, target_in_camera
 from stabletracker.task.noise import key_of
+from stabletracker.task.perception import Perceived, PerceptionConfig, perception_reset, perception_step
+from stabletracker.task.tracking import observation
 
 SCENARIOS = {"accel": accel_decel, "maneuver": maneuver_sequence}
 
@@ -159,6 +168,9 @@ class EvalResult:
     actions: np.ndarray  # (B, T, 4) normalised CTBR commands
     curvature_inv_m: np.ndarray  # (B, T)
     desired_distance_m: np.ndarray  # (B, T) m, the d in force at each sample
+    # Realistic sensing only (else None): the perception series of :class:`_PerceptionRecorder`,
+    # saved with a "perception_" prefix.
+    perception: dict[str, np.ndarray] | None = None
 
     @property
     def t_s(self) -> np.ndarray:
@@ -169,8 +181,9 @@ class EvalResult:
         """Every series and the per-run spec columns, as saved in a suite's ``POLICY.npz``."""
         out = {"t_s": self.t_s}
         for f in dataclasses.fields(self):
-            if f.name not in ("specs", "dt_s"):
+            if f.name not in ("specs", "dt_s", "perception"):
                 out[f.name] = getattr(self, f.name)
+        out.update({f"perception_{k}": v for k, v in (self.perception or {}).items()})
         out["trajectory"] = np.array([s.trajectory for s in self.specs])
         out["speed_mps"] = np.array([s.speed_mps for s in self.specs], dtype=np.float64)
         out["distance_m"] = np.array([s.distance_m for s in self.specs], dtype=np.float64)
@@ -205,9 +218,23 @@ class EvalResult:
                     },
                     "lost_fraction": float(s.lost_fraction[i]),
                     **({"distance_response": responses[i]} if spec.distance_schedule else {}),
+                    **({"perception": self._perception_summary(i)} if self.perception is not None else {}),
                 }
             )
         return runs
+
+
+    def _perception_summary(self, i: int) -> dict[str, float]:
+        """Run ``i``'s detector and estimator figures: fraction of steps with a detection delivered,
+        mean target position error of the estimate (m) and the longest gap between detections (s)."""
+        p = self.perception
+        assert p is not None
+        err = np.linalg.norm(p["est_target_pos_w"][i] - self.target_pos_w[i], axis=-1)
+        return {
+            "detected_fraction": float(p["detected"][i].mean()),
+            "est_pos_err_m": float(err.mean()),
+            "max_gap_s": float(p["since_detection_s"][i].max()),
+        }
 
 
 def _desired_distances(specs: list[RunSpec], steps: int, dt_s: float) -> Tensor:
@@ -254,7 +281,7 @@ class _Recorder:
         self.dead = torch.zeros(num_runs, dtype=torch.bool, device=device)
         self.frozen: tuple[Tensor, Tensor, Tensor, Tensor] | None = None
         self.series: dict[str, list[Tensor]] = {
-            f.name: [] for f in dataclasses.fields(EvalResult) if f.name not in ("specs", "dt_s")
+            f.name: [] for f in dataclasses.fields(EvalResult) if f.name not in ("specs", "dt_s", "perception")
         }
 
     def add(self, task: TrackingTask, res: StepResult, action: Tensor) -> None:
@@ -296,6 +323,37 @@ class _Recorder:
         return out
 
 
+class _PerceptionRecorder:
+    """The perception series: delivered detections, the estimate and its uncertainty."""
+
+    def __init__(self) -> None:
+        self.series: dict[str, list[Tensor]] = {
+            k: [] for k in ("detected", "est_target_pos_w", "est_target_vel_w", "est_pos_std_m", "since_detection_s")
+        }
+
+    def add(self, seen: Perceived, since_detection_s: Tensor) -> None:
+        rec = self.series
+        rec["detected"].append(seen.detection.valid)
+        rec["est_target_pos_w"].append(seen.tgt_pos_w)
+        rec["est_target_vel_w"].append(seen.tgt_vel_w)
+        rec["est_pos_std_m"].append(torch.diagonal(seen.tgt_cov[:, :3, :3], dim1=-2, dim2=-1).sum(-1).sqrt())
+        rec["since_detection_s"].append(since_detection_s)
+
+    def arrays(self, num_runs: int) -> dict[str, np.ndarray]:
+        out = {}
+        for k, v in self.series.items():
+            x = torch.stack(v, dim=1)[:num_runs]
+            out[k] = (x if k == "detected" else x.double()).cpu().numpy()
+        return out
+
+
+def _perceived_obs(task: TrackingTask, state: TaskState, seen: Perceived) -> Tensor:
+    """The policy's observation (its training layout) from what the drone believes."""
+    c = task.cfg
+    d = state.distance_m if c.obs_distance else None
+    return observation(seen.quad, seen.tgt_pos_w, seen.tgt_vel_w, None, d, c.obs_attitude)
+
+
 def evaluate(
     policy: Policy,
     specs: list[RunSpec],
@@ -303,12 +361,16 @@ def evaluate(
     seed: int = 0,
     device: str = "cpu",
     progress: bool = False,
+    perception: PerceptionConfig | None = None,
 ) -> EvalResult:
     """Run ``policy`` on every spec in one batch and return the time series.
 
     Starts are the specs' (deterministic); observation noise comes from one counter-based stream
     per run keyed by (``seed``, spec), so a run's result is the same alone or in any batch, and
     different policies evaluated on the same specs and seed see identical conditions.
+    ``perception``: a realistic sensor and estimator between the simulator and the policy (module
+    docstring); None or kind "ideal": the privileged observation. The sensor draws from the same
+    per-run streams, so this too is the same alone or in any batch.
     """
     if not specs:
         raise ConfigError("no evaluation runs given")
@@ -327,6 +389,12 @@ def evaluate(
     steps = round(specs[0].duration_s / base.sim.ctrl_dt_s)
     task, state, obs = _eval_task(policy, batch, base, steps, seed, device)
     desired = _desired_distances(batch, steps, task.dt_s).to(task.device, task.dtype)  # (T, B)
+    perc = perception if perception is not None and perception.realistic else None
+    prec = _PerceptionRecorder() if perc is not None else None
+    if perc is not None:
+        tgt = task.target_state(state.time_s)
+        pstate, seen = perception_reset(perc, task.dt_s, state.quad, tgt.pos_w, tgt.vel_w, state.noise_key)
+        obs = _perceived_obs(task, state, seen)
     policy.reset(task, state)
     rec = _Recorder(len(batch), task.device)
     bar = _Progress(f"eval {getattr(policy, 'name', '?')} ({len(specs)} runs)", steps) if progress else None
@@ -337,9 +405,17 @@ def evaluate(
             action = policy.act(task, state, obs)
             res = task.step(state, action, auto_reset=False)
             state, obs = res.state, res.obs
+            if perc is not None and prec is not None:
+                tgt = task.target_state(state.time_s)
+                pstate, seen = perception_step(
+                    perc, task.cfg.camera, task.dt_s, pstate, state.quad, tgt.pos_w, state.noise_key, state.noise_step
+                )
+                obs = _perceived_obs(task, state, seen)
+                prec.add(seen, pstate.kalman.since_detection_steps * task.dt_s)
             rec.add(task, res, action)
             if bar is not None:
                 bar.update(1)
     if bar is not None:
         bar.close()
-    return EvalResult(specs=specs, dt_s=task.dt_s, **rec.arrays(len(specs)))
+    perception_series = prec.arrays(len(specs)) if prec is not None else None
+    return EvalResult(specs=specs, dt_s=task.dt_s, **rec.arrays(len(specs)), perception=perception_series)

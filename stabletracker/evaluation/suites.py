@@ -144,6 +144,12 @@ def _distance_step() -> list[RunSpec]:
     ]  # fmt: skip
 
 
+def _perception() -> list[RunSpec]:
+    # The bar's d = 3 m grid on 8, B, D (72 runs of 30 s), run with the realistic camera sensor and
+    # estimators by default (SUITE_SENSORS): how a policy fares on a detector's estimate.
+    return [s for s in _bar() if s.distance_m == 3.0]
+
+
 SUITES = {
     "paper": _paper,
     "bar": _bar,
@@ -154,7 +160,16 @@ SUITES = {
     "maneuver": _maneuver,
     "validation": _validation,
     "recovery": _recovery,
+    "perception": _perception,
 }
+
+# The sensor a suite runs with unless the command names one (`eval --sensor`); every other suite: "ideal".
+SUITE_SENSORS = {"perception": "realistic"}
+
+
+def suite_sensor(name: str | None) -> str:
+    """The default sensor spec of suite ``name`` (None: a custom grid) for `eval --sensor`."""
+    return SUITE_SENSORS.get(name or "", "ideal")
 
 
 def suite_specs(name: str) -> list[RunSpec]:

@@ -23,7 +23,11 @@ from torch import Tensor
 _GOLDEN_GAMMA = 0x9E3779B97F4A7C15 - (1 << 64)
 _MIX1 = 0xBF58476D1CE4E5B9 - (1 << 64)
 _MIX2 = 0x94D049BB133111EB - (1 << 64)
-_STREAMS = 4  # draws per agent and step: 0 = the step's observation, 1 = a reset's observation
+# Draws per agent and step: 0 = the step's observation, 1 = a reset's observation, 2 = the target
+# sensor (task/sensing.py), 3 = the own-state estimate (task/estimator.py). Fixed at 4: it is part
+# of every counter, so changing it would change every existing stream's numbers; more families of
+# streams come from :func:`fork`.
+_STREAMS = 4
 _LANES = 8  # numbers per draw at most
 
 
@@ -56,6 +60,18 @@ def normal(key: Tensor, step: Tensor, stream: int, count: int) -> Tensor:
     r = torch.sqrt(-2.0 * torch.log(u[:, :pairs]))
     theta = 2.0 * math.pi * u[:, pairs:]
     return torch.cat((r * torch.cos(theta), r * torch.sin(theta)), dim=-1)[:, :count]
+
+
+def fork(key: Tensor, branch: int) -> Tensor:
+    """(N,) int64 keys of an independent family of streams (``branch`` >= 1): every stream of
+    ``fork(key, b)`` is a fresh sequence, and ``key``'s own streams keep their numbers. For draws
+    that need more lanes or streams than one key offers (the estimator's start, its attitude and
+    gyro noise)."""
+    if branch < 1:
+        raise ValueError("fork branch must be >= 1")
+    # Scrambling key + branch * MIX2 (odd) lands far from key's own Weyl points for every branch.
+    offset = (branch * _MIX2) % (1 << 64)
+    return _mix(key + (offset - (1 << 64) if offset >= 1 << 63 else offset))  # as a signed int64
 
 
 def key_of(*parts: object) -> int:

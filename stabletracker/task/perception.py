@@ -1,0 +1,143 @@
+"""Perception: the target sensor (:mod:`~stabletracker.task.sensing`) and the estimators
+(:mod:`~stabletracker.task.estimator`) as one pure, batched step, for whoever drives the task.
+
+``perception_step(cfg, cam, dt_s, state, quad, tgt_pos_w, key, step)`` takes the true drone and
+target, returns a new :class:`PerceptionState` and what the drone believes (:class:`Perceived`),
+from which :func:`stabletracker.task.tracking.observation` builds the policy's usual observation
+(same layout as in training). Evaluation drives it next to the task (evaluation/rollout.py); the
+task step can carry a :class:`PerceptionState` in ``TaskState`` the same way (docs/perception.md).
+
+Order within a step: the own-state estimate (noise at this step), the camera frame at the true
+pose tagged with the believed pose, the frame of L steps ago delivered, the filter predicted to
+that frame's exposure time and updated, then extrapolated L steps to now.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+from stabletracker.dynamics import QuadState
+from stabletracker.errors import ConfigError
+from stabletracker.task.camera import CameraConfig
+from stabletracker.task.estimator import (
+    EstimatorConfig,
+    KalmanState,
+    detection_to_world,
+    extrapolate,
+    initial_kalman,
+    own_state_estimate,
+    predict,
+    update,
+)
+from stabletracker.task.sensing import (
+    SENSOR_KINDS,
+    Detection,
+    SensorConfig,
+    SensorState,
+    detect,
+    initial_sensor_state,
+    no_detection,
+)
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    """The sensor and the estimators; ``sensor.kind`` "ideal" means none of this is used."""
+
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+
+    @property
+    def realistic(self) -> bool:
+        return self.sensor.realistic
+
+    @classmethod
+    def from_spec(cls, text: str) -> PerceptionConfig:
+        """``KIND[,key=value...]``: "ideal", "realistic", or "realistic,latency_steps=3,..." with
+        any field of :class:`SensorConfig` or :class:`EstimatorConfig`; one-line errors."""
+        kind, *items = [p.strip() for p in text.split(",")]
+        if kind not in SENSOR_KINDS:
+            raise ConfigError(f"sensor must be one of {', '.join(SENSOR_KINDS)} (then ,key=value...), got '{kind}'")
+        if kind == "ideal" and items:
+            raise ConfigError("the ideal sensor takes no parameters (use realistic,key=value)")
+        values: dict[str, dict[str, object]] = {"sensor": {"kind": kind}, "estimator": {}}
+        types = {
+            part: {f.name: f.type for f in dataclasses.fields(c)}
+            for part, c in (("sensor", SensorConfig), ("estimator", EstimatorConfig))
+        }
+        for item in items:
+            key, sep, raw = item.partition("=")
+            part = next((p for p, t in types.items() if key in t and key != "kind"), None)
+            if not sep or part is None:
+                names = [k for t in types.values() for k in t if k != "kind"]
+                raise ConfigError(f"sensor option '{item}' is not KEY=VALUE with KEY one of {', '.join(names)}")
+            try:
+                values[part][key] = int(raw) if types[part][key] == "int" else float(raw)
+            except ValueError:
+                raise ConfigError(f"sensor option {key}: '{raw}' is not a {types[part][key]}") from None
+        return cls(SensorConfig(**values["sensor"]), EstimatorConfig(**values["estimator"]))  # type: ignore[arg-type]
+
+
+class PerceptionState(NamedTuple):
+    sensor: SensorState
+    kalman: KalmanState
+
+
+class Perceived(NamedTuple):
+    """What the drone believes after a step; fields (N, ...).
+
+    Attributes:
+        quad: the own-state estimate (noisy position, velocity, attitude, body rates).
+        tgt_pos_w: (N, 3) m, estimated target position now, world.
+        tgt_vel_w: (N, 3) m/s, estimated target velocity now, world.
+        tgt_cov: (N, 6, 6) the filter's covariance of them, now.
+        detection: the frame delivered this step (``valid`` False when none).
+    """
+
+    quad: QuadState
+    tgt_pos_w: Tensor
+    tgt_vel_w: Tensor
+    tgt_cov: Tensor
+    detection: Detection
+
+
+def _now(cfg: PerceptionConfig, dt_s: float, kalman: KalmanState) -> KalmanState:
+    return extrapolate(kalman, cfg.sensor.latency_steps, dt_s, cfg.estimator.accel_noise_mps2)
+
+
+def perception_reset(
+    cfg: PerceptionConfig, dt_s: float, quad: QuadState, tgt_pos_w: Tensor, tgt_vel_w: Tensor, key: Tensor
+) -> tuple[PerceptionState, Perceived]:
+    """A locked track at the start (estimator.py): the filter at the exposure time L steps back
+    (the target's state carried back at its velocity), no frames in flight."""
+    lag_s = cfg.sensor.latency_steps * dt_s
+    kalman = initial_kalman(cfg.estimator, tgt_pos_w - lag_s * tgt_vel_w, tgt_vel_w, key)
+    sensor = initial_sensor_state(cfg.sensor, quad.pos_w.shape[0], quad.pos_w)
+    now = _now(cfg, dt_s, kalman)
+    step = torch.zeros_like(key)
+    est = own_state_estimate(cfg.estimator, quad, key, step)
+    none = no_detection(quad.pos_w.shape[0], quad.pos_w)
+    return PerceptionState(sensor, kalman), Perceived(est, now.x[:, :3], now.x[:, 3:], now.cov, none)
+
+
+def perception_step(
+    cfg: PerceptionConfig, cam: CameraConfig, dt_s: float, state: PerceptionState, quad: QuadState,
+    tgt_pos_w: Tensor, key: Tensor, step: Tensor,
+) -> tuple[PerceptionState, Perceived]:  # fmt: skip
+    """One control step of perception for the true drone ``quad`` and target ``tgt_pos_w`` (N, 3);
+    ``key``/``step`` (N,) int64 are the agent's noise counters (``TaskState.noise_key`` /
+    ``noise_step``). Pure."""
+    est = own_state_estimate(cfg.estimator, quad, key, step)
+    sensor, det = detect(
+        cfg.sensor, cam, state.sensor, quad.pos_w, quad.quat_wxyz, tgt_pos_w, est.pos_w, est.quat_wxyz, key, step
+    )
+    kalman = predict(state.kalman, dt_s, cfg.estimator.accel_noise_mps2)
+    z_w, r_cov = detection_to_world(cfg.sensor, cam, det, cfg.estimator)
+    kalman = update(kalman, z_w, r_cov, det.valid)
+    now = _now(cfg, dt_s, kalman)
+    return PerceptionState(sensor, kalman), Perceived(est, now.x[:, :3], now.x[:, 3:], now.cov, det)
