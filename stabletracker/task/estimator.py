@@ -18,7 +18,14 @@ Latency: a detection delivered now describes the image of L steps ago. The filte
 lives at the exposure time (it is predicted one step, then updated with the frame delivered this
 step) and the observation extrapolates it L steps to now (:func:`extrapolate`). With a constant L
 this is exact, not an approximation of out-of-sequence updates. Missed frames: prediction only,
-so the covariance grows and ``since_detection_steps`` counts up.
+so the covariance grows and ``since_detection_steps`` counts up. A track is coasted at constant
+velocity for at most ``coast_limit_s``; after that the estimate holds its last position and
+forgets the velocity (the covariance keeps growing as the model's). A person a detector lost
+turned or stopped more often than not, and a CV extrapolation running away at 3 m/s points the
+camera ever further from where the target was last seen, so it is never found again (the first
+evaluation of the shipped policy at 3 m/s, docs/perception.md). 0.3 s is when the model's own
+prediction spread from the white acceleration alone, q t^2 / 2, reaches 0.1 m, the size of a
+detection's error at a few metres.
 
 Start: a run begins with a locked track (as after the take-off and acquisition phase), the filter
 at the true target state plus a draw of its start covariance ``init_pos_std_m``/``init_vel_std_mps``.
@@ -67,6 +74,8 @@ class EstimatorConfig:
         own_vel_noise_mps: std of the own velocity estimate, m/s, each axis.
         own_att_noise_deg: std of the own attitude estimate, deg, about each world axis.
         own_gyro_noise_radps: std of the body rates the controller sees, rad/s, each axis.
+        coast_limit_s: longest constant-velocity prediction without a detection, s (then the
+            estimate holds its position with zero velocity; module docstring); inf: never hold.
     """
 
     accel_noise_mps2: float = 2.0
@@ -76,6 +85,7 @@ class EstimatorConfig:
     own_vel_noise_mps: float = 0.05
     own_att_noise_deg: float = 0.5
     own_gyro_noise_radps: float = 0.02
+    coast_limit_s: float = 0.3
 
     def __post_init__(self) -> None:
         for name in (
@@ -85,6 +95,12 @@ class EstimatorConfig:
             value = getattr(self, name)
             if not 0 <= value < math.inf:  # `not (valid)`: NaN fails too
                 raise ConfigError(f"estimator.{name} must be >= 0 and finite, got {value!r}")
+        if not self.coast_limit_s >= 0:
+            raise ConfigError(f"estimator.coast_limit_s must be >= 0 (inf: never hold), got {self.coast_limit_s!r}")
+
+    def coast_limit_steps(self, dt_s: float) -> int | None:
+        """``coast_limit_s`` in control steps of ``dt_s`` (None: never hold)."""
+        return None if math.isinf(self.coast_limit_s) else round(self.coast_limit_s / dt_s)
 
 
 class KalmanState(NamedTuple):
@@ -123,12 +139,20 @@ def initial_kalman(cfg: EstimatorConfig, tgt_pos_w: Tensor, tgt_vel_w: Tensor, k
     return KalmanState(x, cov, torch.zeros_like(key))
 
 
-def predict(state: KalmanState, dt_s: float, accel_noise_mps2: float) -> KalmanState:
-    """One step of the constant-velocity model: ``x <- F x``, ``P <- F P F^T + q^2 G G^T``."""
+def predict(
+    state: KalmanState, dt_s: float, accel_noise_mps2: float, coast_limit_steps: int | None = None
+) -> KalmanState:
+    """One step of the constant-velocity model: ``x <- F x``, ``P <- F P F^T + q^2 G G^T``; an
+    agent more than ``coast_limit_steps`` steps without a detection holds its position with zero
+    velocity instead (None: pure constant velocity)."""
     f, g = transition(dt_s, state.x)
     x = state.x @ f.T
     cov = f @ state.cov @ f.T + accel_noise_mps2**2 * (g @ g.T)
-    return KalmanState(x, cov, state.since_detection_steps + 1)
+    since = state.since_detection_steps + 1
+    if coast_limit_steps is not None:
+        hold = torch.cat((state.x[:, :3], torch.zeros_like(state.x[:, 3:])), -1)
+        x = torch.where((since > coast_limit_steps).unsqueeze(-1), hold, x)
+    return KalmanState(x, cov, since)
 
 
 def update(state: KalmanState, z_w: Tensor, r_cov: Tensor, valid: Tensor) -> KalmanState:
@@ -151,10 +175,12 @@ def update(state: KalmanState, z_w: Tensor, r_cov: Tensor, valid: Tensor) -> Kal
     )
 
 
-def extrapolate(state: KalmanState, steps: int, dt_s: float, accel_noise_mps2: float) -> KalmanState:
+def extrapolate(
+    state: KalmanState, steps: int, dt_s: float, accel_noise_mps2: float, coast_limit_steps: int | None = None
+) -> KalmanState:
     """The filter predicted ``steps`` steps ahead (no measurements): exposure time -> now."""
     for _ in range(steps):  # L is a handful of steps; the loop is over time, not agents
-        state = predict(state, dt_s, accel_noise_mps2)
+        state = predict(state, dt_s, accel_noise_mps2, coast_limit_steps)
     return state
 
 

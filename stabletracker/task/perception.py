@@ -97,6 +97,7 @@ class Perceived(NamedTuple):
         tgt_vel_w: (N, 3) m/s, estimated target velocity now, world.
         tgt_cov: (N, 6, 6) the filter's covariance of them, now.
         detection: the frame delivered this step (``valid`` False when none).
+        detection_pos_w: (N, 3) m, that frame's target as a world point (zeros when none).
     """
 
     quad: QuadState
@@ -104,10 +105,12 @@ class Perceived(NamedTuple):
     tgt_vel_w: Tensor
     tgt_cov: Tensor
     detection: Detection
+    detection_pos_w: Tensor
 
 
 def _now(cfg: PerceptionConfig, dt_s: float, kalman: KalmanState) -> KalmanState:
-    return extrapolate(kalman, cfg.sensor.latency_steps, dt_s, cfg.estimator.accel_noise_mps2)
+    e = cfg.estimator
+    return extrapolate(kalman, cfg.sensor.latency_steps, dt_s, e.accel_noise_mps2, e.coast_limit_steps(dt_s))
 
 
 def perception_reset(
@@ -122,7 +125,9 @@ def perception_reset(
     step = torch.zeros_like(key)
     est = own_state_estimate(cfg.estimator, quad, key, step)
     none = no_detection(quad.pos_w.shape[0], quad.pos_w)
-    return PerceptionState(sensor, kalman), Perceived(est, now.x[:, :3], now.x[:, 3:], now.cov, none)
+    return PerceptionState(sensor, kalman), Perceived(
+        est, now.x[:, :3], now.x[:, 3:], now.cov, none, torch.zeros_like(tgt_pos_w)
+    )
 
 
 def perception_step(
@@ -136,8 +141,9 @@ def perception_step(
     sensor, det = detect(
         cfg.sensor, cam, state.sensor, quad.pos_w, quad.quat_wxyz, tgt_pos_w, est.pos_w, est.quat_wxyz, key, step
     )
-    kalman = predict(state.kalman, dt_s, cfg.estimator.accel_noise_mps2)
+    kalman = predict(state.kalman, dt_s, cfg.estimator.accel_noise_mps2, cfg.estimator.coast_limit_steps(dt_s))
     z_w, r_cov = detection_to_world(cfg.sensor, cam, det, cfg.estimator)
     kalman = update(kalman, z_w, r_cov, det.valid)
     now = _now(cfg, dt_s, kalman)
-    return PerceptionState(sensor, kalman), Perceived(est, now.x[:, :3], now.x[:, 3:], now.cov, det)
+    z_w = torch.where(det.valid.unsqueeze(-1), z_w, torch.zeros_like(z_w))
+    return PerceptionState(sensor, kalman), Perceived(est, now.x[:, :3], now.x[:, 3:], now.cov, det, z_w)

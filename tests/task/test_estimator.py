@@ -153,3 +153,21 @@ def test_own_state_noise_has_the_configured_spread_and_none_is_the_truth() -> No
     angle = 2 * torch.atan2(est.quat_wxyz[:, 1:].norm(dim=-1), est.quat_wxyz[:, 0])
     assert (angle**2).mean().sqrt().item() == pytest.approx(math.radians(2.0) * math.sqrt(3), rel=tol)
     assert torch.allclose(est.quat_wxyz.norm(dim=-1), torch.ones(n, dtype=F64))
+
+
+def test_past_the_coast_limit_the_estimate_holds_its_position_with_zero_velocity() -> None:
+    dt, limit = 0.03, 10
+    state = _state([1.0, 2.0, 1.5, 1.2, -0.4, 0.1], [0.01] * 3 + [0.04] * 3)
+    for _ in range(limit):  # within the limit: constant velocity
+        state = predict(state, dt, 2.0, limit)
+    coasted = torch.tensor([1.0, 2.0, 1.5], dtype=F64) + limit * dt * torch.tensor([1.2, -0.4, 0.1], dtype=F64)
+    assert torch.allclose(state.x[0, :3], coasted, atol=1e-12)
+    held = predict(predict(state, dt, 2.0, limit), dt, 2.0, limit)
+    assert torch.equal(held.x[0, :3], state.x[0, :3]) and (held.x[0, 3:] == 0).all()
+    assert held.cov[0, 0, 0] > state.cov[0, 0, 0] and held.since_detection_steps.item() == limit + 2
+    # A detection ends the hold: the update moves the estimate and restarts the count.
+    found = update(held, torch.tensor([[1.5, 1.8, 1.5]], dtype=F64), 0.01 * torch.eye(3, dtype=F64)[None],
+                   torch.tensor([True]))  # fmt: skip
+    assert found.since_detection_steps.item() == 0 and found.x[0, 0] > held.x[0, 0]
+    assert EstimatorConfig(coast_limit_s=0.3).coast_limit_steps(dt) == limit
+    assert EstimatorConfig(coast_limit_s=math.inf).coast_limit_steps(dt) is None
