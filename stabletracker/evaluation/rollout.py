@@ -328,12 +328,17 @@ class _PerceptionRecorder:
 
     def __init__(self) -> None:
         self.series: dict[str, list[Tensor]] = {
-            k: [] for k in ("detected", "est_target_pos_w", "est_target_vel_w", "est_pos_std_m", "since_detection_s")
-        }
+            k: []
+            for k in (
+                "detected", "detection_pos_w", "est_target_pos_w", "est_target_vel_w", "est_pos_std_m",
+                "since_detection_s",
+            )
+        }  # fmt: skip
 
     def add(self, seen: Perceived, since_detection_s: Tensor) -> None:
         rec = self.series
         rec["detected"].append(seen.detection.valid)
+        rec["detection_pos_w"].append(seen.detection_pos_w)  # the frame's exposure: latency_steps earlier
         rec["est_target_pos_w"].append(seen.tgt_pos_w)
         rec["est_target_vel_w"].append(seen.tgt_vel_w)
         rec["est_pos_std_m"].append(torch.diagonal(seen.tgt_cov[:, :3, :3], dim1=-2, dim2=-1).sum(-1).sqrt())
