@@ -98,7 +98,6 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from stabletracker.evaluation.compare import evaluate_policies
-    from stabletracker.evaluation.suites import suite_sensor
 
     suite, specs = _specs(args)
     names = args.policy or ["follower"]
@@ -108,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
     doc = evaluate_policies(names, specs, suite=suite, seed=args.seed, out_dir=out,
                             progress=not args.json and sys.stderr.isatty(),
                             allow_airframe_change=args.allow_airframe_change,
-                            sensor=args.sensor or suite_sensor(args.suite))
+                            sensor=args.sensor)
     if args.bar:
         from stabletracker.evaluation.bar import check_bar
 

@@ -16,6 +16,7 @@ from stabletracker.errors import ConfigError
 from stabletracker.evaluation.output import aggregate, camera_block, save_evaluation
 from stabletracker.evaluation.policies import labels_for, load_policy, task_config_for
 from stabletracker.evaluation.rollout import EvalResult, RunSpec, evaluate
+from stabletracker.evaluation.suites import suite_sensor
 from stabletracker.task.perception import PerceptionConfig
 
 
@@ -27,18 +28,21 @@ def evaluate_policies(
     out_dir: Path | None = None,
     progress: bool = False,
     allow_airframe_change: bool = False,
-    sensor: str = "ideal",
+    sensor: str | None = None,
 ) -> dict[str, Any]:
     """Evaluate every policy in ``names`` on ``specs``; write ``out_dir`` if given; return the doc.
     ``allow_airframe_change``: fly a policy whose airframe file changed since training (a warning
     instead of an error). ``sensor``: "ideal", or "realistic[,key=value...]" for the camera
-    detector and estimators (:meth:`PerceptionConfig.from_spec`), recorded in the doc.
+    detector and estimators (:meth:`PerceptionConfig.from_spec`), recorded in the doc; None: the
+    suite's own (``suites.SUITE_SENSORS``: realistic for "perception", else ideal), so every command
+    that runs a suite runs it the same way.
 
     All policies are loaded (and checked for a compatible task) before any simulation starts, so a
     bad name fails in a second, not after an hour of evaluation.
     """
     if not names:
         raise ConfigError("no policy given")
+    sensor = sensor or suite_sensor(suite)
     perception = PerceptionConfig.from_spec(sensor)  # a bad spec fails before any loading
     policies = [load_policy(n, allow_airframe_change) for n in names]
     labels = labels_for(names, policies)

@@ -25,13 +25,15 @@ DEFAULT_POLICY = "checkpoints/shac_quick"
 
 
 def perception_run(
-    policy_name: str = DEFAULT_POLICY, trajectory: str = "8", speed_mps: float = 3.0, sensor: str = "realistic"
-) -> tuple[EvalResult, PerceptionConfig]:
-    """The run the figure shows (one 30 s run from the front at d = 3 m, seed 0)."""
+    policy_name: str = DEFAULT_POLICY, trajectory: str = "8", speed_mps: float = 3.0, sensor: str = "realistic",
+    duration_s: float = 30.0,
+) -> tuple[EvalResult, PerceptionConfig]:  # fmt: skip
+    """The run the figure shows (one run from the front at d = 3 m, seed 0)."""
     policy = load_policy(policy_name)
     cfg = PerceptionConfig.from_spec(sensor)
     task_cfg = task_config_for([policy_name], [policy])
-    return evaluate(policy, [RunSpec(trajectory, speed_mps, 3.0, 0.0, 30.0)], task_cfg, 0, perception=cfg), cfg
+    spec = RunSpec(trajectory, speed_mps, 3.0, 0.0, duration_s)
+    return evaluate(policy, [spec], task_cfg, 0, perception=cfg), cfg
 
 
 def plot(result: EvalResult, cfg: PerceptionConfig, path: Path) -> None:
