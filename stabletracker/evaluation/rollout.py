@@ -223,7 +223,6 @@ class EvalResult:
             )
         return runs
 
-
     def _perception_summary(self, i: int) -> dict[str, float]:
         """Run ``i``'s detector and estimator figures: fraction of steps with a detection delivered,
         mean target position error of the estimate (m) and the longest gap between detections (s)."""
