@@ -85,7 +85,7 @@ class EstimatorConfig:
     own_vel_noise_mps: float = 0.05
     own_att_noise_deg: float = 0.5
     own_gyro_noise_radps: float = 0.02
-    coast_limit_s: float = 0.3
+    coast_limit_s: float = 0.5  # chosen on held-out loops (docs/perception.md), not on 8/B/D
 
     def __post_init__(self) -> None:
         for name in (

@@ -136,6 +136,9 @@ class TaskState(NamedTuple):
     # a run draws the same noise alone or in any batch, and a step mutates no generator for it.
     noise_key: Tensor  # (N,) int64, the agent's stream
     noise_step: Tensor  # (N,) int64, control steps since the stream started (not reset with episodes)
+    # () int64: control steps since the random targets were last re-drawn (redraw_every_steps):
+    # in the state, not the task, so that a resumed or copied state re-draws when the original would.
+    redraw_step: Tensor
 
 
 class StepResult(NamedTuple):
@@ -215,7 +218,6 @@ class TrackingTask:
             raise ConfigError(f"target has {self.target.num_scenes} scenes, task expects {cfg.num_scenes}")
         self.target = self.target.to(self.device, dtype)
         self.scene_of_agent = torch.arange(cfg.num_agents, device=self.device) // cfg.agents_per_scene
-        self._steps_since_redraw = 0
         self.agent_keys = self._draw_keys()
 
     def _draw_keys(self) -> Tensor:
@@ -226,11 +228,11 @@ class TrackingTask:
 
     def reseed(self, seed: int) -> None:
         """Restart every random stream of the task from ``seed``: the generator, the random
-        targets (re-drawn, if the task draws its own) and the agents' noise keys."""
+        targets (re-drawn, if the task draws its own) and the agents' noise keys (a state from
+        :meth:`reset` after this starts the re-draw counter afresh too)."""
         self.generator.manual_seed(int(seed))
         if self._random_targets:
             self.set_target(self._draw_targets())
-            self._steps_since_redraw = 0
         self.agent_keys = self._draw_keys()
 
     @property
@@ -322,6 +324,7 @@ class TrackingTask:
             distance_m=distance_m,
             noise_key=self.agent_keys if noise_key is None else noise_key.to(self.device, torch.long),
             noise_step=zeros.clone(),
+            redraw_step=torch.zeros((), dtype=torch.long, device=self.device),
         )
 
     def reset(self) -> tuple[TaskState, Tensor]:
@@ -416,14 +419,15 @@ class TrackingTask:
             _isolate_gradients(~finite, action, state.prev_action, *state.quad)
         episode_step = state.episode_step + 1
         truncated = (episode_step >= c.episode_steps) & ~terminated
-        nxt = TaskState(quad, time_s, action, episode_step, distance_m, state.noise_key, noise_step)
-
+        redraw_step = state.redraw_step
         if c.redraw_every_steps and self._random_targets:
-            self._steps_since_redraw += 1
-            if self._steps_since_redraw >= c.redraw_every_steps:
-                self._steps_since_redraw = 0
+            redraw_step = redraw_step + 1
+            if int(redraw_step) >= c.redraw_every_steps:
+                # The one change a step makes to the task: its table of random targets (training only).
+                redraw_step = torch.zeros_like(redraw_step)
                 self.target = self._draw_targets()
                 truncated = ~terminated  # every agent starts over on its new path
+        nxt = TaskState(quad, time_s, action, episode_step, distance_m, state.noise_key, noise_step, redraw_step)
 
         if not auto_reset:
             return StepResult(nxt, obs, reward, terms, terminated, truncated, obs)
@@ -436,7 +440,9 @@ class TrackingTask:
             quad, action, episode_step, obs, done, tgt.pos_w, tgt.vel_w, start,
             self._noise(state.noise_key, noise_step, stream=1), distance_r,
         )  # fmt: skip
-        reset_state = TaskState(quad_r, time_s, prev_action, episode_step_r, distance_r, state.noise_key, noise_step)
+        reset_state = TaskState(
+            quad_r, time_s, prev_action, episode_step_r, distance_r, state.noise_key, noise_step, redraw_step
+        )
         return StepResult(reset_state, new_obs, reward, terms, terminated, truncated, obs)
 
     def _changed_distance(self, distance_m: Tensor) -> Tensor:
@@ -501,5 +507,5 @@ class TrackingTask:
         """Detach the state from the autograd graph (between BPTT windows)."""
         return TaskState(
             state.quad.detach(), state.time_s.detach(), state.prev_action.detach(), state.episode_step,
-            state.distance_m.detach(), state.noise_key, state.noise_step,
+            state.distance_m.detach(), state.noise_key, state.noise_step, state.redraw_step,
         )

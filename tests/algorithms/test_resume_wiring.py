@@ -3,7 +3,7 @@ the run: N windows straight through must give bit-identical parameters and task 
 windows, a checkpoint, a fresh SHAC object loading it, and the other N/2.
 
 The tiny preset never re-draws (redraw_every_steps 0) and its 100-step episodes outlast its 32
-control steps, so the scene targets, the task's re-draw counter (``_steps_since_redraw``) and the
+control steps, so the scene targets, the re-draw counter (``TaskState.redraw_step``) and the
 agents' ``episode_step`` could go unrestored without its resume test noticing. Here, with
 horizon 8 and 2 windows (control steps 1-16, checkpoint after step 8):
 * targets re-drawn at control steps 5, 10 and 15 (every 5): at the checkpoint the targets are the
@@ -43,19 +43,19 @@ def test_resume_across_target_redraws_and_truncations_is_bit_identical(tmp_path:
     first = SHAC(cfg, seed=4)
     train(first, cfg, tmp_path / "b", 4, "test", progress=False, stop_at_steps=32)
     # The checkpoint moment is the one the docstring describes (so the test can see each piece).
-    assert first.global_steps == 32 and first.task._steps_since_redraw == 8 - 5
+    assert first.global_steps == 32 and int(first.state.redraw_step) == 8 - 5
     assert not torch.equal(first.task.target.pos_w, seed_targets)  # re-drawn once
     alive = first.state.episode_step > 0  # (a crash would restart an agent at 0)
     assert alive.any() and (first.state.episode_step[alive] == 3).all()
 
     resumed = SHAC(cfg, seed=4)  # a fresh object: the seed's targets, counter 0, fresh episodes
-    assert resumed.task._steps_since_redraw == 0 and torch.equal(resumed.task.target.pos_w, seed_targets)
+    assert int(resumed.state.redraw_step) == 0 and torch.equal(resumed.task.target.pos_w, seed_targets)
     train(resumed, cfg, tmp_path / "b", 4, "test", resume=True, progress=False)
 
     assert resumed.global_steps == straight.global_steps == 64
     assert torch.equal(_params(resumed), _params(straight))
     assert torch.equal(resumed.task.target.pos_w, straight.task.target.pos_w)
-    assert resumed.task._steps_since_redraw == straight.task._steps_since_redraw == 16 - 15
+    assert int(resumed.state.redraw_step) == int(straight.state.redraw_step) == 16 - 15
     for a, b in zip(resumed.state, straight.state, strict=True):
         if isinstance(a, torch.Tensor):
             assert torch.equal(a, b)

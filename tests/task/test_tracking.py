@@ -57,7 +57,10 @@ def _state(
     steps = torch.zeros(n, dtype=torch.long) if episode_step is None else torch.as_tensor(episode_step)
     dist = torch.full((n,), task.cfg.distance_m) if distance_m is None else torch.as_tensor(distance_m)
     keys = torch.arange(n, dtype=torch.long)
-    return TaskState(quad, torch.zeros(task.cfg.num_scenes), _hover(n, task), steps, dist, keys, torch.zeros_like(keys))
+    return TaskState(
+        quad, torch.zeros(task.cfg.num_scenes), _hover(n, task), steps, dist, keys, torch.zeros_like(keys),
+        torch.zeros((), dtype=torch.long),
+    )
 
 
 def _hover(n: int, task: TrackingTask) -> torch.Tensor:

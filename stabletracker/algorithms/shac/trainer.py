@@ -275,6 +275,7 @@ class SHAC:
                 "distance_m": self.state.distance_m,
                 "noise_key": self.state.noise_key,
                 "noise_step": self.state.noise_step,
+                "redraw_step": self.state.redraw_step,
             },
             "obs": self.obs,
             "target": {
@@ -293,7 +294,6 @@ class SHAC:
                 "grad_norm_mean": self.grad_norm_mean,
                 "accepted_updates": self.accepted_updates,
                 "spike_skips": self.spike_skips,
-                "steps_since_redraw": self.task._steps_since_redraw,
             },
         }
 
@@ -310,23 +310,23 @@ class SHAC:
         self.policy_gen.set_state(g["policy"])
         self.shuffle_gen.set_state(g["shuffle"])
         torch.set_rng_state(g["torch"])
-        ts = data["task_state"]
+        ts, c = data["task_state"], data["counters"]
+        # Checkpoints from before 2026-12-15 (afternoon) kept the re-draw counter on the task.
+        redraw_step = ts.get("redraw_step", torch.tensor(int(c.get("steps_since_redraw", 0))))
         self.state = TaskState(
             QuadState(*ts["quad"]), ts["time_s"], ts["prev_action"], ts["episode_step"], ts["distance_m"],
-            ts["noise_key"], ts["noise_step"],
+            ts["noise_key"], ts["noise_step"], redraw_step,
         )
         self.task.agent_keys = self.state.noise_key
         self.obs = data["obs"]
         t = dict(data["target"])
         t["names"] = tuple(t["names"])
         self.task.target = SampledTrajectory(**t)
-        c = data["counters"]
         self.global_steps, self.bad_updates = c["global_steps"], c["bad_updates"]
         # Checkpoints from before spike rejection lack these: start its statistics afresh.
         self.grad_norm_mean = float(c.get("grad_norm_mean", 0.0))
         self.accepted_updates = int(c.get("accepted_updates", 0))
         self.spike_skips = int(c.get("spike_skips", 0))
-        self.task._steps_since_redraw = c["steps_since_redraw"]
 
     def save(self, run_dir: Path, meta: dict[str, Any]) -> None:
         if self.rank != 0:  # rank 0 writes; the others hold identical parameters
