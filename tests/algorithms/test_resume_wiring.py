@@ -67,3 +67,18 @@ def test_resume_across_target_redraws_and_truncations_is_bit_identical(tmp_path:
         return [r for r in rows if ",charts/agent_steps_per_s," not in r]
 
     assert len(curve("a")) > 20 and curve("a") == curve("b")
+
+
+def test_a_checkpoint_from_before_the_counter_moved_into_the_state_resumes_its_count() -> None:
+    """Checkpoints written before 2026-12-15 (afternoon) kept the re-draw counter with the task
+    (``counters.steps_since_redraw``); loading one puts it into ``TaskState.redraw_step``."""
+    cfg = _cfg()
+    old = SHAC(cfg, seed=4).state_dict()
+    del old["task_state"]["redraw_step"]
+    old["counters"]["steps_since_redraw"] = 3
+    algo = SHAC(cfg, seed=4)
+    algo.load_state_dict(old)
+    assert int(algo.state.redraw_step) == 3
+    for _ in range(2):  # the re-draw comes at the 5th step, as it would have
+        algo.state = algo.task.step(algo.state, algo.actor(algo.obs)).state
+    assert int(algo.state.redraw_step) == 0
