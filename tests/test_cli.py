@@ -8,21 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from stabletracker.cli import main
-
 RUN_KEYS = {
     "trajectory", "speed", "distance", "perspective_deg", "duration_s", "start_tilt_deg", "mae", "std", "lost_fraction"
 }
 
 
-def _run(argv: list[str], capsys) -> tuple[int, str, str]:
-    """Exit code, stdout, stderr of ``stabletracker ARGV`` (argparse errors raise SystemExit)."""
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def _line_csv(path: Path) -> Path:
@@ -43,10 +33,10 @@ def _check_doc(doc: dict, trajectories: list[str]) -> None:
         assert 0.0 <= run["lost_fraction"] <= 1.0
 
 
-def test_eval_json_for_every_builtin_and_a_csv(tmp_path, capsys) -> None:
+def test_eval_json_for_every_builtin_and_a_csv(tmp_path, cli) -> None:
     csv = str(_line_csv(tmp_path / "line.csv"))
     names = ["8", "B", "D", "circle", csv]
-    code, out, err = _run(["eval", "--trajectory", *names, "--duration", "2", "--json"], capsys)
+    code, out, err = cli(["eval", "--trajectory", *names, "--duration", "2", "--json"])
     assert code == 0, err
     doc = json.loads(out)  # the whole of stdout is one JSON document
     _check_doc(doc, names)
@@ -54,10 +44,9 @@ def test_eval_json_for_every_builtin_and_a_csv(tmp_path, capsys) -> None:
     assert all(r["lost_fraction"] == 0.0 for r in doc["runs"])
 
 
-def test_eval_table_without_json(capsys) -> None:
-    code, out, err = _run(
-        ["eval", "--trajectory", "circle", "--duration", "2", "--perspective", "90", "--distance", "2.5"],
-        capsys,
+def test_eval_table_without_json(cli) -> None:
+    code, out, err = cli(
+        ["eval", "--trajectory", "circle", "--duration", "2", "--perspective", "90", "--distance", "2.5"]
     )
     assert code == 0, err
     lines = out.splitlines()
@@ -120,16 +109,16 @@ USER_ERRORS = {
 
 
 @pytest.mark.parametrize("case", sorted(USER_ERRORS))
-def test_user_errors_print_one_line(case: str, capsys) -> None:
+def test_user_errors_print_one_line(case: str, cli) -> None:
     extra, fragment = USER_ERRORS[case]
-    code, out, err = _run(["eval", "--trajectory", "circle", "--duration", "2", *extra], capsys)
+    code, out, err = cli(["eval", "--trajectory", "circle", "--duration", "2", *extra])
     _assert_one_error_line(code, out, err, fragment)
 
 
 @pytest.mark.parametrize("kind", ["missing_column", "nan", "non_increasing_t", "three_rows", "not_a_number"])
-def test_malformed_csv_prints_one_line(kind: str, tmp_path, capsys) -> None:
+def test_malformed_csv_prints_one_line(kind: str, tmp_path, cli) -> None:
     path = _bad_csv(tmp_path, kind)
-    code, out, err = _run(["eval", "--duration", "2", "--trajectory", path], capsys)
+    code, out, err = cli(["eval", "--duration", "2", "--trajectory", path])
     # The message names the file (and the line, where one is at fault).
     _assert_one_error_line(code, out, err, path)
     # Header = line 1, so the bad second data row is line 3; the repeated t = 1 is line 4.
@@ -137,9 +126,9 @@ def test_malformed_csv_prints_one_line(kind: str, tmp_path, capsys) -> None:
     assert line in err
 
 
-def test_bad_command_and_missing_command(capsys) -> None:
+def test_bad_command_and_missing_command(cli) -> None:
     for argv in (["evaluate"], [], ["eval", "--no-such-flag"]):
-        code, out, err = _run(argv, capsys)
+        code, out, err = cli(argv)
         _assert_one_error_line(code, out, err, "")
 
 
@@ -152,12 +141,11 @@ def _assert_one_error_line(code: int, out: str, err: str, fragment: str) -> None
     assert fragment in lines[0], (fragment, lines[0])
 
 
-def test_demo_on_a_reduced_suite_writes_report(tmp_path, capsys) -> None:
+def test_demo_on_a_reduced_suite_writes_report(tmp_path, cli) -> None:
     out = tmp_path / "demo"
-    code, stdout, err = _run(
+    code, stdout, err = cli(
         ["demo", "--policies", "follower", "--suite", "quick", "accel", "--max-runs", "2", "--duration", "1",
-         "--out", str(out)],
-        capsys,
+         "--out", str(out)]
     )
     assert code == 0, err
     assert "suite quick:" in stdout and "suite accel:" in stdout and "report:" in stdout
@@ -171,8 +159,8 @@ def test_demo_on_a_reduced_suite_writes_report(tmp_path, capsys) -> None:
     assert (out / "report" / "figures" / "error_curves.png").is_file()
 
 
-def test_report_on_a_missing_folder_is_one_line(tmp_path, capsys) -> None:
-    code, out, err = _run(["report", str(tmp_path / "nope"), "--out", str(tmp_path / "r")], capsys)
+def test_report_on_a_missing_folder_is_one_line(tmp_path, cli) -> None:
+    code, out, err = cli(["report", str(tmp_path / "nope"), "--out", str(tmp_path / "r")])
     _assert_one_error_line(code, out, err, "nope")
 
 

@@ -315,11 +315,7 @@ class _Recorder:
 
     def arrays(self, num_runs: int) -> dict[str, np.ndarray]:
         """(runs, T, ...) numpy series of the first ``num_runs`` runs (float64; ``lost`` bool)."""
-        out = {}
-        for k, v in self.series.items():
-            x = torch.stack(v, dim=1)[:num_runs]
-            out[k] = (x if k == "lost" else x.double()).cpu().numpy()
-        return out
+        return _stacked(self.series, num_runs)
 
 
 class _PerceptionRecorder:
@@ -344,11 +340,18 @@ class _PerceptionRecorder:
         rec["since_detection_s"].append(since_detection_s)
 
     def arrays(self, num_runs: int) -> dict[str, np.ndarray]:
-        out = {}
-        for k, v in self.series.items():
-            x = torch.stack(v, dim=1)[:num_runs]
-            out[k] = (x if k == "detected" else x.double()).cpu().numpy()
-        return out
+        """(runs, T, ...) numpy series of the first ``num_runs`` runs (float64; ``detected`` bool)."""
+        return _stacked(self.series, num_runs)
+
+
+def _stacked(series: dict[str, list[Tensor]], num_runs: int) -> dict[str, np.ndarray]:
+    """Per-step lists of (B, ...) tensors -> (runs, T, ...) numpy arrays of the first ``num_runs``
+    runs; boolean series stay boolean, the others become float64."""
+    out = {}
+    for k, v in series.items():
+        x = torch.stack(v, dim=1)[:num_runs]
+        out[k] = (x if x.dtype == torch.bool else x.double()).cpu().numpy()
+    return out
 
 
 def _perceived_obs(task: TrackingTask, state: TaskState, seen: Perceived) -> Tensor:

@@ -5,7 +5,6 @@ import json
 
 import numpy as np
 
-from stabletracker.cli import main
 from stabletracker.evaluation.policies import load_policy
 from stabletracker.evaluation.rollout import RunSpec, evaluate
 from stabletracker.evaluation.suites import suite_sensor, suite_specs
@@ -60,27 +59,20 @@ def test_the_perception_suite_is_the_bars_d3_grid_with_the_realistic_sensor() ->
     assert suite_sensor("perception") == "realistic" and suite_sensor("bar") == suite_sensor(None) == "ideal"
 
 
-def _run(argv: list[str], capsys) -> tuple[int, str, str]:
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
-def test_eval_sensor_realistic_on_a_short_grid(capsys) -> None:
+def test_eval_sensor_realistic_on_a_short_grid(cli) -> None:
     argv = ["eval", "--policy", SHIPPED, "--trajectory", "8", "--speed", "1.5", "3", "--duration", "1", "--json"]
-    code, out, err = _run([*argv, "--sensor", "realistic,latency_steps=3"], capsys)
+    code, out, err = cli([*argv, "--sensor", "realistic,latency_steps=3"])
     assert code == 0, err
     doc = json.loads(out)
     assert len(doc["runs"]) == 2 and all("perception" in r for r in doc["runs"])
-    code, out, _ = _run(argv, capsys)
+    code, out, _ = cli(argv)
     assert code == 0 and all("perception" not in r for r in json.loads(out)["runs"])
 
 
-def test_bad_sensor_options_are_one_line_errors(capsys) -> None:
+def test_bad_sensor_options_are_one_line_errors(cli) -> None:
     for spec, message in (("foo", "sensor must be one of"), ("realistic,latency_steps=-1", "latency_steps")):
-        code, out, err = _run(["eval", "--duration", "1", "--sensor", spec], capsys)
+        code, out, err = cli(["eval", "--duration", "1", "--sensor", spec])
         assert code == 2 and out == ""
         assert err.startswith("error: ") and message in err and err.count("\n") == 1
