@@ -281,6 +281,14 @@ class Quadrotor:
             thrust=thrust,
         )
 
+    def ctbr_command(self, state: QuadState, action: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """What :meth:`step_ctbr` hands its rate controller for CTBR ``action`` (N, 4): collective
+        thrust (N,) N, body-rate setpoint (N, 3) rad/s, and the new delay queue. For a second
+        simulator that flies the same command (dynamics/rotorpy_sim.py)."""
+        applied, queue = self._delay(state, action)
+        thrust_n, omega_des = self._ctbr_setpoint(applied)
+        return thrust_n, torch.stack(omega_des, -1), queue
+
     def rate_controller(self, state: QuadState, thrust_n: Tensor, omega_des_b: Tensor) -> Tensor:
         """Rotor thrust commands (N, 4) from collective thrust (N,) and body-rate setpoint (N, 3)."""
         return torch.stack(self._rate_controller(_Parts.of(state), thrust_n, omega_des_b.unbind(-1)), -1)
