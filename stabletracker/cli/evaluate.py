@@ -30,6 +30,8 @@ def add_parser(sub) -> None:
     )
     e.add_argument("--sensor", help="ideal (privileged target state, the default) or realistic[,KEY=VALUE...]: "
                    "camera detector + Kalman filter + own-state noise (docs/perception.md)")
+    e.add_argument("--sim", help="ours (the default) or rotorpy[,aero=on|off][,rates=ours|rotorpy]: fly the runs in "
+                   "RotorPy, a second simulator with its aerodynamic model (docs/second_simulator.md)")
     e.add_argument("--trajectory", nargs="+",
                    help="one or more of 8, B, D, circle, accel, maneuver, valK / tightK (held-out loops), or a "
                    "CSV path with columns t,x,y,z (default 8)")
@@ -107,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
     doc = evaluate_policies(names, specs, suite=suite, seed=args.seed, out_dir=out,
                             progress=not args.json and sys.stderr.isatty(),
                             allow_airframe_change=args.allow_airframe_change,
-                            sensor=args.sensor)
+                            sensor=args.sensor, sim=args.sim)
     if args.bar:
         from stabletracker.evaluation.bar import check_bar
 

@@ -27,6 +27,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from stabletracker.dynamics.rotorpy_sim import RotorPyConfig, RotorPyQuadrotor
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.metrics import distance_responses, summarize
 from stabletracker.targets import (
@@ -366,6 +367,7 @@ def evaluate(
     device: str = "cpu",
     progress: bool = False,
     perception: PerceptionConfig | None = None,
+    sim: RotorPyConfig | None = None,
 ) -> EvalResult:
     """Run ``policy`` on every spec in one batch and return the time series.
 
@@ -375,6 +377,8 @@ def evaluate(
     ``perception``: a realistic sensor and estimator between the simulator and the policy (module
     docstring); None or kind "ideal": the privileged observation. The sensor draws from the same
     per-run streams, so this too is the same alone or in any batch.
+    ``sim``: None for our simulator, else the runs fly in RotorPy (dynamics/rotorpy_sim.py), a
+    per-run numpy loop; its batch is not padded (its runs agree alone and batched to round-off).
     """
     if not specs:
         raise ConfigError("no evaluation runs given")
@@ -389,9 +393,12 @@ def evaluate(
     # vectorised path and a run's result is bit-identical alone or in any batch. The baselines do
     # not pad (the planner's cost and statistics grow with the batch); their runs agree alone and
     # batched to float round-off.
-    batch = specs + [specs[0]] * (-len(specs) % getattr(policy, "batch_block", 1))
+    block = getattr(policy, "batch_block", 1) if sim is None else 1  # RotorPy: padded runs would cost seconds
+    batch = specs + [specs[0]] * (-len(specs) % block)
     steps = round(specs[0].duration_s / base.sim.ctrl_dt_s)
     task, state, obs = _eval_task(policy, batch, base, steps, seed, device)
+    if sim is not None:  # the same task (targets, metrics, termination) around the other simulator
+        task.quad = RotorPyQuadrotor(task.quad, sim)  # type: ignore[assignment]
     desired = _desired_distances(batch, steps, task.dt_s).to(task.device, task.dtype)  # (T, B)
     perc = perception if perception is not None and perception.realistic else None
     prec = _PerceptionRecorder() if perc is not None else None
