@@ -204,6 +204,8 @@ class RotorPyQuadrotor:
         self.vehicle.weight = np.array([0.0, 0.0, -base.airframe.mass_kg * base.gravity_mps2])
 
     def __getattr__(self, name: str) -> Any:
+        if name == "base":  # not set yet (copy, unpickling): no recursion
+            raise AttributeError(name)
         return getattr(self.base, name)
 
     def step_ctbr(self, state: QuadState, action: Tensor) -> QuadState:
