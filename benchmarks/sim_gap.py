@@ -50,7 +50,8 @@ def main(ours_dir: str, rotorpy_dir: str) -> None:
     for name, ca in bar_a["checks"].items():
         cb = bar_b["checks"][name]
         cell = lambda c: f"{c['value']:.4f} {'pass' if c['pass'] else '**FAIL**'}"  # noqa: E731
-        print(f"| {name} | {ca['limit']:g} | {cell(ca)} | {cell(cb)} |")
+        label = name.replace("|", "\\|")  # a markdown cell
+        print(f"| {label} | {ca['limit']:g} | {cell(ca)} | {cell(cb)} |")
     print(f"| **bar** | | {'pass' if bar_a['pass'] else 'FAIL'} | {'pass' if bar_b['pass'] else 'FAIL'} |\n")
     print("| d m | speed m/s | runs | \\|e_H\\| ours / RotorPy | \\|e_V\\| ours / RotorPy | \\|e_d\\| m ours / RotorPy "
           "| lost mean (max) ours | lost mean (max) RotorPy |")  # fmt: skip

@@ -96,7 +96,7 @@ def parse_sim(text: str | None) -> RotorPyConfig | None:
 
 
 def _rotorpy() -> Any:
-    """The rotorpy package's vehicle module, or a one-line error saying how to install it."""
+    """(RotorPy's vehicle module, its Hummingbird params), or a one-line error saying how to install it."""
     try:
         from rotorpy.vehicles import hummingbird_params, multirotor
     except ImportError:
