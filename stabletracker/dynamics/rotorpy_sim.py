@@ -189,9 +189,9 @@ class RotorPyQuadrotor:
     def __init__(
         self, base: Quadrotor, cfg: RotorPyConfig | None = None, integrator_kwargs: dict[str, Any] | None = None
     ) -> None:
-        """``integrator_kwargs``: for ``scipy.integrate.solve_ivp``; default RotorPy's own (RK45 at
-        rtol 1e-3, whose error, ~3e-3 in attitude over 1 s of a body-rate step, exceeds our 5 ms
-        Euler's); the equivalence test tightens it."""
+        """``integrator_kwargs``: for ``scipy.integrate.solve_ivp``; default RotorPy's own (RK45,
+        rtol 1e-3). Over 5 ms sub-steps that is already tight: rtol 1e-10 left the equivalence
+        test's differences unchanged to three digits."""
         self.base, self.cfg = base, cfg or RotorPyConfig()
         multirotor, _ = _rotorpy()
         params = rotorpy_params(base.airframe, self.cfg.aero)
