@@ -1,11 +1,12 @@
 """Bottom layer: airframe parameters, state record, rotations and the batched differentiable step."""
 
-from stabletracker.dynamics.params import Airframe, SimConfig, builtin_airframes
+from stabletracker.dynamics.params import Airframe, Plant, SimConfig, builtin_airframes
 from stabletracker.dynamics.quadrotor import Quadrotor, allocation_matrix, clamp_straight_through
 from stabletracker.dynamics.state import QuadState
 
 __all__ = [
     "Airframe",
+    "Plant",
     "QuadState",
     "Quadrotor",
     "SimConfig",

@@ -143,6 +143,42 @@ class Airframe:
         raise ConfigError(f"unknown airframe '{name}' (built-in: {', '.join(builtin_airframes())})")
 
 
+@dataclass(frozen=True)
+class Plant:
+    """How the vehicle that flies differs from the airframe its flight controller is set up for.
+
+    The flight controller (the CTBR thrust map, the rate controller's inertia, the mixer) and
+    every controller that reads :class:`~stabletracker.dynamics.quadrotor.Quadrotor` (the SO(3)
+    baselines) keep the nominal airframe; only the rigid body and the rotors change. That is
+    what makes a mass or inertia error felt: with the true mass in the thrust map as well, a
+    collective-acceleration command would hide it. Defaults: no change (bit-identical physics).
+    """
+
+    mass_scale: float = 1.0  # true mass / airframe mass
+    inertia_scale: float = 1.0  # true inertia / airframe inertia, every axis
+    # Rotor thrust per unit of commanded thrust (battery sag, worn props): the thrust-to-weight
+    # ratio and every command's effect scale by it, the thrust the controller asks for does not.
+    thrust_scale: float = 1.0
+    motor_time_constant_s: float | None = None  # the rotors' true lag; None: the airframe's
+
+    def __post_init__(self) -> None:
+        _positive("mass_scale", self.mass_scale)
+        _positive("inertia_scale", self.inertia_scale)
+        _positive("thrust_scale", self.thrust_scale)
+        if self.motor_time_constant_s is not None:
+            _non_negative("motor_time_constant_s", self.motor_time_constant_s)
+
+    def validate_against(self, airframe: Airframe, gravity_mps2: float) -> None:
+        """The true vehicle must still be able to hover on its rotors."""
+        max_n = 4 * airframe.max_thrust_per_rotor_n * self.thrust_scale
+        hover_n = airframe.mass_kg * self.mass_scale * gravity_mps2
+        if max_n <= hover_n:
+            raise ConfigError(
+                f"perturbed vehicle cannot hover: max thrust {max_n:.3f} N (thrust_scale {self.thrust_scale:g}) "
+                f"is not above its weight {hover_n:.3f} N (mass_scale {self.mass_scale:g})"
+            )
+
+
 def builtin_airframes() -> list[str]:
     return sorted(p.stem for p in AIRFRAME_DIR.glob("*.yaml"))
 

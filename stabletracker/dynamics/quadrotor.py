@@ -5,7 +5,8 @@ Physics (paper Eq. dynamics), per physics sub-step of ``dt = physics_dt_s``:
     p' = v,   v' = R (f + d) / m + g,   q' = q ⊗ (0, w) / 2,   w' = J^-1 (tau - w x J w)
 
 with f = (0, 0, sum T_i) along body z, body-frame drag d = -(k_lin v_b + k_quad v_b |v_b|) per
-axis, and tau from the X-layout allocation of the rotor thrusts T_i. Integration is
+axis on the velocity relative to the air, v_b = R^T (v - w_wind) (no wind unless a step is given
+one), and tau from the X-layout allocation of the rotor thrusts T_i. Integration is
 semi-implicit (symplectic) Euler: velocities first, then positions and attitude with the new
 velocities; the quaternion is renormalised after each sub-step. Rotor thrusts follow their
 commands through an exactly discretised first-order lag, alpha = 1 - exp(-dt / tau_m).
@@ -16,7 +17,9 @@ Two public entry points, each one control step of ``ctrl_dt_s`` (= ``substeps`` 
 * :meth:`Quadrotor.step_ctbr` takes CTBR actions in [-1, 1]^4 (collective thrust, body rates),
   runs the PD body-rate controller and the mixer at every sub-step, as a flight controller would.
 
-An optional FIFO delays the command by ``command_delay_steps`` control steps. Saturations are a
+A :class:`~stabletracker.dynamics.params.Plant` makes the flown vehicle (mass, inertia, rotor
+thrust gain and lag) differ from the airframe the flight controller is set up for; the default
+changes nothing. An optional FIFO delays the command by ``command_delay_steps`` control steps. Saturations are a
 hard clamp by default (zero gradient outside the limits); ``SimConfig.saturation =
 "straight_through"`` passes gradients through them instead, which wrecked BPTT training
 (docs/dynamics.md).
@@ -32,7 +35,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from stabletracker.dynamics.params import Airframe, SimConfig
+from stabletracker.dynamics.params import Airframe, Plant, SimConfig
 from stabletracker.dynamics.rotations import (
     Parts,
     cross_parts,
@@ -135,10 +138,13 @@ class Quadrotor:
         sim: SimConfig | None = None,
         device: torch.device | str | None = None,
         dtype: torch.dtype = torch.float32,
+        plant: Plant | None = None,
     ) -> None:
         self.airframe = airframe or Airframe()
         self.sim = sim or SimConfig()
+        self.plant = plant or Plant()
         self.airframe.validate_against(self.sim.gravity_mps2)
+        self.plant.validate_against(self.airframe, self.sim.gravity_mps2)
         self.device = torch.device(device) if device is not None else torch.device("cpu")
         self.dtype = dtype
         af, sim = self.airframe, self.sim
@@ -148,14 +154,19 @@ class Quadrotor:
 
         # Constants are Python floats: they are baked into the compiled kernel and adopt the
         # state's dtype and device, so one Quadrotor serves float32/float64 alike.
+        # The airframe's mass and inertia are the flight controller's model (the CTBR map, the rate
+        # loop, and what the SO(3) baselines read); the rigid body integrates the plant's.
         self.mass_kg = af.mass_kg
         self.inertia_kgm2 = tuple(af.inertia_kgm2)
+        self.body_mass_kg = af.mass_kg * self.plant.mass_scale
+        self.body_inertia_kgm2 = tuple(j * self.plant.inertia_scale for j in af.inertia_kgm2)
+        self.thrust_gain = self.plant.thrust_scale
         self.gravity_mps2 = sim.gravity_mps2
         alloc = allocation_matrix(af)
         self.alloc: list[list[float]] = alloc.tolist()
         self.alloc_inv: list[list[float]] = torch.linalg.inv(alloc).tolist()
         self.max_thrust_n = af.max_thrust_per_rotor_n
-        tau = af.motor_time_constant_s
+        tau = af.motor_time_constant_s if self.plant.motor_time_constant_s is None else self.plant.motor_time_constant_s
         self.motor_alpha = 1.0 if tau == 0 else 1.0 - math.exp(-sim.physics_dt_s / tau)
         self.rate_kp = tuple(af.rate_kp_per_s)
         self.rate_kd = tuple(af.rate_kd_s)
@@ -254,13 +265,17 @@ class Quadrotor:
         cmd = const_matvec(self.alloc_inv, (thrust_n, *tau_des))
         return tuple(self._clamp(c, 0.0, self.max_thrust_n) for c in cmd)
 
-    def _substep(self, x: _Parts, rotor_cmd_n: Parts) -> _Parts:
-        """Advance one physics sub-step of ``physics_dt_s`` under rotor thrust commands."""
-        dt, j, m = self.dt_s, self.inertia_kgm2, self.mass_kg
+    def _substep(self, x: _Parts, rotor_cmd_n: Parts, wind: Parts | None = None) -> _Parts:
+        """Advance one physics sub-step of ``physics_dt_s`` under rotor thrust commands, in the
+        air velocity ``wind`` (world, m/s; None: still air)."""
+        dt, j, m = self.dt_s, self.body_inertia_kgm2, self.body_mass_kg
+        if self.thrust_gain != 1.0:  # a Python-level branch: the nominal plant runs the same ops as before
+            rotor_cmd_n = tuple(c * self.thrust_gain for c in rotor_cmd_n)
         thrust = tuple(t + self.motor_alpha * (c - t) for t, c in zip(x.thrust, rotor_cmd_n, strict=True))
         wrench = const_matvec(self.alloc, thrust)  # collective, tau_x, tau_y, tau_z
         rows = rotmat_parts(x.quat)
-        vel_b = rotate_inv_parts(rows, x.vel)
+        air = x.vel if wind is None else tuple(v - w for v, w in zip(x.vel, wind, strict=True))
+        vel_b = rotate_inv_parts(rows, air)  # drag acts on the velocity relative to the air
         force_b = tuple(
             -(x.drag_lin[i] * vel_b[i] + x.drag_quad[i] * vel_b[i] * vel_b[i].abs())
             + (wrench[0] if i == 2 else 0.0)
@@ -285,9 +300,11 @@ class Quadrotor:
         """Rotor thrust commands (N, 4) from collective thrust (N,) and body-rate setpoint (N, 3)."""
         return torch.stack(self._rate_controller(_Parts.of(state), thrust_n, omega_des_b.unbind(-1)), -1)
 
-    def substep(self, state: QuadState, rotor_cmd_n: Tensor) -> QuadState:
-        """One physics sub-step under rotor thrust commands (N, 4); the delay queue is untouched."""
-        return self._substep(_Parts.of(state), rotor_cmd_n.unbind(-1)).into(state, state.cmd_queue)
+    def substep(self, state: QuadState, rotor_cmd_n: Tensor, wind_w: Tensor | None = None) -> QuadState:
+        """One physics sub-step under rotor thrust commands (N, 4) in wind ``wind_w`` (N, 3) m/s,
+        world (None: still air); the delay queue is untouched."""
+        wind = None if wind_w is None else wind_w.unbind(-1)
+        return self._substep(_Parts.of(state), rotor_cmd_n.unbind(-1), wind).into(state, state.cmd_queue)
 
     def _delay(self, state: QuadState, command: Tensor) -> tuple[Tensor, Tensor]:
         """Push ``command`` into the FIFO, pop the one due now. Returns (applied, new queue)."""
@@ -296,33 +313,39 @@ class Quadrotor:
         queue = torch.cat((state.cmd_queue, command.unsqueeze(1)), dim=1)
         return queue[:, 0], queue[:, 1:]
 
-    def _controlled_substep_eager(self, x: _Parts, thrust_n: Tensor, omega_des: Parts) -> _Parts:
-        return self._substep(x, self._rate_controller(x, thrust_n, omega_des))
+    def _controlled_substep_eager(
+        self, x: _Parts, thrust_n: Tensor, omega_des: Parts, wind: Parts | None = None
+    ) -> _Parts:
+        return self._substep(x, self._rate_controller(x, thrust_n, omega_des), wind)
 
-    def _step_ctbr(self, state: QuadState, action: Tensor) -> QuadState:
+    def _step_ctbr(self, state: QuadState, action: Tensor, wind: Parts | None = None) -> QuadState:
         applied, queue = self._delay(state, action)
         thrust_n, omega_des = self._ctbr_setpoint(applied)
         x = _Parts.of(state)
         for _ in range(self.substeps):
-            x = self._controlled_substep(x, thrust_n, omega_des)
+            x = self._controlled_substep(x, thrust_n, omega_des, wind)
         return x.into(state, queue)
 
-    def _step_rotor(self, state: QuadState, rotor_cmd_n: Tensor) -> QuadState:
+    def _step_rotor(self, state: QuadState, rotor_cmd_n: Tensor, wind: Parts | None = None) -> QuadState:
         applied, queue = self._delay(state, rotor_cmd_n)
         cmd = self._clamp(applied, 0.0, self.max_thrust_n).unbind(-1)
         x = _Parts.of(state)
         for _ in range(self.substeps):
-            x = self._substep(x, cmd)
+            x = self._substep(x, cmd, wind)
         return x.into(state, queue)
 
     # ----------------------------------------------------------------- public steps
-    def step_ctbr(self, state: QuadState, action: Tensor) -> QuadState:
-        """One control step under CTBR actions (N, 4) in [-1, 1]."""
-        return self._ctbr_impl(state, columns(action.unbind(-1)))
+    # ``wind_w`` (N, 3) m/s, world: the air velocity, held over the control step (gusts vary on
+    # the scale of seconds, not of a 30 ms step); None: still air, the exact physics of before.
+    def step_ctbr(self, state: QuadState, action: Tensor, wind_w: Tensor | None = None) -> QuadState:
+        """One control step under CTBR actions (N, 4) in [-1, 1], in wind ``wind_w``."""
+        wind = None if wind_w is None else wind_w.unbind(-1)
+        return self._ctbr_impl(state, columns(action.unbind(-1)), wind)
 
-    def step_rotor(self, state: QuadState, rotor_cmd_n: Tensor) -> QuadState:
-        """One control step under per-rotor thrust commands (N, 4) in newtons."""
-        return self._rotor_impl(state, columns(rotor_cmd_n.unbind(-1)))
+    def step_rotor(self, state: QuadState, rotor_cmd_n: Tensor, wind_w: Tensor | None = None) -> QuadState:
+        """One control step under per-rotor thrust commands (N, 4) in newtons, in wind ``wind_w``."""
+        wind = None if wind_w is None else wind_w.unbind(-1)
+        return self._rotor_impl(state, columns(rotor_cmd_n.unbind(-1)), wind)
 
     def compile(self, granularity: str = "step", **compile_kwargs: object) -> Quadrotor:
         """Use torch.compile (in place, returns self); results equal the eager ones.
