@@ -30,7 +30,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from stabletracker.dynamics import Airframe, Quadrotor, QuadState, SimConfig
+from stabletracker.dynamics import Airframe, Plant, Quadrotor, QuadState, SimConfig
 from stabletracker.dynamics.rotations import (
     heading_rotation,
     quat_conj,
@@ -46,6 +46,7 @@ from stabletracker.targets.random_paths import random_closed_splines
 from stabletracker.task import noise
 from stabletracker.task.camera import CameraConfig, project, target_in_camera
 from stabletracker.task.reward import RewardTerms, RewardWeights, reward_terms, safe_norm
+from stabletracker.task.wind import WindConfig, wind_velocity
 
 OBS_DIM = 16
 ACT_DIM = 4
@@ -186,7 +187,12 @@ def _isolate_gradients(bad: Tensor, *inputs: Tensor) -> None:
 
 
 class TrackingTask:
-    """Batched tracking environment. See the module docstring."""
+    """Batched tracking environment. See the module docstring.
+
+    ``plant`` and ``wind`` change the simulated world only (evaluation's ``--perturb``): the
+    flown vehicle differs from the configured airframe (:class:`~stabletracker.dynamics.Plant`)
+    and the air moves (:mod:`stabletracker.task.wind`); None: the nominal, still-air task.
+    """
 
     def __init__(
         self,
@@ -196,12 +202,15 @@ class TrackingTask:
         device: torch.device | str | None = None,
         dtype: torch.dtype = torch.float32,
         compile_dynamics: bool = False,
+        plant: Plant | None = None,
+        wind: WindConfig | None = None,
     ) -> None:
         self.cfg = cfg = cfg or TaskConfig()
         self.device = torch.device(device or "cpu")
         self.dtype = dtype
         self.generator = generator or torch.Generator(device=self.device).manual_seed(0)
-        self.quad = Quadrotor(Airframe.builtin(cfg.airframe), cfg.sim, self.device, dtype)
+        self.quad = Quadrotor(Airframe.builtin(cfg.airframe), cfg.sim, self.device, dtype, plant=plant)
+        self.wind = None if wind is None or wind.calm else wind
         # The step's pure tensor math after the dynamics (reward, termination, observation) and
         # of the resets; eager unless compiled below. Random draws stay outside (generators).
         self._outcome, self._reset_mix = self._outcome_eager, self._reset_mix_eager
@@ -403,7 +412,10 @@ class TrackingTask:
     def step(self, state: TaskState, action: Tensor, auto_reset: bool = True) -> StepResult:
         """Advance every agent by one control step under CTBR ``action`` (N, 4) in [-1, 1]."""
         c = self.cfg
-        quad = self.quad.step_ctbr(state.quad, action)
+        wind_w = None
+        if self.wind is not None:
+            wind_w = wind_velocity(self.wind, state.noise_key, state.time_s[self.scene_of_agent])
+        quad = self.quad.step_ctbr(state.quad, action, wind_w)
         time_s = state.time_s + self.dt_s
         tgt = self.target_state(time_s)
         noise_step = state.noise_step + 1
