@@ -30,6 +30,8 @@ def add_parser(sub) -> None:
     )
     e.add_argument("--sensor", help="ideal (privileged target state, the default) or realistic[,KEY=VALUE...]: "
                    "camera detector + Kalman filter + own-state noise (docs/perception.md)")
+    e.add_argument("--perturb", action="append", metavar="KEY=VALUE", help="change the simulated vehicle or world "
+                   "only (repeatable), e.g. mass_scale=1.2, command_delay_steps=2, wind_mps=3 (docs/robustness.md)")
     e.add_argument("--trajectory", nargs="+",
                    help="one or more of 8, B, D, circle, accel, maneuver, valK / tightK (held-out loops), or a "
                    "CSV path with columns t,x,y,z (default 8)")
@@ -107,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
     doc = evaluate_policies(names, specs, suite=suite, seed=args.seed, out_dir=out,
                             progress=not args.json and sys.stderr.isatty(),
                             allow_airframe_change=args.allow_airframe_change,
-                            sensor=args.sensor)
+                            sensor=args.sensor, perturb=args.perturb)
     if args.bar:
         from stabletracker.evaluation.bar import check_bar
 

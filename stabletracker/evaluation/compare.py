@@ -14,6 +14,7 @@ from typing import Any
 
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.output import aggregate, camera_block, save_evaluation
+from stabletracker.evaluation.perturb import Perturbation
 from stabletracker.evaluation.policies import labels_for, load_policy, task_config_for
 from stabletracker.evaluation.rollout import EvalResult, RunSpec, evaluate
 from stabletracker.evaluation.suites import suite_sensor
@@ -29,13 +30,16 @@ def evaluate_policies(
     progress: bool = False,
     allow_airframe_change: bool = False,
     sensor: str | None = None,
+    perturb: list[str] | Perturbation | None = None,
 ) -> dict[str, Any]:
     """Evaluate every policy in ``names`` on ``specs``; write ``out_dir`` if given; return the doc.
     ``allow_airframe_change``: fly a policy whose airframe file changed since training (a warning
     instead of an error). ``sensor``: "ideal", or "realistic[,key=value...]" for the camera
     detector and estimators (:meth:`PerceptionConfig.from_spec`), recorded in the doc; None: the
     suite's own (``suites.SUITE_SENSORS``: realistic for "perception", else ideal), so every command
-    that runs a suite runs it the same way.
+    that runs a suite runs it the same way. ``perturb``: a :class:`Perturbation` or its
+    ``key=value`` items (``eval --perturb``): the simulated vehicle and world differ from what the
+    policies were told (evaluation/perturb.py); recorded in the doc as the changed keys.
 
     All policies are loaded (and checked for a compatible task) before any simulation starts, so a
     bad name fails in a second, not after an hour of evaluation.
@@ -44,6 +48,7 @@ def evaluate_policies(
         raise ConfigError("no policy given")
     sensor = sensor or suite_sensor(suite)
     perception = PerceptionConfig.from_spec(sensor)  # a bad spec fails before any loading
+    perturbation = perturb if isinstance(perturb, Perturbation) else Perturbation.from_items(perturb)
     policies = [load_policy(n, allow_airframe_change) for n in names]
     labels = labels_for(names, policies)
     task_cfg = task_config_for(names, policies)
@@ -54,12 +59,21 @@ def evaluate_policies(
         "duration_s": specs[0].duration_s if specs else 0.0,
         "camera": camera_block(task_cfg.camera),
         "sensor": sensor,
+        "perturbation": perturbation.changes(),
         "policies": [],
     }
     results: dict[str, EvalResult] = {}
     for name, label, policy in zip(names, labels, policies, strict=True):
         t0 = time.perf_counter()
-        result = evaluate(policy, specs, task_cfg=task_cfg, seed=seed, progress=progress, perception=perception)
+        result = evaluate(
+            policy,
+            specs,
+            task_cfg=task_cfg,
+            seed=seed,
+            progress=progress,
+            perception=perception,
+            perturbation=perturbation,
+        )
         runs = result.summary()
         entry: dict[str, Any] = {
             "label": label,

@@ -29,6 +29,7 @@ from torch import Tensor
 
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.metrics import distance_responses, summarize
+from stabletracker.evaluation.perturb import Perturbation
 from stabletracker.targets import (
     SHAPE_NAMES,
     TIGHT_PREFIX,
@@ -248,7 +249,8 @@ def _desired_distances(specs: list[RunSpec], steps: int, dt_s: float) -> Tensor:
 
 
 def _eval_task(
-    policy: Policy, batch: list[RunSpec], base: TaskConfig, steps: int, seed: int, device: str
+    policy: Policy, batch: list[RunSpec], base: TaskConfig, steps: int, seed: int, device: str,
+    perturbation: Perturbation | None = None,
 ) -> tuple[TrackingTask, TaskState, Tensor]:
     """The evaluation task of ``batch`` (one run per scene) and its start state and observation."""
     # The observation the policy was trained on (a distance-conditioned actor takes 18 numbers);
@@ -259,7 +261,11 @@ def _eval_task(
     )  # fmt: skip
     target = SampledTrajectory.stack([build_target(s) for s in batch])
     gen = torch.Generator(device=device).manual_seed(seed)
-    task = TrackingTask(cfg, target=target, generator=gen, device=device)
+    if perturbation is None or perturbation.nominal:
+        task = TrackingTask(cfg, target=target, generator=gen, device=device)
+    else:  # the true vehicle and world; the policy keeps what it was told (evaluation/perturb.py)
+        task = TrackingTask(perturbation.task_config(cfg), target=target, generator=gen, device=device,
+                            plant=perturbation.plant(), wind=perturbation.wind())
     dist = torch.tensor([s.distance_m for s in batch], dtype=task.dtype)
     persp = torch.tensor([s.perspective_deg for s in batch], dtype=task.dtype)
     tilt = torch.tensor([s.start_tilt_deg for s in batch], dtype=task.dtype)
@@ -366,6 +372,7 @@ def evaluate(
     device: str = "cpu",
     progress: bool = False,
     perception: PerceptionConfig | None = None,
+    perturbation: Perturbation | None = None,
 ) -> EvalResult:
     """Run ``policy`` on every spec in one batch and return the time series.
 
@@ -374,7 +381,8 @@ def evaluate(
     different policies evaluated on the same specs and seed see identical conditions.
     ``perception``: a realistic sensor and estimator between the simulator and the policy (module
     docstring); None or kind "ideal": the privileged observation. The sensor draws from the same
-    per-run streams, so this too is the same alone or in any batch.
+    per-run streams, so this too is the same alone or in any batch. ``perturbation``: the
+    simulated vehicle and world differ from the task configuration (evaluation/perturb.py).
     """
     if not specs:
         raise ConfigError("no evaluation runs given")
@@ -391,7 +399,7 @@ def evaluate(
     # batched to float round-off.
     batch = specs + [specs[0]] * (-len(specs) % getattr(policy, "batch_block", 1))
     steps = round(specs[0].duration_s / base.sim.ctrl_dt_s)
-    task, state, obs = _eval_task(policy, batch, base, steps, seed, device)
+    task, state, obs = _eval_task(policy, batch, base, steps, seed, device, perturbation)
     desired = _desired_distances(batch, steps, task.dt_s).to(task.device, task.dtype)  # (T, B)
     perc = perception if perception is not None and perception.realistic else None
     prec = _PerceptionRecorder() if perc is not None else None
