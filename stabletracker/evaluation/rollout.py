@@ -420,7 +420,8 @@ def evaluate(
             if perc is not None and prec is not None:
                 tgt = task.target_state(state.time_s)
                 pstate, seen = perception_step(
-                    perc, task.cfg.camera, task.dt_s, pstate, state.quad, tgt.pos_w, state.noise_key, state.noise_step
+                    perc, task.cfg.camera, task.dt_s, pstate, state.quad, tgt.pos_w, state.noise_key, state.noise_step,
+                    believed_cam=base.camera,  # the configured camera; task.cfg's is the true one
                 )
                 obs = _perceived_obs(task, state, seen)
                 prec.add(seen, pstate.kalman.since_detection_steps * task.dt_s)

@@ -132,17 +132,19 @@ def perception_reset(
 
 def perception_step(
     cfg: PerceptionConfig, cam: CameraConfig, dt_s: float, state: PerceptionState, quad: QuadState,
-    tgt_pos_w: Tensor, key: Tensor, step: Tensor,
+    tgt_pos_w: Tensor, key: Tensor, step: Tensor, believed_cam: CameraConfig | None = None,
 ) -> tuple[PerceptionState, Perceived]:  # fmt: skip
     """One control step of perception for the true drone ``quad`` and target ``tgt_pos_w`` (N, 3);
     ``key``/``step`` (N,) int64 are the agent's noise counters (``TaskState.noise_key`` /
-    ``noise_step``). Pure."""
+    ``noise_step``). The image is taken by the true camera ``cam``; the estimator turns it into a
+    world point with ``believed_cam`` (default ``cam``; a mount error of ``eval --perturb``
+    makes them differ). Pure."""
     est = own_state_estimate(cfg.estimator, quad, key, step)
     sensor, det = detect(
         cfg.sensor, cam, state.sensor, quad.pos_w, quad.quat_wxyz, tgt_pos_w, est.pos_w, est.quat_wxyz, key, step
     )
     kalman = predict(state.kalman, dt_s, cfg.estimator.accel_noise_mps2, cfg.estimator.coast_limit_steps(dt_s))
-    z_w, r_cov = detection_to_world(cfg.sensor, cam, det, cfg.estimator)
+    z_w, r_cov = detection_to_world(cfg.sensor, believed_cam or cam, det, cfg.estimator)
     kalman = update(kalman, z_w, r_cov, det.valid)
     now = _now(cfg, dt_s, kalman)
     z_w = torch.where(det.valid.unsqueeze(-1), z_w, torch.zeros_like(z_w))

@@ -14,6 +14,7 @@ from stabletracker.evaluation.perturb import Perturbation
 from stabletracker.evaluation.policies import load_policy
 from stabletracker.evaluation.rollout import RunSpec, _eval_task, evaluate
 from stabletracker.task import CameraConfig, TaskConfig
+from stabletracker.task.perception import PerceptionConfig
 from stabletracker.task.wind import WindConfig, wind_velocity
 
 SHIPPED = "checkpoints/shac_quick"
@@ -128,3 +129,14 @@ def test_eval_perturb_on_a_short_grid_records_the_perturbation(tmp_path, capsys)
     doc = json.loads((tmp_path / "eval.json").read_text())
     assert doc["perturbation"] == {"mass_scale": 1.2, "command_delay_steps": 2}
     assert [len(p["runs"]) for p in doc["policies"]] == [2, 2]
+
+
+def test_camera_pitch_error_biases_the_realistic_sensors_estimate() -> None:
+    # The image comes from the tilted camera, the estimator back-projects through the configured
+    # one: the target seems 5 deg higher, ~3 m * tan(5 deg) = 0.26 m at d = 3 m.
+    policy, realistic = load_policy("follower"), PerceptionConfig.from_spec("realistic")
+    err = []
+    for pitch in (0.0, 5.0):
+        res = evaluate(policy, SPECS[:1], perception=realistic, perturbation=Perturbation(camera_pitch_deg=pitch))
+        err.append(res.summary()[0]["perception"]["est_pos_err_m"])
+    assert err[1] > err[0] + 0.1
