@@ -18,7 +18,7 @@ from stabletracker.task.perception import PerceptionConfig
 from stabletracker.task.wind import WindConfig, wind_velocity
 
 SHIPPED = "checkpoints/shac_quick"
-SPECS = [RunSpec("8", 1.5, 3.0, 0.0, 1.0), RunSpec("D", 3.0, 3.0, 180.0, 1.0)]
+SPECS = [RunSpec("8", 1.5, 3.0, 0.0, 0.5), RunSpec("D", 3.0, 3.0, 180.0, 0.5)]
 
 
 class _Scripted:
