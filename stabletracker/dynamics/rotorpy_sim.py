@@ -208,9 +208,12 @@ class RotorPyQuadrotor:
             raise AttributeError(name)
         return getattr(self.base, name)
 
-    def step_ctbr(self, state: QuadState, action: Tensor) -> QuadState:
+    def step_ctbr(self, state: QuadState, action: Tensor, wind_w: Tensor | None = None) -> QuadState:
         """One control step of CTBR actions (N, 4) in [-1, 1]: ``substeps`` RotorPy steps of
-        ``physics_dt_s``, the rate loop re-run before each. A non-finite agent is not stepped."""
+        ``physics_dt_s``, the rate loop re-run before each. A non-finite agent is not stepped.
+        Our wind input is not carried over (``--perturb`` is refused with ``--sim rotorpy``)."""
+        if wind_w is not None:
+            raise ConfigError("RotorPy runs take no wind from our task (--perturb is for our simulator)")
         thrust_n, omega_des, queue = self.base.ctbr_command(state, action.to(state.pos_w.dtype))
         s = to_rotorpy(state, self.k_eta)
         thrust_np, omega_np = thrust_n.double().cpu().numpy(), omega_des.double().cpu().numpy()

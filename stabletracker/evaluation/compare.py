@@ -15,6 +15,7 @@ from typing import Any
 from stabletracker.dynamics.rotorpy_sim import parse_sim
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.output import aggregate, camera_block, save_evaluation
+from stabletracker.evaluation.perturb import Perturbation
 from stabletracker.evaluation.policies import labels_for, load_policy, task_config_for
 from stabletracker.evaluation.rollout import EvalResult, RunSpec, evaluate
 from stabletracker.evaluation.suites import suite_sensor
@@ -31,6 +32,7 @@ def evaluate_policies(
     allow_airframe_change: bool = False,
     sensor: str | None = None,
     sim: str | None = None,
+    perturb: list[str] | Perturbation | None = None,
 ) -> dict[str, Any]:
     """Evaluate every policy in ``names`` on ``specs``; write ``out_dir`` if given; return the doc.
     ``allow_airframe_change``: fly a policy whose airframe file changed since training (a warning
@@ -39,7 +41,10 @@ def evaluate_policies(
     suite's own (``suites.SUITE_SENSORS``: realistic for "perception", else ideal), so every command
     that runs a suite runs it the same way. ``sim``: None or "ours" for our simulator, else
     "rotorpy[,aero=on|off][,rates=ours|rotorpy]" (:func:`~stabletracker.dynamics.rotorpy_sim.parse_sim`),
-    recorded in the doc only then (as its full spec).
+    recorded in the doc only then (as its full spec). ``perturb``: a :class:`Perturbation` or its
+    ``key=value`` items (``eval --perturb``): the simulated vehicle and world differ from what the
+    policies were told (evaluation/perturb.py); recorded in the doc as the changed keys; our
+    simulator only.
 
     All policies are loaded (and checked for a compatible task) before any simulation starts, so a
     bad name fails in a second, not after an hour of evaluation.
@@ -49,6 +54,9 @@ def evaluate_policies(
     sensor = sensor or suite_sensor(suite)
     perception = PerceptionConfig.from_spec(sensor)  # a bad spec fails before any loading
     sim_cfg = parse_sim(sim)
+    perturbation = perturb if isinstance(perturb, Perturbation) else Perturbation.from_items(perturb)
+    if sim_cfg is not None and perturbation.changes():
+        raise ConfigError("--perturb changes our simulator's vehicle and world; it cannot go with --sim rotorpy")
     policies = [load_policy(n, allow_airframe_change) for n in names]
     labels = labels_for(names, policies)
     task_cfg = task_config_for(names, policies)
@@ -60,13 +68,14 @@ def evaluate_policies(
         "camera": camera_block(task_cfg.camera),
         "sensor": sensor,
         **({"sim": sim_cfg.spec} if sim_cfg is not None else {}),
+        "perturbation": perturbation.changes(),
         "policies": [],
     }
     results: dict[str, EvalResult] = {}
     for name, label, policy in zip(names, labels, policies, strict=True):
         t0 = time.perf_counter()
         result = evaluate(policy, specs, task_cfg=task_cfg, seed=seed, progress=progress, perception=perception,
-                          sim=sim_cfg)
+                          sim=sim_cfg, perturbation=perturbation)
         runs = result.summary()
         entry: dict[str, Any] = {
             "label": label,

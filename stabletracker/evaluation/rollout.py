@@ -30,6 +30,7 @@ from torch import Tensor
 from stabletracker.dynamics.rotorpy_sim import RotorPyConfig, RotorPyQuadrotor
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.metrics import distance_responses, summarize
+from stabletracker.evaluation.perturb import Perturbation
 from stabletracker.targets import (
     SHAPE_NAMES,
     TIGHT_PREFIX,
@@ -249,7 +250,8 @@ def _desired_distances(specs: list[RunSpec], steps: int, dt_s: float) -> Tensor:
 
 
 def _eval_task(
-    policy: Policy, batch: list[RunSpec], base: TaskConfig, steps: int, seed: int, device: str
+    policy: Policy, batch: list[RunSpec], base: TaskConfig, steps: int, seed: int, device: str,
+    perturbation: Perturbation | None = None,
 ) -> tuple[TrackingTask, TaskState, Tensor]:
     """The evaluation task of ``batch`` (one run per scene) and its start state and observation."""
     # The observation the policy was trained on (a distance-conditioned actor takes 18 numbers);
@@ -260,7 +262,11 @@ def _eval_task(
     )  # fmt: skip
     target = SampledTrajectory.stack([build_target(s) for s in batch])
     gen = torch.Generator(device=device).manual_seed(seed)
-    task = TrackingTask(cfg, target=target, generator=gen, device=device)
+    if perturbation is None or perturbation.nominal:
+        task = TrackingTask(cfg, target=target, generator=gen, device=device)
+    else:  # the true vehicle and world; the policy keeps what it was told (evaluation/perturb.py)
+        task = TrackingTask(perturbation.task_config(cfg), target=target, generator=gen, device=device,
+                            plant=perturbation.plant(), wind=perturbation.wind())
     dist = torch.tensor([s.distance_m for s in batch], dtype=task.dtype)
     persp = torch.tensor([s.perspective_deg for s in batch], dtype=task.dtype)
     tilt = torch.tensor([s.start_tilt_deg for s in batch], dtype=task.dtype)
@@ -371,6 +377,7 @@ def evaluate(
     progress: bool = False,
     perception: PerceptionConfig | None = None,
     sim: RotorPyConfig | None = None,
+    perturbation: Perturbation | None = None,
 ) -> EvalResult:
     """Run ``policy`` on every spec in one batch and return the time series.
 
@@ -382,6 +389,8 @@ def evaluate(
     per-run streams, so this too is the same alone or in any batch.
     ``sim``: None for our simulator, else the runs fly in RotorPy (dynamics/rotorpy_sim.py), a
     per-run numpy loop; its batch is not padded (its runs agree alone and batched to round-off).
+    ``perturbation``: the simulated vehicle and world differ from the task configuration
+    (evaluation/perturb.py; our simulator only).
     """
     if not specs:
         raise ConfigError("no evaluation runs given")
@@ -399,7 +408,7 @@ def evaluate(
     block = getattr(policy, "batch_block", 1) if sim is None else 1  # RotorPy: padded runs would cost seconds
     batch = specs + [specs[0]] * (-len(specs) % block)
     steps = round(specs[0].duration_s / base.sim.ctrl_dt_s)
-    task, state, obs = _eval_task(policy, batch, base, steps, seed, device)
+    task, state, obs = _eval_task(policy, batch, base, steps, seed, device, perturbation)
     if sim is not None:  # the same task (targets, metrics, termination) around the other simulator
         task.quad = RotorPyQuadrotor(task.quad, sim)  # type: ignore[assignment]
     desired = _desired_distances(batch, steps, task.dt_s).to(task.device, task.dtype)  # (T, B)
@@ -422,7 +431,8 @@ def evaluate(
             if perc is not None and prec is not None:
                 tgt = task.target_state(state.time_s)
                 pstate, seen = perception_step(
-                    perc, task.cfg.camera, task.dt_s, pstate, state.quad, tgt.pos_w, state.noise_key, state.noise_step
+                    perc, task.cfg.camera, task.dt_s, pstate, state.quad, tgt.pos_w, state.noise_key, state.noise_step,
+                    believed_cam=base.camera,  # the configured camera; task.cfg's is the true one
                 )
                 obs = _perceived_obs(task, state, seen)
                 prec.add(seen, pstate.kalman.since_detection_steps * task.dt_s)

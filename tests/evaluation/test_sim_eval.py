@@ -59,3 +59,10 @@ def test_bad_sim_is_one_line_exit_2(value: str, fragment: str, capsys) -> None:
     code, out, err = _run(["eval", "--policy", SHIPPED, *GRID, "--sim", value], capsys)
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and err.startswith("error: ") and fragment in err, err
+
+
+def test_perturb_with_rotorpy_is_one_line_exit_2(cli) -> None:
+    """The perturbation acts on our simulator's plant and wind: RotorPy would silently fly nominal."""
+    code, out, err = cli(["eval", "--duration", "1", "--sim", "rotorpy", "--perturb", "mass_scale=1.2"])
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and "--perturb" in err and "--sim rotorpy" in err
