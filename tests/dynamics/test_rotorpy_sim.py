@@ -11,7 +11,9 @@ import sys
 
 import numpy as np
 import pytest
+import rotorpy  # noqa: F401  (pinned in requirements.lock: a missing package fails, never skips)
 import torch
+from scipy.spatial.transform import Rotation  # (scipy is RotorPy's quaternion convention)
 
 from stabletracker.dynamics import Airframe, Quadrotor, SimConfig, allocation_matrix
 from stabletracker.dynamics.rotorpy_sim import (
@@ -25,9 +27,6 @@ from stabletracker.dynamics.rotorpy_sim import (
     xyzw_to_wxyz,
 )
 from stabletracker.errors import ConfigError
-
-pytest.importorskip("rotorpy")
-from scipy.spatial.transform import Rotation  # noqa: E402  (scipy is RotorPy's quaternion convention)
 
 F64 = torch.float64
 NO_DRAG = {"drag_lin_nspm": (0.0, 0.0, 0.0), "drag_quad_ns2pm2": (0.0, 0.0, 0.0)}

@@ -4,33 +4,20 @@ as one-line errors (the adapter itself: tests/dynamics/test_rotorpy_sim.py)."""
 import json
 
 import pytest
-
-from stabletracker.cli import main
-
-pytest.importorskip("rotorpy")
+import rotorpy  # noqa: F401  (pinned in requirements.lock: a missing package fails these tests, never skips them)
 
 SHIPPED = "checkpoints/shac_quick"
 GRID = ["--trajectory", "8", "--speed", "1.5", "--perspective", "90", "--duration", "1"]
 
 
-def _run(argv: list[str], capsys) -> tuple[int, str, str]:
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def test_eval_sim_rotorpy_smoke(tmp_path, capsys) -> None:
+def test_eval_sim_rotorpy_smoke(tmp_path, cli) -> None:
     """One 1 s run (33 steps) in each simulator: RotorPy's run is recorded as such, tracks (the
     target in view, image errors near ours) and is not our simulator's run (RotorPy's drag moves
     the drone differently)."""
     docs = {}
     for sim in ("ours", "rotorpy"):
         out = tmp_path / sim
-        code, stdout, err = _run(["eval", "--policy", SHIPPED, *GRID, "--sim", sim, "--out", str(out), "--json"],
-                                 capsys)  # fmt: skip
+        code, stdout, err = cli(["eval", "--policy", SHIPPED, *GRID, "--sim", sim, "--out", str(out), "--json"])
         assert code == 0, err
         docs[sim] = json.loads((out / "eval.json").read_text())
         assert json.loads(stdout)["runs"] == docs[sim]["policies"][0]["runs"]
@@ -42,10 +29,10 @@ def test_eval_sim_rotorpy_smoke(tmp_path, capsys) -> None:
     assert theirs["mae"] != ours["mae"]
 
 
-def test_eval_sim_follower_reads_airframe_through_the_adapter(capsys) -> None:
+def test_eval_sim_follower_reads_airframe_through_the_adapter(cli) -> None:
     """The follower's SO(3) controller reads the quadrotor's constants (mass, limits) from the
     task's quadrotor, here the RotorPy wrapper: they pass through."""
-    code, out, err = _run(["eval", "--policy", "follower", *GRID, "--sim", "rotorpy,rates=rotorpy", "--json"], capsys)
+    code, out, err = cli(["eval", "--policy", "follower", *GRID, "--sim", "rotorpy,rates=rotorpy", "--json"])
     assert code == 0, err
     assert json.loads(out)["runs"][0]["lost_fraction"] == 0.0
 
@@ -55,8 +42,8 @@ def test_eval_sim_follower_reads_airframe_through_the_adapter(capsys) -> None:
     [("gazebo", "sim must be one of ours, rotorpy"), ("rotorpy,aero=maybe", "aero"), ("rotorpy,rates=px4", "rates"),
      ("ours,aero=off", "no options")],
 )  # fmt: skip
-def test_bad_sim_is_one_line_exit_2(value: str, fragment: str, capsys) -> None:
-    code, out, err = _run(["eval", "--policy", SHIPPED, *GRID, "--sim", value], capsys)
+def test_bad_sim_is_one_line_exit_2(value: str, fragment: str, cli) -> None:
+    code, out, err = cli(["eval", "--policy", SHIPPED, *GRID, "--sim", value])
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and err.startswith("error: ") and fragment in err, err
 
