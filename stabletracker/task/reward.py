@@ -53,6 +53,14 @@ class RewardWeights:
     # Not in the paper (0 = off): per rad of smoothed angular image offset, each axis.
     image: float = 0.0
     image_smooth_rad: float = 0.02
+    # Not in the paper (0 = off): an extra pull per rad of smoothed vertical offset while the
+    # target is slow: full up to ``image_slow_speed_mps``, fading linearly to 0 at
+    # ``image_fast_speed_mps``. Pressure on the vertical offset at every speed (a larger vertical
+    # weight, capped or low-passed) centred better but lost the target in fast sustained turns,
+    # where the banked rigid camera needs a vertical offset (docs/training.md, third iteration).
+    image_slow_vertical: float = 0.0
+    image_slow_speed_mps: float = 1.5
+    image_fast_speed_mps: float = 2.5
     # Not in the paper (0 = off): per m/s of the drone's velocity relative to the target. The
     # image term alone taught policies to orbit the target at ~1 rad/s (docs/training.md).
     relative_velocity: float = 0.0
@@ -64,6 +72,10 @@ class RewardWeights:
             raise ConfigError("reward relative_velocity must be >= 0")
         if self.image < 0 or not self.image_smooth_rad > 0:
             raise ConfigError("reward image must be >= 0 and image_smooth_rad > 0")
+        if self.image_slow_vertical < 0 or not 0 <= self.image_slow_speed_mps < self.image_fast_speed_mps:
+            raise ConfigError(
+                "reward image_slow_vertical must be >= 0 and 0 <= image_slow_speed_mps < image_fast_speed_mps"
+            )
 
 
 class RewardTerms(NamedTuple):
@@ -107,7 +119,7 @@ def reward_terms(
     """Weighted reward terms for N agents. Shapes: (N, 3)/(N, 4), ``distance_m`` scalar or (N,);
     ``target_cam`` (N, 3) m, the target in the camera frame (right, down, depth), needed only
     when ``w.image`` > 0; ``target_vel_w`` (N, 3) m/s, needed only when ``w.relative_velocity``
-    > 0; returns (N,) each.
+    or ``w.image_slow_vertical`` > 0; returns (N,) each.
 
     ``|Omega|`` is the same in body and world frame, so the body rates are used directly.
     """
@@ -125,10 +137,14 @@ def reward_terms(
         # gradient is 0/0 only at (0, 0); a depth of exactly 0 (target in the lens plane) is moved
         # to 1 um so that neither axis meets it.
         depth = torch.where(depth.abs() < 1e-6, torch.full_like(depth, 1e-6), depth)
-        offset = smooth_abs(torch.atan2(right, depth), w.image_smooth_rad) + smooth_abs(
-            torch.atan2(down, depth), w.image_smooth_rad
-        )
-        image = -w.image * offset
+        off_v = smooth_abs(torch.atan2(down, depth), w.image_smooth_rad)
+        image = -w.image * (smooth_abs(torch.atan2(right, depth), w.image_smooth_rad) + off_v)
+        if w.image_slow_vertical > 0:
+            if target_vel_w is None:
+                raise ValueError("reward image_slow_vertical > 0 needs target_vel_w")
+            span = w.image_fast_speed_mps - w.image_slow_speed_mps
+            slow = ((w.image_fast_speed_mps - safe_norm(target_vel_w)) / span).clamp(0.0, 1.0)
+            image = image - w.image_slow_vertical * slow * off_v
     else:
         image = torch.zeros_like(dist_m)
     if w.relative_velocity > 0:

@@ -267,6 +267,31 @@ def test_image_weights_are_checked_and_need_the_camera_vector() -> None:
         reward_terms(RewardWeights(image=0.1), 3.0, ZERO3, IDENTITY, ZERO3, ZERO3, _v(3.0, 0.0, 0.0), ZERO4, ZERO4)
 
 
+@pytest.mark.parametrize(
+    ("target_speed_mps", "extra"),
+    # The extra vertical weight: full up to 1.5 m/s of target speed, linear to 0 at 2.5 m/s.
+    [(0.0, 0.4), (1.5, 0.4), (2.0, 0.2), (2.25, 0.1), (2.5, 0.0), (4.0, 0.0)],
+)
+def test_slow_vertical_pull_fades_with_the_target_speed(target_speed_mps: float, extra: float) -> None:
+    w = RewardWeights(image=0.5, image_smooth_rad=0.02, image_slow_vertical=0.4)
+    s = lambda x: math.sqrt(x * x + 0.02**2) - 0.02  # noqa: E731
+    h, v = math.atan2(1.0, 3.0), math.atan2(-0.5, 3.0)
+    # The target's velocity in any direction: only its speed counts.
+    vel = _v(0.6 * target_speed_mps, 0.0, -0.8 * target_speed_mps)
+    t = reward_terms(w, 3.0, ZERO3, IDENTITY, ZERO3, ZERO3, _v(3.0, 0.0, 0.0), ZERO4, ZERO4, _cam(1.0, -0.5, 3.0), vel)
+    _close(t.image, -0.5 * (s(h) + s(v)) - extra * s(v), tol=1e-12)
+
+
+def test_slow_vertical_pull_is_checked_and_needs_the_target_velocity() -> None:
+    with pytest.raises(ConfigError, match="image_slow_vertical"):
+        RewardWeights(image=0.1, image_slow_vertical=-0.1)
+    with pytest.raises(ConfigError, match="image_fast_speed_mps"):
+        RewardWeights(image=0.1, image_slow_vertical=0.1, image_slow_speed_mps=2.0, image_fast_speed_mps=2.0)
+    w = RewardWeights(image=0.1, image_slow_vertical=0.1)
+    with pytest.raises(ValueError, match="target_vel_w"):
+        reward_terms(w, 3.0, ZERO3, IDENTITY, ZERO3, ZERO3, _v(3.0, 0.0, 0.0), ZERO4, ZERO4, _cam(0.0, 0.1, 3.0))
+
+
 def test_relative_velocity_term_is_the_norm_of_the_velocity_difference() -> None:
     # Drone (1, 2, 2) m/s, target (1, 0, 0) m/s: |v - v_t| = |(0, 2, 2)| = 2.828 m/s; c = 0.02.
     w = RewardWeights(relative_velocity=0.02)
