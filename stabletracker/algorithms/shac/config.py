@@ -129,18 +129,16 @@ def _quick() -> SHACConfig:
     #   and 4 M agent-steps so that the recipe fits two minutes. Image 0.5-0.6 centred better
     #   but lost the target in tight turns at 3 m/s (4.6-68 %); 0.45 with c1 0.15 and the default
     #   0.02 rad smoothing left slow |e_V| at 0.063 on two of three seeds.
-    # * Since the third iteration (docs/training.md): an extra 0.45 per rad on the vertical offset
-    #   while the target is slower than 1.5 m/s, fading to 0 at 2.5 m/s. The seeds' steady height
-    #   offset (seed 4: 0.16-0.28 m above the target) was pinned only weakly; every vertical pull at
-    #   all speeds lost the target in fast banked turns (36-82 % at 3 m/s), this one does not
-    #   (validation_bar, seeds 0/2/4/6 at 1 thread: slow |e_V| 0.022-0.033, 2 of 4 pass).
+    # * Not (yet) the slow-target vertical pull of the third iteration (docs/training.md,
+    #   `task.reward.image_slow_vertical=0.45`): it centres every seed (slow |e_V| 0.018-0.027) but
+    #   its 10-seed sweep passed the bar on 6 (4 lost 7-18 % at 3 m/s), against 8 for this recipe,
+    #   which the shipped policy was trained with.
     base = quick_task_d3()
     task = dataclasses.replace(
         base, num_scenes=128, distance_range_m=(1.0, 6.0), distance_changes_per_s=0.1, obs_distance=True,
         obs_attitude="heading", paths=dataclasses.replace(base.paths, mirror_fraction=0.5),
         reward=dataclasses.replace(
-            base.reward, image=0.45, image_smooth_rad=0.005, distance=0.15, relative_velocity=0.02,
-            image_slow_vertical=0.45,
+            base.reward, image=0.45, image_smooth_rad=0.005, distance=0.15, relative_velocity=0.02
         ),
     )  # fmt: skip
     return SHACConfig(
