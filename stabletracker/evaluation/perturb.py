@@ -68,10 +68,6 @@ class Perturbation:
         except ConfigError as exc:
             raise ConfigError(f"--perturb: {exc}") from None
 
-    @property
-    def nominal(self) -> bool:
-        return self == Perturbation()
-
     def changes(self) -> dict[str, Any]:
         """The keys that differ from no perturbation (what eval.json records)."""
         base = Perturbation()

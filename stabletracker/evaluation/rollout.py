@@ -262,11 +262,11 @@ def _eval_task(
     )  # fmt: skip
     target = SampledTrajectory.stack([build_target(s) for s in batch])
     gen = torch.Generator(device=device).manual_seed(seed)
-    if perturbation is None or perturbation.nominal:
-        task = TrackingTask(cfg, target=target, generator=gen, device=device)
-    else:  # the true vehicle and world; the policy keeps what it was told (evaluation/perturb.py)
-        task = TrackingTask(perturbation.task_config(cfg), target=target, generator=gen, device=device,
-                            plant=perturbation.plant(), wind=perturbation.wind())
+    # The true vehicle and world; the policy keeps what it was told (evaluation/perturb.py). The
+    # default perturbation changes nothing: the nominal plant, still air, the configured camera.
+    p = perturbation or Perturbation()
+    task = TrackingTask(p.task_config(cfg), target=target, generator=gen, device=device, plant=p.plant(),
+                        wind=p.wind())  # fmt: skip
     dist = torch.tensor([s.distance_m for s in batch], dtype=task.dtype)
     persp = torch.tensor([s.perspective_deg for s in batch], dtype=task.dtype)
     tilt = torch.tensor([s.start_tilt_deg for s in batch], dtype=task.dtype)

@@ -137,9 +137,10 @@ class TaskState(NamedTuple):
     # a run draws the same noise alone or in any batch, and a step mutates no generator for it.
     noise_key: Tensor  # (N,) int64, the agent's stream
     noise_step: Tensor  # (N,) int64, control steps since the stream started (not reset with episodes)
-    # () int64: control steps since the random targets were last re-drawn (redraw_every_steps):
-    # in the state, not the task, so that a resumed or copied state re-draws when the original would.
-    redraw_step: Tensor
+    # Control steps since the random targets were last re-drawn (redraw_every_steps): in the state,
+    # not the task, so that a resumed or copied state re-draws when the original would. A Python
+    # int, not a tensor: only the step's Python branch reads it (no device sync per step).
+    redraw_step: int
 
 
 class StepResult(NamedTuple):
@@ -333,7 +334,7 @@ class TrackingTask:
             distance_m=distance_m,
             noise_key=self.agent_keys if noise_key is None else noise_key.to(self.device, torch.long),
             noise_step=zeros.clone(),
-            redraw_step=torch.zeros((), dtype=torch.long, device=self.device),
+            redraw_step=0,
         )
 
     def reset(self) -> tuple[TaskState, Tensor]:
@@ -433,10 +434,10 @@ class TrackingTask:
         truncated = (episode_step >= c.episode_steps) & ~terminated
         redraw_step = state.redraw_step
         if c.redraw_every_steps and self._random_targets:
-            redraw_step = redraw_step + 1
-            if int(redraw_step) >= c.redraw_every_steps:
+            redraw_step += 1
+            if redraw_step >= c.redraw_every_steps:
                 # The one change a step makes to the task: its table of random targets (training only).
-                redraw_step = torch.zeros_like(redraw_step)
+                redraw_step = 0
                 self.target = self._draw_targets()
                 truncated = ~terminated  # every agent starts over on its new path
         nxt = TaskState(quad, time_s, action, episode_step, distance_m, state.noise_key, noise_step, redraw_step)

@@ -59,7 +59,7 @@ def _state(
     keys = torch.arange(n, dtype=torch.long)
     return TaskState(
         quad, torch.zeros(task.cfg.num_scenes), _hover(n, task), steps, dist, keys, torch.zeros_like(keys),
-        torch.zeros((), dtype=torch.long),
+        0,
     )
 
 

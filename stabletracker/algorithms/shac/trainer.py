@@ -312,7 +312,7 @@ class SHAC:
         torch.set_rng_state(g["torch"])
         ts, c = data["task_state"], data["counters"]
         # Checkpoints from before 2026-12-15 (afternoon) kept the re-draw counter on the task.
-        redraw_step = ts.get("redraw_step", torch.tensor(int(c.get("steps_since_redraw", 0))))
+        redraw_step = int(ts.get("redraw_step", c.get("steps_since_redraw", 0)))
         self.state = TaskState(
             QuadState(*ts["quad"]), ts["time_s"], ts["prev_action"], ts["episode_step"], ts["distance_m"],
             ts["noise_key"], ts["noise_step"], redraw_step,
