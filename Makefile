@@ -24,13 +24,12 @@ test: $(STAMP)
 test-all: $(STAMP)
 	$(BIN)/python -m pytest -q -m ""
 
-# Mutation testing of the core modules with mutmut (config: [tool.mutmut] in pyproject.toml);
-# not part of `make test`. Prints the score per module (docs/testing.md).
+# Mutation testing of the core modules with mutmut, one group of modules (and its matching test
+# files) at a time under build/mutation (benchmarks/mutation.py); not part of `make test`.
+# Prints the score per module (docs/testing.md).
 mutation: $(STAMP)
 	$(BIN)/python -m pip install --quiet mutmut==3.10.0
-	rm -rf mutants
-	$(BIN)/mutmut run --max-children 2 > mutants.log 2>&1 || { tail -20 mutants.log; exit 1; }
-	$(BIN)/python benchmarks/mutation_score.py mutants
+	$(BIN)/python benchmarks/mutation.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check stabletracker tests benchmarks

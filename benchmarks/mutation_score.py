@@ -1,8 +1,9 @@
 """Mutation score per module from mutmut's results (``make mutation`` prints it).
 
-Reads ``mutants/**/*.meta`` (mutmut 3: exit code of the test run per mutant) and prints, per
+Reads ``**/mutants/**/*.meta`` under the given folder (mutmut 3: exit code of the test run per
+mutant; ``build/mutation`` holds one mutmut folder per group, benchmarks/mutation.py) and prints, per
 mutated module, killed / survived (incl. "no tests": no selected test covers it) / other (timeout, crash,
-not checked) and the score killed / (killed + survived). Usage: python benchmarks/mutation_score.py [MUTANTS_DIR]
+not checked) and the score killed / (killed + survived). Usage: python benchmarks/mutation_score.py [DIR]  (default build/mutation)
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ KILLED, SURVIVED = {"killed", "caught by type check"}, {"survived", "no tests"}
 
 
 def main(argv: list[str]) -> int:
-    root = Path(argv[1]) if len(argv) > 1 else Path("mutants")
+    root = Path(argv[1]) if len(argv) > 1 else Path("build/mutation")
     metas = sorted(root.rglob("*.py.meta"))
     if not metas:
         print(f"error: no mutmut results under {root} (run `make mutation`)", file=sys.stderr)
@@ -34,10 +35,10 @@ def main(argv: list[str]) -> int:
         other = len(codes) - killed - survived
         total_k, total_s = total_k + killed, total_s + survived
         score = f"{100 * killed / (killed + survived):6.1f}%" if killed + survived else "      -"
-        module = str(meta.relative_to(root)).removesuffix(".meta")
+        module = str(meta.relative_to(root)).removesuffix(".meta").rpartition("mutants/")[2]
         print(f"{module:<48} {killed:>7} {survived:>9} {other:>6} {score:>7}")
     print(f"{'all':<48} {total_k:>7} {total_s:>9} {'':>6} {100 * total_k / max(total_k + total_s, 1):>6.1f}%")
-    print("survivors: `.venv/bin/mutmut results`; one mutant's diff: `.venv/bin/mutmut show NAME`")
+    print("survivors: cd build/mutation/GROUP && ../../../.venv/bin/mutmut results (diff: mutmut show NAME)")
     return 0
 
 

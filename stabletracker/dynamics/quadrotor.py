@@ -366,6 +366,9 @@ class Quadrotor:
         """
         if granularity not in ("step", "substep"):
             raise ValueError(f"granularity must be 'step' or 'substep', got {granularity!r}")
+        # pragma: no mutate start
+        # (Which implementation runs, not what it computes: compiled and eager results are equal
+        # by design, so mutmut's tests cannot tell these mutants apart; docs/testing.md.)
         try:
             import torch._dynamo  # noqa: F401
 
@@ -380,4 +383,5 @@ class Quadrotor:
             import warnings
 
             warnings.warn(f"torch.compile unavailable, using eager dynamics: {exc}", stacklevel=2)
+        # pragma: no mutate end
         return self

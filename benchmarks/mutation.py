@@ -1,0 +1,137 @@
+"""Mutation testing of the core modules with mutmut, one group of modules at a time (``make mutation``).
+
+mutmut takes its configuration from ``pyproject.toml`` in the working directory and runs, for each
+mutant, the selected tests that cover the mutated function. One selection for every module lets a
+slow test of another layer run for every survivor (a trainer test for each surviving task
+mutant): the whole run then takes hours on 2 cores. So each group below gets its own copy of the
+repository under ``build/mutation/<group>`` with a ``[tool.mutmut]`` section that mutates the
+group's modules and selects the group's matching test files only; the groups run one after the
+other, and ``benchmarks/mutation_score.py build/mutation`` prints the score per module.
+
+Usage: python benchmarks/mutation.py [GROUP ...] [--children 2]   (default: every group)
+A survivor's diff: cd build/mutation/GROUP && ../../../.venv/bin/mutmut show NAME
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "build" / "mutation"
+
+# Left out of every selection (docs/testing.md): the compiled-vs-eager test runs the same mutated
+# source both ways, so it cannot tell a mutant apart; the CLI end-to-end run (22 s) would be
+# re-run for every surviving trainer mutant.
+DESELECT = [
+    "--deselect=tests/dynamics/test_quadrotor_physics.py::test_compiled_substep_forward_and_backward_equal_eager",
+    "--deselect=tests/algorithms/test_shac.py::test_cli_tiny_preset_end_to_end",
+]
+
+# group -> (modules to mutate, matching test files)
+GROUPS: dict[str, tuple[list[str], list[str]]] = {
+    "dynamics": (
+        ["stabletracker/dynamics/quadrotor.py", "stabletracker/dynamics/rotations.py"],
+        ["tests/dynamics"],
+    ),
+    "task": (
+        ["stabletracker/task/reward.py", "stabletracker/task/tracking.py", "stabletracker/task/camera.py"],
+        ["tests/task"],
+    ),
+    "shac": (
+        ["stabletracker/algorithms/shac/trainer.py", "stabletracker/algorithms/shac/returns.py"],
+        [
+            "tests/algorithms/test_shac.py",
+            "tests/algorithms/test_shac_wiring.py",
+            "tests/algorithms/test_shac_bookkeeping.py",
+            "tests/algorithms/test_resume_wiring.py",
+        ],
+    ),
+    "evaluation": (
+        ["stabletracker/evaluation/metrics.py", "stabletracker/evaluation/bar.py", "stabletracker/targets/csv_path.py"],
+        [
+            "tests/evaluation/test_metrics.py",
+            "tests/evaluation/test_distance.py",
+            "tests/evaluation/test_bar.py",
+            "tests/targets/test_csv_path.py",
+        ],
+    ),
+}
+
+
+def _toml_list(items: list[str]) -> str:
+    return "[\n" + "".join(f'    "{x}",\n' for x in items) + "]"
+
+
+def _group_pyproject(modules: list[str], tests: list[str]) -> str:
+    """The repository's pyproject.toml with a ``[tool.mutmut]`` section for one group."""
+    text = (ROOT / "pyproject.toml").read_text()
+    text = re.sub(r"(?ms)^\[tool\.mutmut\].*?(?=^\[|\Z)", "", text)
+    section = (
+        "[tool.mutmut]\n"
+        f"source_paths = {_toml_list(modules)}\n"
+        f"pytest_add_cli_args_test_selection = {_toml_list(tests + DESELECT)}\n"
+        'also_copy = ["stabletracker", "tests", "checkpoints", "requirements.lock"]\n'
+    )
+    return text.rstrip() + "\n\n" + section
+
+
+def _copy_repo(dest: Path) -> None:
+    """The tracked and untracked-but-not-ignored files of the repository (what a clone has)."""
+    files = subprocess.run(
+        ["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, check=True, capture_output=True, text=True
+    ).stdout.split("\n")
+    for rel in filter(None, files):
+        src = ROOT / rel
+        if src.is_file() and not rel.startswith(("build/", "mutants/")):
+            (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / rel)
+
+
+def run_group(name: str, children: int) -> float:
+    """Run mutmut on one group in a fresh copy; returns the wall time in s."""
+    modules, tests = GROUPS[name]
+    work = OUT / name
+    shutil.rmtree(work, ignore_errors=True)
+    work.mkdir(parents=True)
+    _copy_repo(work)
+    (work / "pyproject.toml").write_text(_group_pyproject(modules, tests))
+    # One intra-op thread per mutant: mutmut forks its test workers, and a child forked from a
+    # process whose OpenMP pool is running hangs (every such mutant would end as a false timeout).
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    mutmut = Path(sys.executable).with_name("mutmut")
+    print(f"[{name}] mutating {', '.join(modules)}; tests: {', '.join(tests)}", flush=True)
+    t0 = time.monotonic()
+    with open(work / "mutmut.log", "w") as log:
+        code = subprocess.run([str(mutmut), "run", "--max-children", str(children)], cwd=work, env=env,
+                              stdout=log, stderr=subprocess.STDOUT).returncode  # fmt: skip
+    wall = time.monotonic() - t0
+    tail = (work / "mutmut.log").read_text(errors="replace").replace("\r", "\n").strip().splitlines()[-1:]
+    print(f"[{name}] done in {wall / 60:.1f} min (exit {code}): {' '.join(tail)}", flush=True)
+    if code != 0:
+        raise SystemExit(f"error: mutmut failed on group {name}; see {work / 'mutmut.log'}")
+    return wall
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("groups", nargs="*", default=list(GROUPS), help=f"any of {', '.join(GROUPS)}")
+    ap.add_argument("--children", type=int, default=2, help="mutants tested at once (default 2: the cores)")
+    args = ap.parse_args(argv)
+    unknown = [g for g in args.groups if g not in GROUPS]
+    if unknown:
+        print(f"error: unknown group(s) {', '.join(unknown)}; choose from {', '.join(GROUPS)}", file=sys.stderr)
+        return 2
+    total = sum(run_group(g, args.children) for g in args.groups)
+    print(f"all groups: {total / 60:.1f} min", flush=True)
+    return subprocess.run([sys.executable, str(ROOT / "benchmarks" / "mutation_score.py"), str(OUT)]).returncode
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
