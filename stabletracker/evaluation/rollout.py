@@ -44,8 +44,7 @@ from stabletracker.targets import (
 )
 from stabletracker.task import StepResult, TaskConfig, TaskState, TrackingTask, target_in_camera
 from stabletracker.task.noise import key_of
-from stabletracker.task.perception import Perceived, PerceptionConfig, perception_reset, perception_step
-from stabletracker.task.tracking import observation
+from stabletracker.task.perception import Perceived, PerceptionConfig
 
 SCENARIOS = {"accel": accel_decel, "maneuver": maneuver_sequence}
 
@@ -251,14 +250,17 @@ def _desired_distances(specs: list[RunSpec], steps: int, dt_s: float) -> Tensor:
 
 def _eval_task(
     policy: Policy, batch: list[RunSpec], base: TaskConfig, steps: int, seed: int, device: str,
-    perturbation: Perturbation | None = None,
+    perturbation: Perturbation | None = None, perception: PerceptionConfig | None = None,
 ) -> tuple[TrackingTask, TaskState, Tensor]:
-    """The evaluation task of ``batch`` (one run per scene) and its start state and observation."""
+    """The evaluation task of ``batch`` (one run per scene) and its start state and observation,
+    with ``perception`` (default ideal) between the world and the policy, whatever the policy was
+    trained with."""
     # The observation the policy was trained on (a distance-conditioned actor takes 18 numbers);
     # the noise draws do not depend on it, so every policy still sees identical conditions.
     cfg = dataclasses.replace(
         base, num_scenes=len(batch), agents_per_scene=1, episode_steps=steps + 1, redraw_every_steps=0,
         **getattr(policy, "obs_keys", {}), distance_range_m=None, distance_changes_per_s=0.0,
+        perception=perception or PerceptionConfig(),
     )  # fmt: skip
     target = SampledTrajectory.stack([build_target(s) for s in batch])
     gen = torch.Generator(device=device).manual_seed(seed)
@@ -266,7 +268,7 @@ def _eval_task(
     # default perturbation changes nothing: the nominal plant, still air, the configured camera.
     p = perturbation or Perturbation()
     task = TrackingTask(p.task_config(cfg), target=target, generator=gen, device=device, plant=p.plant(),
-                        wind=p.wind())  # fmt: skip
+                        wind=p.wind(), believed_camera=cfg.camera)  # fmt: skip
     dist = torch.tensor([s.distance_m for s in batch], dtype=task.dtype)
     persp = torch.tensor([s.perspective_deg for s in batch], dtype=task.dtype)
     tilt = torch.tensor([s.start_tilt_deg for s in batch], dtype=task.dtype)
@@ -361,13 +363,6 @@ def _stacked(series: dict[str, list[Tensor]], num_runs: int) -> dict[str, np.nda
     return out
 
 
-def _perceived_obs(task: TrackingTask, state: TaskState, seen: Perceived) -> Tensor:
-    """The policy's observation (its training layout) from what the drone believes."""
-    c = task.cfg
-    d = state.distance_m if c.obs_distance else None
-    return observation(seen.quad, seen.tgt_pos_w, seen.tgt_vel_w, None, d, c.obs_attitude)
-
-
 def evaluate(
     policy: Policy,
     specs: list[RunSpec],
@@ -408,16 +403,11 @@ def evaluate(
     block = getattr(policy, "batch_block", 1) if sim is None else 1  # RotorPy: padded runs would cost seconds
     batch = specs + [specs[0]] * (-len(specs) % block)
     steps = round(specs[0].duration_s / base.sim.ctrl_dt_s)
-    task, state, obs = _eval_task(policy, batch, base, steps, seed, device, perturbation)
+    task, state, obs = _eval_task(policy, batch, base, steps, seed, device, perturbation, perception)
     if sim is not None:  # the same task (targets, metrics, termination) around the other simulator
         task.quad = RotorPyQuadrotor(task.quad, sim)  # type: ignore[assignment]
     desired = _desired_distances(batch, steps, task.dt_s).to(task.device, task.dtype)  # (T, B)
-    perc = perception if perception is not None and perception.realistic else None
-    prec = _PerceptionRecorder() if perc is not None else None
-    if perc is not None:
-        tgt = task.target_state(state.time_s)
-        pstate, seen = perception_reset(perc, task.dt_s, state.quad, tgt.pos_w, tgt.vel_w, state.noise_key)
-        obs = _perceived_obs(task, state, seen)
+    prec = _PerceptionRecorder() if task.perception is not None else None
     policy.reset(task, state)
     rec = _Recorder(len(batch), task.device)
     bar = _Progress(f"eval {getattr(policy, 'name', '?')} ({len(specs)} runs)", steps) if progress else None
@@ -428,14 +418,8 @@ def evaluate(
             action = policy.act(task, state, obs)
             res = task.step(state, action, auto_reset=False)
             state, obs = res.state, res.obs
-            if perc is not None and prec is not None:
-                tgt = task.target_state(state.time_s)
-                pstate, seen = perception_step(
-                    perc, task.cfg.camera, task.dt_s, pstate, state.quad, tgt.pos_w, state.noise_key, state.noise_step,
-                    believed_cam=base.camera,  # the configured camera; task.cfg's is the true one
-                )
-                obs = _perceived_obs(task, state, seen)
-                prec.add(seen, pstate.kalman.since_detection_steps * task.dt_s)
+            if prec is not None and res.perceived is not None and state.perception is not None:
+                prec.add(res.perceived, state.perception.kalman.since_detection_steps * task.dt_s)
             rec.add(task, res, action)
             if bar is not None:
                 bar.update(1)

@@ -129,11 +129,15 @@ def transition(dt_s: float, like: Tensor) -> tuple[Tensor, Tensor]:
     return f, g
 
 
-def initial_kalman(cfg: EstimatorConfig, tgt_pos_w: Tensor, tgt_vel_w: Tensor, key: Tensor) -> KalmanState:
-    """A locked track: the true target state (N, 3), (N, 3) plus a draw of the start covariance."""
+def initial_kalman(
+    cfg: EstimatorConfig, tgt_pos_w: Tensor, tgt_vel_w: Tensor, key: Tensor, step: Tensor | None = None
+) -> KalmanState:
+    """A locked track: the true target state (N, 3), (N, 3) plus a draw of the start covariance,
+    from the agents' ``key`` at noise step ``step`` (N,) (default 0)."""
     std = torch.tensor([cfg.init_pos_std_m] * 3 + [cfg.init_vel_std_mps] * 3, dtype=tgt_pos_w.dtype)
     std = std.to(tgt_pos_w.device)
-    z = noise.normal(noise.fork(key, START_FORK), torch.zeros_like(key), 0, 6).to(tgt_pos_w.dtype)
+    step = torch.zeros_like(key) if step is None else step
+    z = noise.normal(noise.fork(key, START_FORK), step, 0, 6).to(tgt_pos_w.dtype)
     x = torch.cat((tgt_pos_w, tgt_vel_w), -1) + std * z
     cov = torch.diag_embed((std**2).expand_as(x))
     return KalmanState(x, cov, torch.zeros_like(key))

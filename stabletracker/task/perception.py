@@ -114,20 +114,61 @@ def _now(cfg: PerceptionConfig, dt_s: float, kalman: KalmanState) -> KalmanState
 
 
 def perception_reset(
-    cfg: PerceptionConfig, dt_s: float, quad: QuadState, tgt_pos_w: Tensor, tgt_vel_w: Tensor, key: Tensor
-) -> tuple[PerceptionState, Perceived]:
+    cfg: PerceptionConfig, dt_s: float, quad: QuadState, tgt_pos_w: Tensor, tgt_vel_w: Tensor, key: Tensor,
+    step: Tensor | None = None,
+) -> tuple[PerceptionState, Perceived]:  # fmt: skip
     """A locked track at the start (estimator.py): the filter at the exposure time L steps back
-    (the target's state carried back at its velocity), no frames in flight."""
+    (the target's state carried back at its velocity), no frames in flight. ``step`` (N,) int64:
+    the agents' noise counters (default 0, a run's start); a reset within a run passes its own,
+    so that every restart of an agent draws a new filter start."""
+    step = torch.zeros_like(key) if step is None else step
     lag_s = cfg.sensor.latency_steps * dt_s
-    kalman = initial_kalman(cfg.estimator, tgt_pos_w - lag_s * tgt_vel_w, tgt_vel_w, key)
+    kalman = initial_kalman(cfg.estimator, tgt_pos_w - lag_s * tgt_vel_w, tgt_vel_w, key, step)
     sensor = initial_sensor_state(cfg.sensor, quad.pos_w.shape[0], quad.pos_w)
     now = _now(cfg, dt_s, kalman)
-    step = torch.zeros_like(key)
     est = own_state_estimate(cfg.estimator, quad, key, step)
     none = no_detection(quad.pos_w.shape[0], quad.pos_w)
     return PerceptionState(sensor, kalman), Perceived(
         est, now.x[:, :3], now.x[:, 3:], now.cov, none, torch.zeros_like(tgt_pos_w)
     )
+
+
+def perceived_now(
+    cfg: PerceptionConfig, dt_s: float, state: PerceptionState, quad: QuadState, key: Tensor, step: Tensor
+) -> tuple[QuadState, Tensor, Tensor]:
+    """What the drone believes now, from the state alone: its own-state estimate at noise step
+    ``step`` and the filter extrapolated to now, (N, 3) m and (N, 3) m/s. Equals the ``quad``,
+    ``tgt_pos_w`` and ``tgt_vel_w`` of the :class:`Perceived` that produced ``state``, so the task
+    can observe any state it holds (pure)."""
+    now = _now(cfg, dt_s, state.kalman)
+    return own_state_estimate(cfg.estimator, quad, key, step), now.x[:, :3], now.x[:, 3:]
+
+
+def select_rows(mask: Tensor, a: PerceptionState, b: PerceptionState) -> PerceptionState:
+    """``a``'s rows where ``mask`` (N,) bool, else ``b``'s, over every field (masked selects)."""
+
+    def pick(x: Tensor, y: Tensor) -> Tensor:
+        return torch.where(mask.reshape(-1, *([1] * (x.dim() - 1))), x, y)
+
+    return unflatten([pick(x, y) for x, y in zip(flatten(a), flatten(b), strict=True)])
+
+
+def detach(state: PerceptionState) -> PerceptionState:
+    """The state cut from the autograd graph (the filter and the frames in flight carry the
+    graph of the poses they were taken from)."""
+    return unflatten([t.detach() for t in flatten(state)])
+
+
+def flatten(state: PerceptionState) -> list[Tensor]:
+    """The state's tensors in a fixed order (checkpoints); :func:`unflatten` inverts it."""
+    return [*state.sensor.pending, state.sensor.burst_left, *state.kalman]
+
+
+def unflatten(tensors: list[Tensor]) -> PerceptionState:
+    n = len(Detection._fields)
+    if len(tensors) != n + 1 + len(KalmanState._fields):
+        raise ConfigError(f"a perception state has {n + 4} tensors, got {len(tensors)}")
+    return PerceptionState(SensorState(Detection(*tensors[:n]), tensors[n]), KalmanState(*tensors[n + 1 :]))
 
 
 def perception_step(

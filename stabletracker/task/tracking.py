@@ -16,6 +16,11 @@ stand-off encoding is zero whenever the range is right and so hides the bearing 
 which the camera must point along; the range error is given explicitly because it is what the
 distance reward penalises and an MLP approximates a norm only roughly.
 
+Sensing: with ``TaskConfig.perception`` realistic (task/perception.py) the target part and the
+own state of the observation come from the detector and the estimators instead (same layout, no
+extra numbers), whose state is carried in ``TaskState.perception``; reward, termination and
+metrics keep reading the true state. The default, "ideal", is the privileged observation above.
+
 Desired distance: part of :class:`TaskState` (``distance_m``, per agent). Training may draw it
 per agent at every (re)start from ``distance_range_m`` and change it mid-episode at random
 (``distance_changes_per_s``); evaluation sets it per run and may schedule changes.
@@ -44,7 +49,9 @@ from stabletracker.errors import ConfigError
 from stabletracker.targets import RandomPathConfig, SampledTrajectory, TargetState
 from stabletracker.targets.random_paths import random_closed_splines
 from stabletracker.task import noise
+from stabletracker.task import perception as perc
 from stabletracker.task.camera import CameraConfig, project, target_in_camera
+from stabletracker.task.perception import PerceptionConfig, PerceptionState
 from stabletracker.task.reward import RewardTerms, RewardWeights, reward_terms, safe_norm
 from stabletracker.task.wind import WindConfig, wind_velocity
 
@@ -93,6 +100,8 @@ class TaskConfig:
     reward: RewardWeights = field(default_factory=RewardWeights)
     camera: CameraConfig = field(default_factory=CameraConfig)
     paths: RandomPathConfig = field(default_factory=RandomPathConfig)
+    # The target sensor and estimators the policy observes through ("ideal": the true state).
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
 
     def __post_init__(self) -> None:
         if self.num_scenes < 1 or self.agents_per_scene < 1:
@@ -141,6 +150,8 @@ class TaskState(NamedTuple):
     # not the task, so that a resumed or copied state re-draws when the original would. A Python
     # int, not a tensor: only the step's Python branch reads it (no device sync per step).
     redraw_step: int
+    # The sensor's frames in flight and the target filter (realistic perception only, else None).
+    perception: PerceptionState | None = None
 
 
 class StepResult(NamedTuple):
@@ -151,6 +162,9 @@ class StepResult(NamedTuple):
     terminated: Tensor  # (N,) bool
     truncated: Tensor  # (N,) bool
     final_obs: Tensor  # (N, obs_dim) observation before the reset (== obs where not done)
+    # Realistic perception only: what the drone believed after the step, before any reset
+    # (the delivered frame, the estimate and its covariance; evaluation records them).
+    perceived: perc.Perceived | None = None
 
 
 def observation(
@@ -196,6 +210,8 @@ class TrackingTask:
     ``plant`` and ``wind`` change the simulated world only (evaluation's ``--perturb``): the
     flown vehicle differs from the configured airframe (:class:`~stabletracker.dynamics.Plant`)
     and the air moves (:mod:`stabletracker.task.wind`); None: the nominal, still-air task.
+    ``believed_camera``: the camera mount the estimator assumes when ``cfg.camera`` is the true,
+    perturbed one (default: ``cfg.camera``).
     """
 
     def __init__(
@@ -208,6 +224,7 @@ class TrackingTask:
         compile_dynamics: bool = False,
         plant: Plant | None = None,
         wind: WindConfig | None = None,
+        believed_camera: CameraConfig | None = None,
     ) -> None:
         self.cfg = cfg = cfg or TaskConfig()
         self.device = torch.device(device or "cpu")
@@ -215,6 +232,8 @@ class TrackingTask:
         self.generator = generator or torch.Generator(device=self.device).manual_seed(0)
         self.quad = Quadrotor(Airframe.builtin(cfg.airframe), cfg.sim, self.device, dtype, plant=plant)
         self.wind = None if wind is None or wind.calm else wind
+        self.perception = cfg.perception if cfg.perception.realistic else None
+        self.believed_camera = believed_camera or cfg.camera
         # The step's pure tensor math after the dynamics (reward, termination, observation) and
         # of the resets; eager unless compiled below. Random draws stay outside (generators).
         self._outcome, self._reset_mix = self._outcome_eager, self._reset_mix_eager
@@ -326,16 +345,25 @@ class TrackingTask:
     def _fresh(self, quad: QuadState, time_s: Tensor, distance_m: Tensor, noise_key: Tensor | None = None) -> TaskState:
         n = self.num_agents
         zeros = torch.zeros(n, dtype=torch.long, device=self.device)
+        key = self.agent_keys if noise_key is None else noise_key.to(self.device, torch.long)
         return TaskState(
             quad=quad,
             time_s=time_s,
             prev_action=self.quad.hover_action.expand(n, ACT_DIM).clone(),
             episode_step=zeros,
             distance_m=distance_m,
-            noise_key=self.agent_keys if noise_key is None else noise_key.to(self.device, torch.long),
+            noise_key=key,
             noise_step=zeros.clone(),
             redraw_step=0,
+            perception=self._perception_start(quad, time_s, key, zeros),
         )
+
+    def _perception_start(self, quad: QuadState, time_s: Tensor, key: Tensor, step: Tensor) -> PerceptionState | None:
+        """A locked track on every agent's target (None without realistic perception)."""
+        if self.perception is None:
+            return None
+        tgt = self.target_state(time_s)
+        return perc.perception_reset(self.perception, self.dt_s, quad, tgt.pos_w, tgt.vel_w, key, step)[0]
 
     def reset(self) -> tuple[TaskState, Tensor]:
         """Random starts for every agent (1-5 m away at any bearing); scene clocks at 0; desired
@@ -396,8 +424,15 @@ class TrackingTask:
         return observation(quad, tgt_pos_w, tgt_vel_w, noise, distance_m if c.obs_distance else None, c.obs_attitude)
 
     def observe(self, state: TaskState, noise: bool = True) -> Tensor:
-        """(N, obs_dim) observation; differentiable w.r.t. the state."""
+        """(N, obs_dim) observation; differentiable w.r.t. the state. With realistic perception,
+        what the drone believes (its own-state estimate, the filter's target); ``noise`` False:
+        the true state without noise, whatever the perception."""
         q = state.quad
+        if noise and state.perception is not None and self.perception is not None:
+            est, tgt_pos_w, tgt_vel_w = perc.perceived_now(
+                self.perception, self.dt_s, state.perception, q, state.noise_key, state.noise_step
+            )
+            return self._observation(est, tgt_pos_w, tgt_vel_w, None, state.distance_m)
         tgt = self.target_state(state.time_s)
         return self._observation(
             q, tgt.pos_w, tgt.vel_w, self._noise(state.noise_key, state.noise_step) if noise else None,
@@ -428,8 +463,15 @@ class TrackingTask:
         terms, reward, terminated, obs, finite = self._outcome(
             quad, action, state.prev_action, tgt.pos_w, tgt.vel_w, distance_m, noise
         )
+        pstate, seen = state.perception, None
+        if pstate is not None and self.perception is not None:
+            pstate, seen = perc.perception_step(
+                self.perception, c.camera, self.dt_s, pstate, quad, tgt.pos_w, state.noise_key, noise_step,
+                self.believed_camera,
+            )
         if torch.is_grad_enabled():  # hooks act in the backward pass, so registering them now is in time
-            _isolate_gradients(~finite, action, state.prev_action, *state.quad)
+            inputs = perc.flatten(state.perception) if state.perception is not None else []
+            _isolate_gradients(~finite, action, state.prev_action, *state.quad, *inputs)
         episode_step = state.episode_step + 1
         truncated = (episode_step >= c.episode_steps) & ~terminated
         redraw_step = state.redraw_step
@@ -440,10 +482,14 @@ class TrackingTask:
                 redraw_step = 0
                 self.target = self._draw_targets()
                 truncated = ~terminated  # every agent starts over on its new path
-        nxt = TaskState(quad, time_s, action, episode_step, distance_m, state.noise_key, noise_step, redraw_step)
+        nxt = TaskState(
+            quad, time_s, action, episode_step, distance_m, state.noise_key, noise_step, redraw_step, pstate
+        )
+        if seen is not None:  # what the drone believes replaces the privileged observation
+            obs = self._observation(seen.quad, seen.tgt_pos_w, seen.tgt_vel_w, None, distance_m)
 
         if not auto_reset:
-            return StepResult(nxt, obs, reward, terms, terminated, truncated, obs)
+            return StepResult(nxt, obs, reward, terms, terminated, truncated, obs, seen)
         done = terminated | truncated
         tgt = self.target_state(time_s)  # the new paths' after a re-draw
         start = self._random_start()
@@ -454,9 +500,14 @@ class TrackingTask:
             self._noise(state.noise_key, noise_step, stream=1), distance_r,
         )  # fmt: skip
         reset_state = TaskState(
-            quad_r, time_s, prev_action, episode_step_r, distance_r, state.noise_key, noise_step, redraw_step
+            quad_r, time_s, prev_action, episode_step_r, distance_r, state.noise_key, noise_step, redraw_step, pstate
         )
-        return StepResult(reset_state, new_obs, reward, terms, terminated, truncated, obs)
+        if pstate is not None:  # restarted agents start a locked track on their (possibly new) target
+            fresh = self._perception_start(quad_r, time_s, state.noise_key, noise_step)
+            assert fresh is not None
+            reset_state = reset_state._replace(perception=perc.select_rows(done, fresh, pstate))
+            new_obs = torch.where(done.unsqueeze(-1), self.observe(reset_state), obs)
+        return StepResult(reset_state, new_obs, reward, terms, terminated, truncated, obs, seen)
 
     def _changed_distance(self, distance_m: Tensor) -> Tensor:
         """Mid-episode re-draws of d (``distance_changes_per_s``): each agent independently with
@@ -507,6 +558,9 @@ class TrackingTask:
 
     def _compile_task_math(self) -> None:
         """torch.compile the pure step math (eager fallback with a warning, like the dynamics)."""
+        # pragma: no mutate start
+        # (Which implementation runs, not what it computes: compiled and eager results are equal
+        # by design, so mutmut's tests cannot tell these mutants apart; docs/testing.md.)
         try:
             self._outcome = torch.compile(self._outcome_eager, dynamic=False)
             self._reset_mix = torch.compile(self._reset_mix_eager, dynamic=False)
@@ -514,6 +568,7 @@ class TrackingTask:
             import warnings
 
             warnings.warn(f"torch.compile unavailable, using eager task math: {exc}", stacklevel=2)
+        # pragma: no mutate end
 
     @staticmethod
     def cut(state: TaskState) -> TaskState:
@@ -521,4 +576,5 @@ class TrackingTask:
         return TaskState(
             state.quad.detach(), state.time_s.detach(), state.prev_action.detach(), state.episode_step,
             state.distance_m.detach(), state.noise_key, state.noise_step, state.redraw_step,
+            None if state.perception is None else perc.detach(state.perception),
         )

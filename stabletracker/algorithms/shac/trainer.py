@@ -29,6 +29,8 @@ from stabletracker.config import to_dict
 from stabletracker.dynamics import QuadState
 from stabletracker.errors import NonFiniteError
 from stabletracker.task import ACT_DIM, TaskState, TrackingTask
+from stabletracker.task.perception import flatten as perception_tensors
+from stabletracker.task.perception import unflatten as perception_state
 from stabletracker.task.reward import RewardTerms
 
 
@@ -276,6 +278,8 @@ class SHAC:
                 "noise_key": self.state.noise_key,
                 "noise_step": self.state.noise_step,
                 "redraw_step": self.state.redraw_step,
+                # Realistic perception only: the frames in flight and the target filter.
+                "perception": None if self.state.perception is None else perception_tensors(self.state.perception),
             },
             "obs": self.obs,
             "target": {
@@ -316,6 +320,7 @@ class SHAC:
         self.state = TaskState(
             QuadState(*ts["quad"]), ts["time_s"], ts["prev_action"], ts["episode_step"], ts["distance_m"],
             ts["noise_key"], ts["noise_step"], redraw_step,
+            None if ts.get("perception") is None else perception_state(ts["perception"]),
         )
         self.task.agent_keys = self.state.noise_key
         self.obs = data["obs"]

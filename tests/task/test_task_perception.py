@@ -1,0 +1,139 @@
+"""Realistic perception inside the task step (training with the sensor): the observation is what
+the drone believes, built exactly as evaluation builds it next to an ideal task; resets restart
+a locked track; cut detaches the filter; gradients pass through it; a SHAC run with it resumes
+bit-identically; the config takes it as an override."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+import torch
+
+from stabletracker.algorithms.runner import train
+from stabletracker.algorithms.shac import SHAC, preset
+from stabletracker.algorithms.shac.run import resolve_config
+from stabletracker.errors import ConfigError
+from stabletracker.task import TaskConfig, TrackingTask
+from stabletracker.task.perception import PerceptionConfig, flatten, perception_reset, perception_step
+from stabletracker.task.tracking import observation
+
+REAL = PerceptionConfig.from_spec("realistic")
+
+
+def _task(perception: PerceptionConfig, episode_steps: int = 200) -> TrackingTask:
+    cfg = TaskConfig(num_scenes=2, agents_per_scene=3, episode_steps=episode_steps, perception=perception)
+    return TrackingTask(cfg, generator=torch.Generator().manual_seed(5))
+
+
+def _actions(k: int, n: int) -> torch.Tensor:
+    # A fixed, varied command sequence (small rates, near-hover thrust), the same for both tasks.
+    g = torch.Generator().manual_seed(100 + k)
+    return 0.3 * (2 * torch.rand(n, 4, generator=g) - 1)
+
+
+def test_the_observation_is_the_one_evaluation_builds_next_to_an_ideal_task() -> None:
+    """Independent reference: an ideal task stepped with the same actions and, beside it,
+    ``perception_reset`` / ``perception_step`` driven by hand as evaluation/rollout.py does; the
+    observation is then :func:`observation` of the believed state. Equal to float round-off
+    (the same functions, so bit-identical here) at every step, and unlike the ideal one."""
+    real, ideal = _task(REAL), _task(PerceptionConfig())
+    s_r, obs_r = real.reset()
+    s_i, _ = ideal.reset()
+    tgt = ideal.target_state(s_i.time_s)
+    pstate, seen = perception_reset(REAL, ideal.dt_s, s_i.quad, tgt.pos_w, tgt.vel_w, s_i.noise_key)
+    ref = observation(seen.quad, seen.tgt_pos_w, seen.tgt_vel_w)
+    assert torch.equal(obs_r, ref)
+    differs = 0
+    for k in range(40):
+        a = _actions(k, real.num_agents)
+        res_r = real.step(s_r, a, auto_reset=False)
+        res_i = ideal.step(s_i, a, auto_reset=False)
+        s_r, s_i = res_r.state, res_i.state
+        tgt = ideal.target_state(s_i.time_s)
+        pstate, seen = perception_step(
+            REAL, ideal.cfg.camera, ideal.dt_s, pstate, s_i.quad, tgt.pos_w, s_i.noise_key, s_i.noise_step
+        )
+        ref = observation(seen.quad, seen.tgt_pos_w, seen.tgt_vel_w)
+        assert torch.equal(res_r.obs, ref), k
+        assert torch.equal(res_r.reward, res_i.reward)  # the reward reads the true state
+        differs += int(not torch.allclose(res_r.obs, res_i.obs, atol=1e-3))
+    assert differs == 40
+    # The filter was fed: every agent had detections delivered (random commands turn some away).
+    assert (s_r.perception.kalman.since_detection_steps < 38).all()
+
+
+def test_a_reset_agent_restarts_a_locked_track_and_the_others_keep_theirs() -> None:
+    task = _task(REAL, episode_steps=7)
+    state, _ = task.reset()
+    for k in range(6):
+        state = task.step(state, _actions(k, task.num_agents)).state
+    before = state
+    res = task.step(before, _actions(6, task.num_agents))
+    assert res.truncated.all()  # every agent hits the 7-step limit here
+    p = res.state.perception
+    # A fresh track: no frames in flight, filter at the target carried back by the latency.
+    assert not p.sensor.pending.valid.any() and (p.kalman.since_detection_steps == 0).all()
+    tgt = task.target_state(res.state.time_s)
+    fresh, seen = perception_reset(
+        REAL, task.dt_s, res.state.quad, tgt.pos_w, tgt.vel_w, res.state.noise_key, res.state.noise_step
+    )
+    assert all(torch.equal(a, b) for a, b in zip(flatten(p), flatten(fresh), strict=True))
+    assert torch.equal(res.obs, observation(seen.quad, seen.tgt_pos_w, seen.tgt_vel_w))
+    # A restart in the middle of a run draws a new filter start (not the run's first one again).
+    first, _ = perception_reset(REAL, task.dt_s, res.state.quad, tgt.pos_w, tgt.vel_w, res.state.noise_key)
+    assert not torch.equal(first.kalman.x, p.kalman.x)
+
+    # Only the done rows are replaced: one agent truncated, the others go on with their filter.
+    done_one = before._replace(episode_step=torch.tensor([6, 0, 0, 0, 0, 0]))
+    res = task.step(done_one, _actions(6, task.num_agents))
+    assert res.truncated.tolist() == [True] + [False] * 5
+    plain = task.step(done_one, _actions(6, task.num_agents), auto_reset=False)
+    kept = res.state.perception.kalman.x[1:]
+    assert torch.equal(kept, plain.state.perception.kalman.x[1:])
+    row0 = res.state.perception  # row 0 is fresh: nothing in flight, just locked
+    assert not row0.sensor.pending.valid[0].any() and int(row0.kalman.since_detection_steps[0]) == 0
+    assert plain.state.perception.sensor.pending.valid[0].any()  # (it had frames in flight)
+    assert torch.equal(res.obs[1:], plain.obs[1:])
+
+
+def test_gradients_pass_through_the_filter_and_cut_detaches_it() -> None:
+    task = _task(REAL)
+    state, _ = task.reset()
+    a0 = _actions(0, task.num_agents).requires_grad_()
+    state = task.step(state, a0).state
+    for k in range(1, 12):
+        state = task.step(state, _actions(k, task.num_agents)).state
+    # The filter's estimate now depends on the first action through the poses of every frame.
+    est = state.perception.kalman.x[:, :3].sum()
+    (grad,) = torch.autograd.grad(est, a0)
+    assert torch.isfinite(grad).all() and grad.abs().sum() > 0
+    cut = task.cut(state)
+    assert not any(t.requires_grad for t in flatten(cut.perception))
+    assert all(torch.equal(a, b) for a, b in zip(flatten(cut.perception), flatten(state.perception), strict=True))
+
+
+def test_shac_with_realistic_perception_resumes_bit_identically(tmp_path: Path) -> None:
+    base = preset("tiny")
+    task = dataclasses.replace(base.task, episode_steps=4, perception=REAL)
+    cfg = dataclasses.replace(base, task=task, total_steps=2 * 32)
+    straight = SHAC(cfg, seed=3)
+    train(straight, cfg, tmp_path / "a", 4, "test", progress=False)
+    first = SHAC(cfg, seed=3)
+    train(first, cfg, tmp_path / "b", 4, "test", progress=False, stop_at_steps=32)
+    assert first.state.perception is not None
+    resumed = SHAC(cfg, seed=3)
+    train(resumed, cfg, tmp_path / "b", 4, "test", resume=True, progress=False)
+    for a, b in zip(flatten(resumed.state.perception), flatten(straight.state.perception), strict=True):
+        assert torch.equal(a, b)
+    params = lambda algo: torch.cat([p.detach().flatten() for p in algo.actor.parameters()])  # noqa: E731
+    assert torch.equal(params(resumed), params(straight))
+
+
+def test_the_perception_is_a_config_override_with_one_line_errors() -> None:
+    cfg = resolve_config("tiny", {"task": {"perception": {"sensor": {"kind": "realistic", "latency_steps": 3}}}})
+    assert cfg.task.perception.realistic and cfg.task.perception.sensor.latency_steps == 3
+    assert not resolve_config("tiny").task.perception.realistic  # ideal by default
+    with pytest.raises(ConfigError, match="kind"):
+        resolve_config("tiny", {"task": {"perception": {"sensor": {"kind": "lidar"}}}})
