@@ -3,7 +3,8 @@
 Reads ``**/mutants/**/*.meta`` under the given folder (mutmut 3: exit code of the test run per
 mutant; ``build/mutation`` holds one mutmut folder per group, benchmarks/mutation.py) and prints, per
 mutated module, killed / survived (incl. "no tests": no selected test covers it) / other (timeout, crash,
-not checked) and the score killed / (killed + survived). Usage: python benchmarks/mutation_score.py [DIR]  (default build/mutation)
+not checked) and the score killed / (killed + survived).
+Usage: python benchmarks/mutation_score.py [DIR]  (default build/mutation)
 """
 
 from __future__ import annotations
