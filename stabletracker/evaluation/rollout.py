@@ -260,7 +260,7 @@ def _eval_task(
     cfg = dataclasses.replace(
         base, num_scenes=len(batch), agents_per_scene=1, episode_steps=steps + 1, redraw_every_steps=0,
         **getattr(policy, "obs_keys", {}), distance_range_m=None, distance_changes_per_s=0.0,
-        perception=perception or PerceptionConfig(),
+        perception=perception or PerceptionConfig(), perception_fraction=1.0,
     )  # fmt: skip
     target = SampledTrajectory.stack([build_target(s) for s in batch])
     gen = torch.Generator(device=device).manual_seed(seed)

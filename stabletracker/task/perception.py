@@ -86,6 +86,9 @@ class PerceptionConfig:
 class PerceptionState(NamedTuple):
     sensor: SensorState
     kalman: KalmanState
+    # (N,) bool: the agent observes through this perception (True) or the true state (False).
+    # All True but when training mixes the two (``TaskConfig.perception_fraction``).
+    active: Tensor
 
 
 class Perceived(NamedTuple):
@@ -128,7 +131,8 @@ def perception_reset(
     now = _now(cfg, dt_s, kalman)
     est = own_state_estimate(cfg.estimator, quad, key, step)
     none = no_detection(quad.pos_w.shape[0], quad.pos_w)
-    return PerceptionState(sensor, kalman), Perceived(
+    active = torch.ones_like(key, dtype=torch.bool)
+    return PerceptionState(sensor, kalman, active), Perceived(
         est, now.x[:, :3], now.x[:, 3:], now.cov, none, torch.zeros_like(tgt_pos_w)
     )
 
@@ -161,14 +165,16 @@ def detach(state: PerceptionState) -> PerceptionState:
 
 def flatten(state: PerceptionState) -> list[Tensor]:
     """The state's tensors in a fixed order (checkpoints); :func:`unflatten` inverts it."""
-    return [*state.sensor.pending, state.sensor.burst_left, *state.kalman]
+    return [*state.sensor.pending, state.sensor.burst_left, *state.kalman, state.active]
 
 
 def unflatten(tensors: list[Tensor]) -> PerceptionState:
-    n = len(Detection._fields)
-    if len(tensors) != n + 1 + len(KalmanState._fields):
-        raise ConfigError(f"a perception state has {n + 4} tensors, got {len(tensors)}")
-    return PerceptionState(SensorState(Detection(*tensors[:n]), tensors[n]), KalmanState(*tensors[n + 1 :]))
+    n, k = len(Detection._fields), len(KalmanState._fields)
+    if len(tensors) != n + k + 2:
+        raise ConfigError(f"a perception state has {n + k + 2} tensors, got {len(tensors)}")
+    return PerceptionState(
+        SensorState(Detection(*tensors[:n]), tensors[n]), KalmanState(*tensors[n + 1 : n + 1 + k]), tensors[-1]
+    )
 
 
 def perception_step(
@@ -189,4 +195,4 @@ def perception_step(
     kalman = update(kalman, z_w, r_cov, det.valid)
     now = _now(cfg, dt_s, kalman)
     z_w = torch.where(det.valid.unsqueeze(-1), z_w, torch.zeros_like(z_w))
-    return PerceptionState(sensor, kalman), Perceived(est, now.x[:, :3], now.x[:, 3:], now.cov, det, z_w)
+    return PerceptionState(sensor, kalman, state.active), Perceived(est, now.x[:, :3], now.x[:, 3:], now.cov, det, z_w)

@@ -56,6 +56,7 @@ from stabletracker.task.reward import RewardTerms, RewardWeights, reward_terms, 
 from stabletracker.task.wind import WindConfig, wind_velocity
 
 OBS_DIM = 16
+PERCEPTION_MIX_FORK = 3  # noise.fork branch of the per-agent perception draw (1, 2: estimator; 7: gusts)
 ACT_DIM = 4
 OBS_ATTITUDES = ("world", "heading")
 
@@ -102,6 +103,10 @@ class TaskConfig:
     paths: RandomPathConfig = field(default_factory=RandomPathConfig)
     # The target sensor and estimators the policy observes through ("ideal": the true state).
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    # With realistic perception: the fraction of agents that observe through it, drawn per agent
+    # at every (re)start; the others observe the true state with the noise above (training on a
+    # mix keeps the fast-target practice that a lagging estimate would take away).
+    perception_fraction: float = 1.0
 
     def __post_init__(self) -> None:
         if self.num_scenes < 1 or self.agents_per_scene < 1:
@@ -124,6 +129,8 @@ class TaskConfig:
             raise ConfigError("distance_changes_per_s must be >= 0")
         if self.distance_changes_per_s > 0 and self.distance_range_m is None:
             raise ConfigError("distance_changes_per_s > 0 needs a distance_range_m to draw from")
+        if not 0.0 <= self.perception_fraction <= 1.0:
+            raise ConfigError(f"perception_fraction must lie in [0, 1], got {self.perception_fraction}")
         if self.obs_attitude not in OBS_ATTITUDES:
             raise ConfigError(f"obs_attitude must be one of {', '.join(OBS_ATTITUDES)}, got '{self.obs_attitude}'")
 
@@ -359,11 +366,17 @@ class TrackingTask:
         )
 
     def _perception_start(self, quad: QuadState, time_s: Tensor, key: Tensor, step: Tensor) -> PerceptionState | None:
-        """A locked track on every agent's target (None without realistic perception)."""
+        """A locked track on every agent's target, and which agents observe through it
+        (``perception_fraction``, a counter-based draw: no generator is touched); None without
+        realistic perception."""
         if self.perception is None:
             return None
         tgt = self.target_state(time_s)
-        return perc.perception_reset(self.perception, self.dt_s, quad, tgt.pos_w, tgt.vel_w, key, step)[0]
+        state = perc.perception_reset(self.perception, self.dt_s, quad, tgt.pos_w, tgt.vel_w, key, step)[0]
+        if self.cfg.perception_fraction < 1.0:
+            u = noise.uniform(noise.fork(key, PERCEPTION_MIX_FORK), step, 0, 1)[:, 0]
+            state = state._replace(active=u < self.cfg.perception_fraction)
+        return state
 
     def reset(self) -> tuple[TaskState, Tensor]:
         """Random starts for every agent (1-5 m away at any bearing); scene clocks at 0; desired
@@ -428,16 +441,22 @@ class TrackingTask:
         what the drone believes (its own-state estimate, the filter's target); ``noise`` False:
         the true state without noise, whatever the perception."""
         q = state.quad
-        if noise and state.perception is not None and self.perception is not None:
-            est, tgt_pos_w, tgt_vel_w = perc.perceived_now(
-                self.perception, self.dt_s, state.perception, q, state.noise_key, state.noise_step
-            )
-            return self._observation(est, tgt_pos_w, tgt_vel_w, None, state.distance_m)
         tgt = self.target_state(state.time_s)
-        return self._observation(
+        obs = self._observation(
             q, tgt.pos_w, tgt.vel_w, self._noise(state.noise_key, state.noise_step) if noise else None,
             state.distance_m,
         )  # fmt: skip
+        if noise and state.perception is not None and self.perception is not None:
+            obs = torch.where(state.perception.active.unsqueeze(-1), self._believed_obs(state, state.perception), obs)
+        return obs
+
+    def _believed_obs(self, state: TaskState, pstate: PerceptionState) -> Tensor:
+        """(N, obs_dim) observation of what the drone believes in ``state`` (perception on)."""
+        assert self.perception is not None
+        est, tgt_pos_w, tgt_vel_w = perc.perceived_now(
+            self.perception, self.dt_s, pstate, state.quad, state.noise_key, state.noise_step
+        )
+        return self._observation(est, tgt_pos_w, tgt_vel_w, None, state.distance_m)
 
     def metrics(self, state: TaskState) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Image-plane metrics of the paper's Eq. (metric): (e_h, e_v, e_d m, lost), each (N,)."""
@@ -485,8 +504,9 @@ class TrackingTask:
         nxt = TaskState(
             quad, time_s, action, episode_step, distance_m, state.noise_key, noise_step, redraw_step, pstate
         )
-        if seen is not None:  # what the drone believes replaces the privileged observation
-            obs = self._observation(seen.quad, seen.tgt_pos_w, seen.tgt_vel_w, None, distance_m)
+        if seen is not None and pstate is not None:  # what the drone believes replaces the privileged observation
+            believed = self._observation(seen.quad, seen.tgt_pos_w, seen.tgt_vel_w, None, distance_m)
+            obs = torch.where(pstate.active.unsqueeze(-1), believed, obs)
 
         if not auto_reset:
             return StepResult(nxt, obs, reward, terms, terminated, truncated, obs, seen)
@@ -505,8 +525,12 @@ class TrackingTask:
         if pstate is not None:  # restarted agents start a locked track on their (possibly new) target
             fresh = self._perception_start(quad_r, time_s, state.noise_key, noise_step)
             assert fresh is not None
-            reset_state = reset_state._replace(perception=perc.select_rows(done, fresh, pstate))
-            new_obs = torch.where(done.unsqueeze(-1), self.observe(reset_state), obs)
+            p_r = perc.select_rows(done, fresh, pstate)
+            reset_state = reset_state._replace(perception=p_r)
+            # Restarted agents that observe through the sensor see its fresh track; the others
+            # keep the reset observation above (the true state, with the after-reset noise).
+            believed = self._believed_obs(reset_state, p_r)
+            new_obs = torch.where((done & p_r.active).unsqueeze(-1), believed, new_obs)
         return StepResult(reset_state, new_obs, reward, terms, terminated, truncated, obs, seen)
 
     def _changed_distance(self, distance_m: Tensor) -> Tensor:

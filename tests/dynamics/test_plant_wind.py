@@ -67,6 +67,7 @@ def test_flying_with_the_wind_feels_no_drag_and_zero_wind_is_still_air_bit_for_b
     (Plant(mass_scale=1.2), -G / 6),
     # Rotors giving 0.8 of the commanded thrust: 0.8 g - g = -0.2 g.
     (Plant(thrust_scale=0.8), -0.2 * G),
+    (Plant(thrust_scale=2.0), G),  # twice the thrust: 2 g - g
     (Plant(), 0.0),
 ])  # fmt: skip
 def test_hover_command_on_a_perturbed_plant(plant: Plant, expected_az: float) -> None:
@@ -106,3 +107,59 @@ def test_a_plant_that_cannot_hover_or_bad_values_are_one_line_errors() -> None:
                         ({"motor_time_constant_s": -0.01}, "motor_time_constant_s")):  # fmt: skip
         with pytest.raises(ConfigError, match=key):
             Plant(**kwargs)
+
+
+@pytest.mark.parametrize("mode", ["ctbr", "rotor"])
+def test_a_whole_control_step_flies_in_the_wind_it_is_given(mode: str) -> None:
+    """Two drones moving with the wind at 2 m/s, no thrust: over one control step (6 sub-steps)
+    they feel no horizontal drag; in still air the same drones decelerate (drag). Two agents,
+    so that a wind split along the wrong axis cannot pass as three components."""
+    q = _quad()
+    vel = torch.tensor([[2.0, 0.0, 0.0], [0.0, -2.0, 0.0]], dtype=F64)
+    s0 = q.initial_state(2, vel_w=vel)
+    if mode == "ctbr":
+        act = torch.tensor([[-1.0, 0.0, 0.0, 0.0]] * 2, dtype=F64)  # zero collective thrust, zero rates
+        step = lambda wind: q.step_ctbr(s0, act, wind_w=wind)  # noqa: E731
+    else:
+        step = lambda wind: q.step_rotor(s0, torch.zeros(2, 4, dtype=F64), wind_w=wind)  # noqa: E731
+    windy, still = step(vel), step(None)
+    dv = windy.vel_w - vel
+    assert torch.allclose(dv[:, :2], torch.zeros(2, 2, dtype=F64), atol=1e-15)
+    assert (dv[:, 2] < -0.29).all()  # falling (-g 6 dt = -0.294 m/s, less a little vertical drag)
+    assert (still.vel_w[:, :2].abs().sum(-1) < 2.0 - 1e-4).all()  # drag slowed them
+
+
+def test_a_sub_step_keeps_the_delay_queue_and_a_one_step_delay_applies_the_fill_first() -> None:
+    q = Quadrotor(AF, SimConfig(command_delay_steps=1), dtype=F64)
+    plain = _quad()
+    s0 = q.initial_state(1)
+    assert torch.equal(q.substep(s0, torch.zeros(1, 4, dtype=F64)).cmd_queue, s0.cmd_queue)
+    cmd = q.hover_action.unsqueeze(0) + torch.tensor([[0.3, 0.0, 0.0, 0.0]], dtype=F64)
+    s1 = q.step_ctbr(s0, cmd)  # applies the queue's fill (hover), holds cmd
+    assert torch.equal(s1.vel_w, plain.step_ctbr(plain.initial_state(1), q.hover_action.unsqueeze(0)).vel_w)
+    assert torch.equal(s1.cmd_queue, cmd.unsqueeze(1))
+
+
+def test_ctbr_commands_beyond_the_range_are_clamped_to_it() -> None:
+    q = _quad()
+    s0 = q.initial_state(1)
+    low = q.ctbr_command(s0, torch.tensor([[-1.5, -3.0, 2.0, -1.2]], dtype=F64))
+    edge = q.ctbr_command(s0, torch.tensor([[-1.0, -1.0, 1.0, -1.0]], dtype=F64))
+    assert float(low[0][0]) == 0.0 and torch.equal(low[0], edge[0]) and torch.equal(low[1], edge[1])
+
+
+def test_initial_state_defaults_in_the_quadrotors_dtype() -> None:
+    s = _quad().initial_state(3)
+    for name, t in s._asdict().items():
+        assert t.dtype == F64, name
+    assert torch.equal(s.quat_wxyz, torch.tensor([[1.0, 0.0, 0.0, 0.0]] * 3, dtype=F64))
+    assert torch.equal(s.pos_w, torch.zeros(3, 3, dtype=F64)) and s.pos_w.shape == (3, 3)
+
+
+def test_compile_takes_its_two_granularities_and_names_a_wrong_one() -> None:
+    # torch.compile is lazy: nothing is compiled until a step runs, so this costs nothing.
+    for granularity in (None, "substep"):
+        q = _quad()
+        assert (q.compile() if granularity is None else q.compile(granularity=granularity)) is q and q.compiled
+    with pytest.raises(ValueError, match="^granularity must be 'step' or 'substep', got 'kernel'$"):
+        _quad().compile(granularity="kernel")

@@ -9,6 +9,7 @@ import math
 import pytest
 import torch
 
+from stabletracker.dynamics import rotations as R
 from stabletracker.dynamics.rotations import (
     cross_parts,
     heading_rotation,
@@ -182,3 +183,22 @@ def test_parts_forms_equal_tensor_forms() -> None:
     assert torch.allclose(torch.stack(rotate_inv_parts(rows, v.unbind(-1)), -1), rotate_inv(r, v), atol=1e-15)
     cross = torch.stack(cross_parts(a.unbind(-1), v.unbind(-1)), -1)
     assert torch.allclose(cross, torch.linalg.cross(a, v), atol=1e-15)
+
+
+def test_every_rotation_helper_takes_any_leading_shape() -> None:
+    """The helpers are documented for (..., k) inputs: on a (2, 3, ...) batch each must equal
+    the flat (6, ...) result reshaped (an axis of -1 taken as 1 only agrees for 2-D input)."""
+    g = torch.Generator().manual_seed(3)
+    axis = torch.nn.functional.normalize(torch.randn(2, 3, 3, generator=g, dtype=torch.float64), dim=-1)
+    angle = torch.rand(2, 3, generator=g, dtype=torch.float64) * 3.0
+    q = R.quat_from_axis_angle(axis, angle)
+    assert torch.equal(q.reshape(6, 4), R.quat_from_axis_angle(axis.reshape(6, 3), angle.reshape(6)))
+    euler = [torch.rand(2, 3, generator=g, dtype=torch.float64) for _ in range(3)]
+    flat = R.quat_from_euler(*(e.reshape(6) for e in euler))
+    assert torch.equal(R.quat_from_euler(*euler).reshape(6, 4), flat)
+    assert torch.equal(R.yaw_of(q).reshape(6), R.yaw_of(q.reshape(6, 4)))
+    assert torch.equal(R.heading_rotation(angle).reshape(6, 3, 3), R.heading_rotation(angle.reshape(6)))
+    rot = R.quat_to_rotmat(q)
+    assert torch.allclose(R.rotmat_to_quat(rot).reshape(6, 4), R.rotmat_to_quat(rot.reshape(6, 3, 3)))
+    m = torch.randn(2, 3, 3, 3, generator=g, dtype=torch.float64)
+    assert torch.equal(R.vee(m).reshape(6, 3), R.vee(m.reshape(6, 3, 3)))

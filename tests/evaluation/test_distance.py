@@ -87,3 +87,22 @@ def test_bar_suite_covers_three_distances_on_the_unseen_shapes() -> None:
     assert max(s.speed_mps for s in by_d[1.5]) == 2.0 and max(s.speed_mps for s in by_d[3.0]) == 3.0
     step = suite_specs("distance_step")
     assert all(s.trajectory.startswith("val") and s.distance_schedule for s in step)  # never 8/B/D
+
+
+def test_distance_responses_at_the_exact_thresholds_and_back_to_back_changes() -> None:
+    """By hand, dt 0.1 s. A change 2 -> 4.5 m at sample 2 with the range 3, 4.25, 4.75, 4.5, 4.5:
+    progress 0.4, 0.9 (exactly the 90 % rise), 1.1, 1, 1 -> rise 0.1 s; the band is 0.25 m and
+    4.25 / 4.75 lie exactly on its edge (inside), so only the first sample is outside -> settle
+    0.1 s. Then changes on consecutive samples (2 -> 4.5 -> 3) with the range always on d: each
+    starts from the previous sample's d and is settled at once (no sample outside the band)."""
+    desired = np.array([2.0, 2.0, 4.5, 4.5, 4.5, 4.5, 4.5])
+    rng = np.array([2.0, 2.0, 3.0, 4.25, 4.75, 4.5, 4.5])
+    (rows,) = distance_responses((rng - desired)[None], desired[None], 0.1)
+    assert rows == [{"t_s": pytest.approx(0.2), "from_m": 2.0, "to_m": 4.5, "rise_s": pytest.approx(0.1),
+                     "settle_s": pytest.approx(0.1)}]  # fmt: skip
+    desired = np.array([2.0, 4.5, 3.0, 3.0, 3.0])
+    (rows,) = distance_responses(np.zeros((1, 5)), desired[None], 0.1)
+    got = [(r["from_m"], r["to_m"], r["rise_s"], r["settle_s"]) for r in rows]
+    assert got == [(2.0, 4.5, 0.0, 0.0), (4.5, 3.0, 0.0, 0.0)]
+    with pytest.raises(ValueError):  # one desired-distance row per run
+        distance_responses(np.zeros((2, 5)), np.full((3, 5), 3.0), 0.1)

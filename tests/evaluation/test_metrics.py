@@ -139,3 +139,24 @@ def test_summarize_errors() -> None:
         summarize(z, z, torch.zeros(2, 5), lost, dt_s=0.25)
     with pytest.raises(ValueError):
         summarize(z, z, z, lost.float(), dt_s=0.25)
+
+
+def test_summary_defaults_shapes_and_messages_by_hand() -> None:
+    """The paper's 0.5 s window is the default: at dt 0.25 s that is 2 samples, and a square wave
+    of period 2 samples (+1, -1, ...) has a window std of exactly 1 (a 1.5 s window: 6 samples,
+    also 1), so use a ramp 0, 1, 2, ...: every 2-sample window has std 0.5 (6 samples: 1.7078)."""
+    ramp = torch.arange(8, dtype=torch.float64).reshape(1, 8)
+    zeros, lost = torch.zeros_like(ramp), torch.zeros(1, 8, dtype=torch.bool)
+    s = summarize(ramp, zeros, zeros, lost, dt_s=0.25)
+    assert float(s.std_e_h[0]) == pytest.approx(0.5)
+    with pytest.raises(ValueError, match=r"^summarize expects four \(B, T\) tensors of one shape; got \(1, 8, 1\)"):
+        three = ramp.unsqueeze(-1)
+        summarize(three, three, three, lost.unsqueeze(-1), dt_s=0.25)
+    with pytest.raises(ValueError, match="^summarize expects a bool lost mask, got torch.float64$"):
+        summarize(ramp, zeros, zeros, zeros, dt_s=0.25)
+    with pytest.raises(ConfigError, match=r"^dt_s must be a positive number, got -1\.0$"):
+        window_steps(0.5, -1.0)
+    with pytest.raises(ConfigError, match=r"^window_s=0\.1 must span at least two steps of dt_s=0\.1$"):
+        window_steps(0.1, 0.1)
+    with pytest.raises(ConfigError, match="^moving-window length must be an integer >= 2, got 1$"):
+        moving_window_std(ramp, 1)

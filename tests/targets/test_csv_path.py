@@ -100,3 +100,29 @@ def test_recording_shorter_than_one_step_gives_the_documented_one_line_error(tmp
     tr = load_csv_path(ok, dt_s=0.01, dtype=torch.float64)
     assert int(tr.n_samples[0]) == 3
     assert torch.allclose(tr.vel_w[0, :3, 0], torch.ones(3, dtype=torch.float64), atol=1e-9)  # x = t exactly
+
+
+def test_edges_of_the_reader_blank_lines_short_rows_two_steps_and_dtype(tmp_path):
+    """Each edge worked out by hand: a blank line between rows is skipped (the rows after it
+    count); a row missing a column names the column and shows the empty cell; a recording of
+    exactly one step dt (n = 2 samples) is long enough; the result has the dtype asked for; a
+    time that does not increase names both times."""
+    rows = ["t,x,y,z", "0,0,0,1", "0.004,1,2,1", "", "0.008,2,4,1", "0.01,3,6,1"]
+    tr = load_csv_path(_write(tmp_path / "blank.csv", rows), dtype=torch.float64)
+    assert tr.pos_w.dtype == torch.float64 and int(tr.n_samples[0]) == 2  # 0 and 0.01 s
+    assert float(tr.pos_w[0, 1, 1]) == pytest.approx(6.0)  # the last row, after the blank line
+    with pytest.raises(DataError, match=r"line 3: column z: not a number: ''$"):
+        load_csv_path(_write(tmp_path / "short.csv", ["t,x,y,z", "0,0,0,1", "0.1,1,2"]))
+    with pytest.raises(DataError, match=r"line 4: time 0.1 s is not after the previous row's 0.2 s"):
+        load_csv_path(_write(tmp_path / "back.csv", ["t,x,y,z", "0,0,0,1", "0.2,1,2,1", "0.1,2,4,1", "0.3,3,6,1"]))
+
+
+def test_smoothing_keeps_each_axis_its_own_column(tmp_path):
+    # x = t, y = 2 t, z = 3 + 0 t: a smoothing spline of a straight line is the line itself.
+    t = np.arange(0.0, 2.0 + 1e-9, 0.05)
+    lines = ["t,x,y,z"] + [f"{s},{s},{2 * s},3" for s in t]
+    tr = load_csv_path(_write(tmp_path / "line.csv", lines), smooth=True, dtype=torch.float64)
+    n = int(tr.n_samples[0])
+    ts = torch.arange(n, dtype=torch.float64) * tr.dt_s
+    expected = torch.stack((ts, 2 * ts, torch.full_like(ts, 3.0)), -1)
+    assert torch.allclose(tr.pos_w[0, :n], expected, atol=1e-6)

@@ -131,6 +131,34 @@ def test_shac_with_realistic_perception_resumes_bit_identically(tmp_path: Path) 
     assert torch.equal(params(resumed), params(straight))
 
 
+def test_a_perception_fraction_mixes_believing_and_true_observers_per_agent_and_episode() -> None:
+    """With ``perception_fraction`` f, each agent at each (re)start observes through the sensor
+    with probability f, else the true state with the task's noise, exactly as an ideal task would
+    show it; the draw is counter-based (the generator's stream of starts is unchanged)."""
+    cfg = TaskConfig(num_scenes=64, agents_per_scene=8, episode_steps=5, perception=REAL, perception_fraction=0.3)
+    mixed = TrackingTask(cfg, generator=torch.Generator().manual_seed(5))
+    ideal_cfg = dataclasses.replace(cfg, perception=PerceptionConfig())
+    ideal = TrackingTask(ideal_cfg, generator=torch.Generator().manual_seed(5))
+    s_m, obs_m = mixed.reset()
+    s_i, obs_i = ideal.reset()
+    active = s_m.perception.active
+    assert abs(active.float().mean().item() - 0.3) < 0.05  # 512 agents
+    assert torch.equal(obs_m[~active], obs_i[~active])
+    assert not torch.allclose(obs_m[active], obs_i[active], atol=1e-3)
+    assert torch.equal(s_m.quad.pos_w, s_i.quad.pos_w)  # same starts: the draw used no generator
+    for k in range(5):  # the 5th step truncates everyone: a new draw per agent
+        a = _actions(k, mixed.num_agents)
+        res_m, res_i = mixed.step(s_m, a), ideal.step(s_i, a)
+        if k < 4:
+            assert torch.equal(res_m.obs[~active], res_i.obs[~active])
+        s_m, s_i = res_m.state, res_i.state
+    again = s_m.perception.active
+    assert abs(again.float().mean().item() - 0.3) < 0.05 and not torch.equal(again, active)
+    assert torch.equal(res_m.obs[~again], res_i.obs[~again])
+    with pytest.raises(ConfigError, match="perception_fraction"):
+        TaskConfig(perception_fraction=1.5)
+
+
 def test_the_perception_is_a_config_override_with_one_line_errors() -> None:
     cfg = resolve_config("tiny", {"task": {"perception": {"sensor": {"kind": "realistic", "latency_steps": 3}}}})
     assert cfg.task.perception.realistic and cfg.task.perception.sensor.latency_steps == 3

@@ -11,6 +11,7 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
+from stabletracker.errors import ConfigError
 from stabletracker.targets import SampledTrajectory
 from stabletracker.task import RewardWeights, TaskConfig, TrackingTask
 
@@ -117,3 +118,45 @@ def test_metrics_are_the_papers_image_errors_range_error_and_lost_by_hand() -> N
     assert torch.allclose(e_v, torch.tensor([0.2 / 3 * 640 / 480, -1.0, 0.0]), atol=1e-6), e_v
     assert torch.allclose(e_d, want_d, atol=1e-5), e_d
     assert lost.tolist() == [False, True, True]
+
+
+def _float64_line_task(n_scenes: int) -> TrackingTask:
+    """_line_task's scenes in a float64 task (its targets and inputs stay float32)."""
+    line = _line_task(n_scenes)
+    c = TaskConfig(num_scenes=n_scenes, agents_per_scene=1)
+    return TrackingTask(c, target=line.target, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+
+
+def test_reset_at_places_each_run_by_hand_in_the_tasks_dtype_with_its_own_noise_key() -> None:
+    """Target on the line at (0, 0, H) moving +x: perspective 90 deg is its left (+y). Inputs
+    are float32; a float64 task must hold every start value in float64 (a float32 value would
+    round the start: ~1e-7 relative, 30 s of flight makes that visible)."""
+    task = _float64_line_task(2)
+    keys = torch.tensor([11, -5])
+    state, obs = task.reset_at(
+        torch.tensor([90.0, 180.0]), torch.tensor([2.0, 3.5]), drag_scale=torch.tensor([0.5, 1.5]), noise_key=keys
+    )
+    q = state.quad
+    for name, t in [*q._asdict().items(), ("time_s", state.time_s), ("distance_m", state.distance_m), ("obs", obs)]:
+        assert t.dtype == torch.float64, name
+    assert torch.allclose(q.pos_w, torch.tensor([[0.0, 2.0, H], [-3.5, 0.0, H]], dtype=torch.float64), atol=1e-12)
+    assert state.distance_m.tolist() == [2.0, 3.5]
+    assert torch.equal(state.noise_key, keys) and not torch.equal(state.noise_key, task.agent_keys)
+    nominal = task.quad.initial_state(1).drag_lin_nspm  # the airframe's coefficients
+    assert torch.allclose(q.drag_lin_nspm, torch.tensor([[0.5], [1.5]], dtype=torch.float64) * nominal)
+    # Without a drag scale: nominal (1) in the task's dtype; the drone faces the target, level.
+    state, _ = task.reset_at(torch.tensor([0.0, 90.0]), torch.tensor([3.0, 3.0]))
+    assert torch.equal(state.quad.drag_lin_nspm, nominal.expand(2, 3))
+    yaw = [math.degrees(2 * math.atan2(float(w[3]), float(w[0]))) % 360 for w in state.quad.quat_wxyz]
+    assert yaw == pytest.approx([180.0, 270.0])  # in front looks back along -x; at the left, along -y
+
+
+def test_set_target_replaces_the_paths_in_the_tasks_dtype_and_checks_the_scene_count() -> None:
+    task = _float64_line_task(2)
+    other = _line_task(2, vel=(0.0, 2.0, 0.0)).target  # float32, moving +y at 2 m/s
+    task.set_target(other)
+    ts = task.target_state(torch.tensor([1.0, 2.0], dtype=torch.float64))
+    assert ts.pos_w.dtype == torch.float64
+    assert torch.allclose(ts.pos_w, torch.tensor([[0.0, 2.0, H], [0.0, 4.0, H]], dtype=torch.float64), atol=1e-5)
+    with pytest.raises(ConfigError, match="^target has 3 scenes, task expects 2$"):
+        task.set_target(_line_task(3).target)

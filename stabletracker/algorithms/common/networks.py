@@ -40,9 +40,12 @@ class RunningNorm(nn.Module):
         from stabletracker.algorithms.common.distributed import sum_across_ranks
 
         x = x.reshape(-1, x.shape[-1]).double()
+        x = x[torch.isfinite(x).all(-1)]  # a non-finite row would poison the statistics for good
         sums = sum_across_ranks(torch.cat((x.sum(0), (x * x).sum(0), x.new_tensor([x.shape[0]]))))
         dim = x.shape[-1]
         b_n = float(sums[-1])
+        if b_n == 0:  # nothing finite on any rank (the same on every rank: the sums are global)
+            return
         b_mean = sums[:dim] / b_n
         b_var = (sums[dim : 2 * dim] / b_n - b_mean * b_mean).clamp(min=0.0)
         delta = b_mean - self.mean

@@ -240,6 +240,8 @@ class SHAC:
             for i in range(cfg.critic_minibatches):
                 idx = perm[i * batch : (i + 1) * batch]
                 mse = (self.critic(x[idx]) - targets[idx]).pow(2).mean()
+                if not ddp.all_ranks_true(bool(torch.isfinite(mse))):
+                    continue  # e.g. after a non-finite window: skipped, never applied (NaN would stay)
                 self.critic_opt.zero_grad(set_to_none=True)
                 mse.backward()
                 ddp.average_gradients(self.critic.parameters())
