@@ -148,10 +148,6 @@ class Quadrotor:
         self.device = torch.device(device) if device is not None else torch.device("cpu")
         self.dtype = dtype
         af, sim = self.airframe, self.sim
-
-        def t(v: object) -> Tensor:
-            return torch.as_tensor(v, dtype=dtype, device=self.device)
-
         # Constants are Python floats: they are baked into the compiled kernel and adopt the
         # state's dtype and device, so one Quadrotor serves float32/float64 alike.
         # The airframe's mass and inertia are the flight controller's model (the CTBR map, the rate

@@ -158,6 +158,7 @@ def test_initial_state_defaults_in_the_quadrotors_dtype() -> None:
 
 def test_compile_takes_its_two_granularities_and_names_a_wrong_one() -> None:
     # torch.compile is lazy: nothing is compiled until a step runs, so this costs nothing.
+    assert _quad().compiled is False  # eager until asked
     for granularity in (None, "substep"):
         q = _quad()
         assert (q.compile() if granularity is None else q.compile(granularity=granularity)) is q and q.compiled
