@@ -28,10 +28,12 @@ OUT = ROOT / "build" / "mutation"
 
 # Left out of every selection (docs/testing.md): the compiled-vs-eager test runs the same mutated
 # source both ways, so it cannot tell a mutant apart; the CLI end-to-end run (22 s) would be
-# re-run for every surviving trainer mutant.
+# re-run for every surviving trainer mutant; the plain halfway resume (3.7 s) is a subset of
+# test_resume_wiring.py's (which also crosses target re-draws and truncations).
 DESELECT = [
     "--deselect=tests/dynamics/test_quadrotor_physics.py::test_compiled_substep_forward_and_backward_equal_eager",
     "--deselect=tests/algorithms/test_shac.py::test_cli_tiny_preset_end_to_end",
+    "--deselect=tests/algorithms/test_shac.py::test_resume_halfway_ends_with_the_same_parameters",
 ]
 
 # group -> (modules to mutate, matching test files)

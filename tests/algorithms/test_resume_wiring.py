@@ -21,6 +21,7 @@ import torch
 
 from stabletracker.algorithms.runner import train
 from stabletracker.algorithms.shac import SHAC, preset
+from stabletracker.task.perception import PerceptionConfig, flatten
 
 
 def _cfg():
@@ -82,3 +83,20 @@ def test_a_checkpoint_from_before_the_counter_moved_into_the_state_resumes_its_c
     for _ in range(2):  # the re-draw comes at the 5th step, as it would have
         algo.state = algo.task.step(algo.state, algo.actor(algo.obs)).state
     assert int(algo.state.redraw_step) == 0
+
+
+def test_shac_with_realistic_perception_resumes_bit_identically(tmp_path: Path) -> None:
+    base = preset("tiny")
+    task = dataclasses.replace(base.task, episode_steps=4, perception=PerceptionConfig.from_spec("realistic"))
+    cfg = dataclasses.replace(base, task=task, total_steps=2 * 32)
+    straight = SHAC(cfg, seed=3)
+    train(straight, cfg, tmp_path / "a", 4, "test", progress=False)
+    first = SHAC(cfg, seed=3)
+    train(first, cfg, tmp_path / "b", 4, "test", progress=False, stop_at_steps=32)
+    assert first.state.perception is not None
+    resumed = SHAC(cfg, seed=3)
+    train(resumed, cfg, tmp_path / "b", 4, "test", resume=True, progress=False)
+    for a, b in zip(flatten(resumed.state.perception), flatten(straight.state.perception), strict=True):
+        assert torch.equal(a, b)
+    params = lambda algo: torch.cat([p.detach().flatten() for p in algo.actor.parameters()])  # noqa: E731
+    assert torch.equal(params(resumed), params(straight))

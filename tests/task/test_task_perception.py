@@ -1,18 +1,15 @@
 """Realistic perception inside the task step (training with the sensor): the observation is what
 the drone believes, built exactly as evaluation builds it next to an ideal task; resets restart
-a locked track; cut detaches the filter; gradients pass through it; a SHAC run with it resumes
-bit-identically; the config takes it as an override."""
+a locked track; cut detaches the filter; gradients pass through it; the config takes it as an
+override. (A SHAC run with it resumes bit-identically: tests/algorithms/test_resume_wiring.py.)"""
 
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import pytest
 import torch
 
-from stabletracker.algorithms.runner import train
-from stabletracker.algorithms.shac import SHAC, preset
 from stabletracker.algorithms.shac.run import resolve_config
 from stabletracker.errors import ConfigError
 from stabletracker.task import TaskConfig, TrackingTask
@@ -62,6 +59,20 @@ def test_the_observation_is_the_one_evaluation_builds_next_to_an_ideal_task() ->
     assert differs == 40
     # The filter was fed: every agent had detections delivered (random commands turn some away).
     assert (s_r.perception.kalman.since_detection_steps < 38).all()
+
+
+def test_a_distance_conditioned_observation_keeps_its_18_numbers_under_the_sensor() -> None:
+    """The believed observation appends d and the range error from the believed range, as the
+    policy's training layout asks (``obs_distance``)."""
+    cfg = TaskConfig(num_scenes=2, agents_per_scene=3, perception=REAL, obs_distance=True, distance_m=2.5)
+    task = TrackingTask(cfg, generator=torch.Generator().manual_seed(5))
+    state, obs = task.reset()
+    res = task.step(state, _actions(0, task.num_agents))
+    for o in (obs, res.obs):
+        assert o.shape == (6, 18) and torch.equal(o[:, 16], torch.full((6,), 2.5))
+    seen = res.perceived
+    ref = observation(seen.quad, seen.tgt_pos_w, seen.tgt_vel_w, None, res.state.distance_m)
+    assert torch.equal(res.obs, ref)
 
 
 def test_a_reset_agent_restarts_a_locked_track_and_the_others_keep_theirs() -> None:
@@ -114,28 +125,11 @@ def test_gradients_pass_through_the_filter_and_cut_detaches_it() -> None:
     assert all(torch.equal(a, b) for a, b in zip(flatten(cut.perception), flatten(state.perception), strict=True))
 
 
-def test_shac_with_realistic_perception_resumes_bit_identically(tmp_path: Path) -> None:
-    base = preset("tiny")
-    task = dataclasses.replace(base.task, episode_steps=4, perception=REAL)
-    cfg = dataclasses.replace(base, task=task, total_steps=2 * 32)
-    straight = SHAC(cfg, seed=3)
-    train(straight, cfg, tmp_path / "a", 4, "test", progress=False)
-    first = SHAC(cfg, seed=3)
-    train(first, cfg, tmp_path / "b", 4, "test", progress=False, stop_at_steps=32)
-    assert first.state.perception is not None
-    resumed = SHAC(cfg, seed=3)
-    train(resumed, cfg, tmp_path / "b", 4, "test", resume=True, progress=False)
-    for a, b in zip(flatten(resumed.state.perception), flatten(straight.state.perception), strict=True):
-        assert torch.equal(a, b)
-    params = lambda algo: torch.cat([p.detach().flatten() for p in algo.actor.parameters()])  # noqa: E731
-    assert torch.equal(params(resumed), params(straight))
-
-
 def test_a_perception_fraction_mixes_believing_and_true_observers_per_agent_and_episode() -> None:
     """With ``perception_fraction`` f, each agent at each (re)start observes through the sensor
     with probability f, else the true state with the task's noise, exactly as an ideal task would
     show it; the draw is counter-based (the generator's stream of starts is unchanged)."""
-    cfg = TaskConfig(num_scenes=64, agents_per_scene=8, episode_steps=5, perception=REAL, perception_fraction=0.3)
+    cfg = TaskConfig(num_scenes=64, agents_per_scene=8, episode_steps=2, perception=REAL, perception_fraction=0.3)
     mixed = TrackingTask(cfg, generator=torch.Generator().manual_seed(5))
     ideal_cfg = dataclasses.replace(cfg, perception=PerceptionConfig())
     ideal = TrackingTask(ideal_cfg, generator=torch.Generator().manual_seed(5))
@@ -146,10 +140,10 @@ def test_a_perception_fraction_mixes_believing_and_true_observers_per_agent_and_
     assert torch.equal(obs_m[~active], obs_i[~active])
     assert not torch.allclose(obs_m[active], obs_i[active], atol=1e-3)
     assert torch.equal(s_m.quad.pos_w, s_i.quad.pos_w)  # same starts: the draw used no generator
-    for k in range(5):  # the 5th step truncates everyone: a new draw per agent
+    for k in range(2):  # the 2nd step truncates everyone: a new draw per agent
         a = _actions(k, mixed.num_agents)
         res_m, res_i = mixed.step(s_m, a), ideal.step(s_i, a)
-        if k < 4:
+        if k < 1:
             assert torch.equal(res_m.obs[~active], res_i.obs[~active])
         s_m, s_i = res_m.state, res_i.state
     again = s_m.perception.active

@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 from stabletracker.errors import ConfigError
 from stabletracker.targets import SampledTrajectory
 from stabletracker.task import RewardWeights, TaskConfig, TrackingTask
+from stabletracker.task.tracking import observation
 
 H = 1.5  # target height, m
 
@@ -133,14 +134,22 @@ def test_reset_at_places_each_run_by_hand_in_the_tasks_dtype_with_its_own_noise_
     round the start: ~1e-7 relative, 30 s of flight makes that visible)."""
     task = _float64_line_task(2)
     keys = torch.tensor([11, -5])
-    state, obs = task.reset_at(
-        torch.tensor([90.0, 180.0]), torch.tensor([2.0, 3.5]), drag_scale=torch.tensor([0.5, 1.5]), noise_key=keys
-    )
+    # The inputs' own values (float32 2.1 m is 2.0999999 m) must then be used in float64: the
+    # angles especially, whose float32 sine and cosine are ~1e-8 off.
+    dist = torch.tensor([2.1, 3.3])
+    d64 = dist.double()
+    state, obs = task.reset_at(torch.tensor([90.0, 180.0]), dist, drag_scale=torch.tensor([0.5, 1.5]), noise_key=keys)
     q = state.quad
     for name, t in [*q._asdict().items(), ("time_s", state.time_s), ("distance_m", state.distance_m), ("obs", obs)]:
         assert t.dtype == torch.float64, name
-    assert torch.allclose(q.pos_w, torch.tensor([[0.0, 2.0, H], [-3.5, 0.0, H]], dtype=torch.float64), atol=1e-12)
-    assert state.distance_m.tolist() == [2.0, 3.5]
+    expected = torch.tensor([[0.0, float(d64[0]), H], [-float(d64[1]), 0.0, H]], dtype=torch.float64)
+    assert torch.allclose(q.pos_w, expected, atol=1e-12, rtol=0)
+    assert torch.equal(state.distance_m, d64)
+    # A bank of 20.1 deg about the forward axis: the body z axis tilts to cos(20.1 deg) up.
+    tilt = torch.tensor([20.1, 20.1])
+    tilted, _ = task.reset_at(torch.tensor([90.0, 180.0]), dist, tilt_deg=tilt)
+    up = _body_axes_world(tilted.quad.quat_wxyz)[:, :, 2][:, 2]
+    assert np.allclose(up, math.cos(math.radians(float(tilt[0]))), atol=1e-12, rtol=0)
     assert torch.equal(state.noise_key, keys) and not torch.equal(state.noise_key, task.agent_keys)
     nominal = task.quad.initial_state(1).drag_lin_nspm  # the airframe's coefficients
     assert torch.allclose(q.drag_lin_nspm, torch.tensor([[0.5], [1.5]], dtype=torch.float64) * nominal)
@@ -160,3 +169,21 @@ def test_set_target_replaces_the_paths_in_the_tasks_dtype_and_checks_the_scene_c
     assert torch.allclose(ts.pos_w, torch.tensor([[0.0, 2.0, H], [0.0, 4.0, H]], dtype=torch.float64), atol=1e-5)
     with pytest.raises(ConfigError, match="^target has 3 scenes, task expects 2$"):
         task.set_target(_line_task(3).target)
+
+
+def test_a_restart_in_training_starts_at_the_targets_velocity_with_the_after_reset_noise() -> None:
+    """Paper Sec. III-D: a (re)started drone moves with the target. Every agent truncates at the
+    3-step limit: the new state's velocity is the target's (+1 m/s along x), and its observation
+    carries the noise of stream 1 at that step (task/noise.py), not stream 0's and not none."""
+    task = _line_task(4, episode_steps=3)
+    state, _ = task.reset()
+    for _ in range(2):
+        state = task.step(state, task.quad.hover_action.expand(4, 4)).state
+    res = task.step(state, task.quad.hover_action.expand(4, 4))
+    assert res.truncated.all() and (res.state.episode_step == 0).all()
+    assert torch.allclose(res.state.quad.vel_w, torch.tensor([[1.0, 0.0, 0.0]] * 4))
+    tgt = task.target_state(res.state.time_s)
+    after_reset = task._noise(res.state.noise_key, res.state.noise_step, 1)
+    expected = observation(res.state.quad, tgt.pos_w, tgt.vel_w, after_reset)
+    assert torch.equal(res.obs, expected)
+    assert not torch.allclose(res.obs, observation(res.state.quad, tgt.pos_w, tgt.vel_w), atol=1e-4)
