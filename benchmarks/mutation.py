@@ -52,6 +52,7 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
             "tests/algorithms/test_shac.py",
             "tests/algorithms/test_shac_wiring.py",
             "tests/algorithms/test_shac_bookkeeping.py",
+            "tests/algorithms/test_shac_critic_update.py",
             "tests/algorithms/test_resume_wiring.py",
         ],
     ),

@@ -138,3 +138,41 @@ def test_non_finite_rows_never_reach_the_normaliser_or_the_critic() -> None:
     loss = algo._update_critic(obs, nan_rew, torch.zeros(t, n), cut)
     assert loss == 0.0
     assert all(torch.equal(a, p) for a, p in zip(critic, algo.critic.parameters(), strict=True))
+
+
+def test_the_seed_drives_the_tasks_generator_and_defaults_to_zero() -> None:
+    cfg = preset("tiny")
+    default, zero, other = SHAC(cfg), SHAC(cfg, seed=0), SHAC(cfg, seed=3)
+    assert torch.equal(default.task.target.pos_w, zero.task.target.pos_w)
+    assert torch.equal(_params_of(default), _params_of(zero))
+    assert not torch.equal(other.task.target.pos_w, zero.task.target.pos_w)
+
+
+def _params_of(algo: SHAC) -> torch.Tensor:
+    return torch.cat([p.detach().flatten() for p in algo.actor.parameters()])
+
+
+def test_episode_ends_are_counted_over_the_whole_window() -> None:
+    # Horizon 8, episodes of 3 steps: each of the 4 agents ends at steps 3 and 6 of the window.
+    base = preset("tiny")
+    algo = SHAC(dataclasses.replace(base, task=dataclasses.replace(base.task, episode_steps=3)), seed=0)
+    assert algo.cfg.horizon == 8 and algo.task.num_agents == 4
+    out = algo.window()
+    assert out["charts/episode_ends_per_window"] == 8.0
+
+
+def test_construction_passes_the_config_to_every_part() -> None:
+    """Non-default values, each visible in the object built from it."""
+    algo = _tiny(layer_norm=False, betas=(0.8, 0.9), weight_decay=0.03, init_std=0.3)
+    for opt in (algo.actor_opt, algo.critic_opt):
+        group = opt.param_groups[0]
+        assert group["betas"] == (0.8, 0.9) and group["weight_decay"] == 0.03
+    assert not any(isinstance(m, torch.nn.LayerNorm) for m in [*algo.actor.modules(), *algo.critic.modules()])
+    assert any(isinstance(m, torch.nn.LayerNorm) for m in _tiny().actor.modules())
+    assert float(algo.actor.log_std.exp().mean()) == pytest.approx(0.3)
+    # The actor starts at the hover command (its output bias), whatever the observation.
+    hover = algo.task.quad.hover_action
+    assert torch.allclose(torch.tanh(algo.actor.action_bias), hover, atol=1e-6)
+    assert all(not p.requires_grad for p in algo.target_critic.parameters())
+    # The trainer's task takes the compiled path when the config asks (lazy: nothing compiles here).
+    assert _tiny(compile_dynamics=True).task.quad.compiled and not _tiny().task.quad.compiled

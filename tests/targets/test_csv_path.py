@@ -110,6 +110,7 @@ def test_edges_of_the_reader_blank_lines_short_rows_two_steps_and_dtype(tmp_path
     rows = ["t,x,y,z", "0,0,0,1", "0.004,1,2,1", "", "0.008,2,4,1", "0.01,3,6,1"]
     tr = load_csv_path(_write(tmp_path / "blank.csv", rows), dtype=torch.float64)
     assert tr.pos_w.dtype == torch.float64 and int(tr.n_samples[0]) == 2  # 0 and 0.01 s
+    assert load_csv_path(tmp_path / "blank.csv").pos_w.dtype == torch.float32  # the default
     assert float(tr.pos_w[0, 1, 1]) == pytest.approx(6.0)  # the last row, after the blank line
     with pytest.raises(DataError, match=r"line 3: column z: not a number: ''$"):
         load_csv_path(_write(tmp_path / "short.csv", ["t,x,y,z", "0,0,0,1", "0.1,1,2"]))
