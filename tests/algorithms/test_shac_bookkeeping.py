@@ -168,7 +168,9 @@ def test_construction_passes_the_config_to_every_part() -> None:
         group = opt.param_groups[0]
         assert group["betas"] == (0.8, 0.9) and group["weight_decay"] == 0.03
     assert not any(isinstance(m, torch.nn.LayerNorm) for m in [*algo.actor.modules(), *algo.critic.modules()])
-    assert any(isinstance(m, torch.nn.LayerNorm) for m in _tiny().actor.modules())
+    default = _tiny()
+    assert any(isinstance(m, torch.nn.LayerNorm) for m in default.actor.modules())
+    assert any(isinstance(m, torch.nn.LayerNorm) for m in default.critic.modules())
     assert float(algo.actor.log_std.exp().mean()) == pytest.approx(0.3)
     # The actor starts at the hover command (its output bias), whatever the observation.
     hover = algo.task.quad.hover_action

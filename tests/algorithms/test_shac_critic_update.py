@@ -39,10 +39,10 @@ def test_minibatches_split_each_pass_exactly_and_a_nan_minibatch_is_skipped_alon
     algo = _algo(critic_iterations=3, critic_minibatches=4)
     rec = _Recorder(algo.critic)
     algo.critic = rec
-    obs, rew, val, cut = _window(algo)  # 4 x 4 agents = 16 rows -> 4 minibatches of 4
+    obs, rew, val, cut = _window(algo, t=6)  # 6 steps x 4 agents = 24 rows -> 4 minibatches of 6
     algo._update_critic(obs, rew, val, cut)
     rows = algo.actor.norm(obs).reshape(-1, obs.shape[-1])
-    assert [b.shape[0] for b in rec.batches] == [4] * 12
+    assert [b.shape[0] for b in rec.batches] == [6] * 12
     for k in range(3):  # each pass visits every row exactly once
         seen = torch.cat(rec.batches[4 * k : 4 * k + 4])
         assert torch.equal(seen.sort(0).values, rows.sort(0).values)
@@ -51,6 +51,7 @@ def test_minibatches_split_each_pass_exactly_and_a_nan_minibatch_is_skipped_alon
     steps = []
     step = algo.critic_opt.step
     algo.critic_opt.step = lambda *a, **k: (steps.append(1), step(*a, **k))[1]  # type: ignore[method-assign]
+    obs, rew, val, cut = _window(algo)
     rew[2, 1] = float("nan")
     algo._update_critic(obs, rew, val, cut)
     assert len(steps) == 3 * 3
@@ -89,3 +90,11 @@ def test_a_one_step_window_bootstraps_once() -> None:
 
     g = td_lambda_targets(torch.tensor([[2.0]]), torch.tensor([[4.0]]), torch.tensor([[True]]), gamma=0.5, lam=0.5)
     assert g.tolist() == [[2.0 + 0.5 * 4.0]]
+
+
+def test_a_single_minibatch_reports_its_own_loss() -> None:
+    algo = _algo(critic_iterations=1, critic_minibatches=1, critic_lr=0.0)
+    obs, rew, val, cut = _window(algo, reward=2.0)
+    with torch.no_grad():
+        v = algo.critic(algo.actor.norm(obs).reshape(-1, obs.shape[-1]))
+    assert algo._update_critic(obs, rew, val, cut) == pytest.approx(float((v - 2.0).pow(2).mean()), rel=1e-6)

@@ -110,18 +110,20 @@ def test_the_redraw_counter_counts_resets_and_survives_a_cut() -> None:
     assert seen == [1, 2, 0, 1]
 
 
+@pytest.mark.parametrize("poisoned", ["vel_w", "action"])
 @pytest.mark.parametrize("perception", [PerceptionConfig(), REAL])
-def test_a_failed_agent_sends_no_gradient_into_any_input(perception: PerceptionConfig) -> None:
-    """Agent 1's velocity is NaN: its step is non-finite. The gradient of the others' rewards
-    and observations w.r.t. every input of the step (action, previous action, every drone state
-    field, the perception state) is finite, and agent 1's rows are exactly zero."""
+def test_a_failed_agent_sends_no_gradient_into_any_input(perception: PerceptionConfig, poisoned: str) -> None:
+    """Agent 1's velocity (or its action) is NaN: its step is non-finite. The gradient of every
+    reward and observation, agent 1's final one included, w.r.t. every input of the step (action,
+    previous action, every drone state field, the perception state) is finite, and agent 1's
+    rows are exactly zero."""
     task = _line_task(3, perception=perception)
     state, _ = _start(task)
     state = task.step(state, _act(task)).state  # a perception state with frames in flight
     leaves = {"action": _act(task, 1).requires_grad_(), "prev_action": state.prev_action.clone().requires_grad_()}
     quad = {k: v.clone().requires_grad_() for k, v in state.quad._asdict().items()}
     with torch.no_grad():
-        quad["vel_w"][1] = float("nan")
+        (quad["vel_w"] if poisoned == "vel_w" else leaves["action"])[1] = float("nan")
     state = state._replace(quad=state.quad._replace(**quad), prev_action=leaves["prev_action"])
     if state.perception is not None:
         ptensors = [t.clone().requires_grad_() if t.is_floating_point() else t for t in flatten(state.perception)]
@@ -129,7 +131,7 @@ def test_a_failed_agent_sends_no_gradient_into_any_input(perception: PerceptionC
         leaves.update({f"perception{i}": t for i, t in enumerate(ptensors) if t.requires_grad})
     leaves.update(quad)
     res = task.step(state, leaves["action"])
-    loss = res.reward.sum() + res.obs[[0, 2]].sum()
+    loss = res.reward.sum() + res.obs[[0, 2]].sum() + res.final_obs.sum()
     grads = torch.autograd.grad(loss, list(leaves.values()), allow_unused=True)
     for (name, _), g in zip(leaves.items(), grads, strict=True):
         if g is None:

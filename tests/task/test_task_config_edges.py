@@ -30,6 +30,13 @@ from stabletracker.task.wind import WindConfig
         ),
         ({"start_tilt_max_deg": 181.0}, r"^start_tilt_max_deg must lie in \[0, 180\]$"),
         ({"drag_scale_min": 2.0, "drag_scale_max": 1.0}, "^need 0 <= drag_scale_min <= drag_scale_max$"),
+        ({"distance_m": 0.0}, "^need distance_m > 0 and max_distance_m > start_distance_max_m$"),
+        ({"episode_steps": 0}, "^episode_steps must be >= 1 and redraw_every_steps >= 0$"),
+        ({"distance_range_m": (2.0, 12.0)}, r"^need 0 < distance_range_m\[0\] <= distance_range_m\[1\] < max_dist"),
+        ({"distance_range_m": (0.0, 3.0)}, r"^need 0 < distance_range_m\[0\]"),
+        ({"distance_changes_per_s": -1.0}, "^distance_changes_per_s must be >= 0$"),
+        ({"distance_changes_per_s": 1.0}, "^distance_changes_per_s > 0 needs a distance_range_m to draw from$"),
+        ({"obs_attitude": "body"}, "^obs_attitude must be one of world, heading, got 'body'$"),
     ],
 )
 def test_each_validation_names_its_rule(fields: dict, message: str) -> None:
@@ -42,6 +49,9 @@ def test_the_validations_accept_their_boundaries() -> None:
     TaskConfig(start_tilt_max_deg=180.0)
     TaskConfig(drag_scale_min=0.0, drag_scale_max=0.0)  # no drag at all
     TaskConfig(drag_scale_min=1.0, drag_scale_max=1.0)
+    TaskConfig(distance_m=0.5)  # below 1 m is allowed
+    TaskConfig(distance_range_m=(2.0, 2.0))  # a single distance
+    TaskConfig(perception_fraction=0.0)  # nobody observes through the sensor
 
 
 def _line(n: int) -> SampledTrajectory:
@@ -139,3 +149,23 @@ def test_camera_and_reward_validations_accept_their_boundaries() -> None:
     for free in (0.0, 0.5, 180.0):
         RewardWeights(tilt_free_deg=free)
     RewardWeights(image_slow_speed_mps=0.0, image_fast_speed_mps=0.1)
+
+
+def test_a_float64_task_starts_and_draws_in_float64() -> None:
+    """Clocks, desired distances and the random start values in the task's dtype: a float32 draw
+    or clock would round every start (and the clock would drift over a long episode)."""
+    task = TrackingTask(TaskConfig(num_scenes=2, agents_per_scene=2), generator=torch.Generator().manual_seed(0),
+                        dtype=torch.float64)  # fmt: skip
+    state, _ = task.reset()
+    assert state.time_s.dtype == torch.float64 and state.distance_m.dtype == torch.float64
+    assert task._uniform(4, 0.0, 1.0).dtype == torch.float64
+
+
+@pytest.mark.parametrize(("pos_m", "vel_mps"), [(0.02, 0.0), (0.0, 0.05), (0.0, 0.0)])
+def test_observation_noise_is_on_when_either_part_is(pos_m: float, vel_mps: float) -> None:
+    cfg = TaskConfig(num_scenes=1, agents_per_scene=2, obs_noise_pos_m=pos_m, obs_noise_vel_mps=vel_mps)
+    task = TrackingTask(cfg, generator=torch.Generator().manual_seed(0))
+    state, _ = task.reset()
+    diff = task.observe(state) - task.observe(state, noise=False)
+    assert bool((diff[:, 10:13] != 0).any()) == (pos_m > 0) and bool((diff[:, 13:16] != 0).any()) == (vel_mps > 0)
+    assert (diff[:, :10] == 0).all()
