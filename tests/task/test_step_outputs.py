@@ -8,11 +8,10 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
 import pytest
 import torch
+from line_paths import line_target
 
-from stabletracker.targets import SampledTrajectory
 from stabletracker.task import RewardWeights, TaskConfig, TrackingTask
 from stabletracker.task.camera import CameraConfig, project, target_in_camera
 from stabletracker.task.perception import PerceptionConfig, flatten, unflatten
@@ -25,16 +24,11 @@ REAL = PerceptionConfig.from_spec("realistic")
 
 
 def _line_task(n: int, **cfg) -> TrackingTask:
-    """n scenes, one agent each, on the line p(t) = (0, 0, H) + (1, 0, 0) t (40 s at 10 ms)."""
-    t = np.arange(4001)[:, None] * 0.01
-    v = np.array([1.0, 0.0, 0.0])
-    pos = np.array([0.0, 0.0, H]) + v * t
-    one = SampledTrajectory.from_arrays(pos, np.tile(v, (len(t), 1)), np.zeros_like(pos), np.zeros(len(t)),
-                                        dt_s=0.01, periodic=False, name="line")  # fmt: skip
+    """n scenes, one agent each, on the line p(t) = (0, 0, 1.5) + (1, 0, 0) t (40 s at 10 ms)."""
     wind = cfg.pop("wind", None)
     believed = cfg.pop("believed_camera", None)
     c = TaskConfig(num_scenes=n, agents_per_scene=1, **cfg)
-    return TrackingTask(c, target=SampledTrajectory.stack([one] * n), generator=torch.Generator().manual_seed(0),
+    return TrackingTask(c, target=line_target(n), generator=torch.Generator().manual_seed(0),
                         wind=wind, believed_camera=believed)  # fmt: skip
 
 

@@ -10,10 +10,10 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
+from line_paths import line_target
 
 from stabletracker.dynamics import Plant
 from stabletracker.errors import ConfigError
-from stabletracker.targets import SampledTrajectory
 from stabletracker.task import RewardWeights, TaskConfig, TrackingTask
 from stabletracker.task.camera import CameraConfig
 from stabletracker.task.tracking import observation
@@ -54,13 +54,8 @@ def test_the_validations_accept_their_boundaries() -> None:
     TaskConfig(perception_fraction=0.0)  # nobody observes through the sensor
 
 
-def _line(n: int) -> SampledTrajectory:
-    t = np.arange(401)[:, None] * 0.01
-    v = np.array([1.0, 0.0, 0.0])
-    pos = np.array([0.0, 0.0, 1.5]) + v * t
-    one = SampledTrajectory.from_arrays(pos, np.tile(v, (len(t), 1)), np.zeros_like(pos), np.zeros(len(t)),
-                                        dt_s=0.01, periodic=False, name="line")  # fmt: skip
-    return SampledTrajectory.stack([one] * n)
+def _line(n: int):
+    return line_target(n, duration_s=4.0)
 
 
 def test_the_constructor_keeps_what_it_is_given_and_defaults_the_rest() -> None:

@@ -9,26 +9,20 @@ import math
 import numpy as np
 import pytest
 import torch
+from line_paths import HEIGHT_M, line_target
 from scipy.spatial.transform import Rotation
 
 from stabletracker.errors import ConfigError
-from stabletracker.targets import SampledTrajectory
 from stabletracker.task import RewardWeights, TaskConfig, TrackingTask
 from stabletracker.task.tracking import observation
 
-H = 1.5  # target height, m
+H = HEIGHT_M  # target height, m
 
 
 def _line_task(n_scenes: int, vel=(1.0, 0.0, 0.0), **cfg) -> TrackingTask:
     """Every scene a straight line p(t) = (0, 0, H) + v t, tabulated at 10 ms for 40 s."""
-    dt = 0.01
-    t = np.arange(4001)[:, None] * dt
-    v = np.asarray(vel, float)
-    pos = np.array([0.0, 0.0, H]) + v * t
-    one = SampledTrajectory.from_arrays(pos, np.tile(v, (len(t), 1)), np.zeros_like(pos), np.zeros(len(t)),
-                                        dt_s=dt, periodic=False, name="line")  # fmt: skip
     c = TaskConfig(num_scenes=n_scenes, agents_per_scene=1, **cfg)
-    return TrackingTask(c, target=SampledTrajectory.stack([one] * n_scenes), generator=torch.Generator().manual_seed(0))
+    return TrackingTask(c, target=line_target(n_scenes, vel), generator=torch.Generator().manual_seed(0))
 
 
 def test_action_change_term_is_the_change_from_the_state_previous_action() -> None:
