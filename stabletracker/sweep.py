@@ -111,33 +111,42 @@ def run_trial(trial: Trial, preset: str, base_overrides: dict[str, Any], out_dir
     import torch
 
     from stabletracker.algorithms.common.checkpoint import load_checkpoint
-    from stabletracker.algorithms.shac.run import resolve_config, resumed, train_shac
+    from stabletracker.algorithms.shac.run import resolve_config, resumed
     from stabletracker.evaluation.select import list_snapshots
+    from stabletracker.evaluation.trim import trim_policy
     from stabletracker.runtime import configure_process
+    from stabletracker.training import finish_recipe, train_shac_recipe
 
     configure_process(threads)  # a worker process is an entry point: threads and flush-to-zero
     run_dir = Path(out_dir) / trial.name
     overrides = _overrides(base_overrides, trial.grid)
-    if (run_dir / "summary.json").is_file():
-        summary = json.loads((run_dir / "summary.json").read_text())
+    if (run_dir / "summary.json").is_file():  # trained; the trim may not have run yet
+        cfg = resumed(run_dir)[0]
+        summary = finish_recipe(cfg, run_dir, json.loads((run_dir / "summary.json").read_text()))
     elif (run_dir / "checkpoint.pt").is_file():
         cfg, seed, first = resumed(run_dir)
-        summary = train_shac(cfg, run_dir, seed, f"{first} [resumed: {command}]", resume=True, progress=False)
+        summary = train_shac_recipe(cfg, run_dir, seed, f"{first} [resumed: {command}]", resume=True,
+                                    progress=False)  # fmt: skip
     else:
         cfg = resolve_config(preset, overrides)
         # Recorded as the train command it is equal to (what a model card should tell a user).
         items = " ".join(f"{k}={json.dumps(v, separators=(',', ':')) if isinstance(v, list) else v}"
                          for k, v in _flat(overrides).items())  # fmt: skip
         train_cmd = f"stabletracker train --preset {preset} --seed {trial.seed} --out {run_dir} {items}".strip()
-        summary = train_shac(cfg, run_dir, trial.seed, f"{train_cmd} [in: {command}]", progress=False)
+        summary = train_shac_recipe(cfg, run_dir, trial.seed, f"{train_cmd} [in: {command}]", progress=False)
     checked: list[dict[str, Any]] = []
     bar = None
     if snapshots:
         for snap in list_snapshots(run_dir):
             meta = load_checkpoint(snap, expect_kind="policy").get("meta", {})
+            wall_s = meta.get("wall_time_s")
+            if cfg.trim:  # the recipe's candidate at this point is the trimmed snapshot
+                trimmed = run_dir / "snapshots_trimmed" / snap.name
+                trim_s = trim_policy(snap, trimmed)["wall_time_s"]
+                snap, wall_s = trimmed, (wall_s + trim_s if wall_s is not None else None)
             check = bar_of_policy(snap, bar_duration_s)
             checked.append({"snapshot": snap.name, "agent_steps": meta.get("global_steps"),
-                            "wall_time_s": meta.get("wall_time_s"), "pass": check["pass"]})  # fmt: skip
+                            "wall_time_s": wall_s, "pass": check["pass"]})  # fmt: skip
             if meta.get("global_steps") == summary["global_steps"]:
                 bar = check  # the last snapshot is the final policy: checked once
     if bar is None:
@@ -147,7 +156,8 @@ def run_trial(trial: Trial, preset: str, base_overrides: dict[str, Any], out_dir
         "grid": trial.grid,
         "run": str(run_dir),
         "agent_steps": summary["global_steps"],
-        "wall_time_s": summary["wall_time_s"],
+        # the whole recipe: training plus the trim where the recipe trims
+        "wall_time_s": summary.get("recipe_wall_time_s", summary["wall_time_s"]),
         "threads": torch.get_num_threads(),
         "checks": bar["checks"],
         "pass": bar["pass"],

@@ -54,14 +54,42 @@ class TrainingPlan:
     def run(self, device: str = "cpu", progress: bool = True) -> dict[str, Any]:
         """Train (or resume); returns the run's summary (``summary.json``)."""
         if self.algo == "shac":
-            from stabletracker.algorithms.shac.run import train_shac
-
-            return train_shac(self.cfg, self.run_dir, self.seed, self.command, device, resume=self.resume,
-                              progress=progress)  # fmt: skip
+            return train_shac_recipe(self.cfg, self.run_dir, self.seed, self.command, device, resume=self.resume,
+                                     progress=progress)  # fmt: skip
         from stabletracker.algorithms.sb3 import train_sb3
 
         return train_sb3(self.algo, self.preset, self.run_dir, self.seed, self.command, self.overrides,
                          resume=self.resume, device=device, progress=progress)  # fmt: skip
+
+
+def train_shac_recipe(cfg: Any, run_dir: Path, seed: int, command: str, device: str = "cpu", resume: bool = False,
+                      progress: bool = True) -> dict[str, Any]:  # fmt: skip
+    """SHAC's whole recipe: the trainer, then what follows it (:func:`finish_recipe`); returns the
+    run's summary."""
+    from stabletracker.algorithms.shac.run import train_shac
+
+    summary = train_shac(cfg, run_dir, seed, command, device, resume=resume, progress=progress)
+    return finish_recipe(cfg, run_dir, summary, progress)
+
+
+def finish_recipe(cfg: Any, run_dir: Path, summary: dict[str, Any], progress: bool = False) -> dict[str, Any]:
+    """After SHAC's trainer: with ``cfg.trim`` the vertical trim of the final policy
+    (evaluation/trim.py), once per trained policy, on rank 0. The summary gains ``trim_wall_time_s``
+    and ``recipe_wall_time_s`` (training plus trim: what the recipe costs) and is written again."""
+    from stabletracker.algorithms.common.distributed import rank
+    from stabletracker.algorithms.run_folder import RunFolder
+
+    if not cfg.trim or "recipe_wall_time_s" in summary or rank() != 0:
+        return summary
+    from stabletracker.evaluation.trim import print_record, trim_run
+
+    record = trim_run(run_dir)
+    if progress:
+        print_record(record)
+    summary = {**summary, "trim_wall_time_s": record["wall_time_s"],
+               "recipe_wall_time_s": summary["wall_time_s"] + record["wall_time_s"]}  # fmt: skip
+    RunFolder(run_dir).write_summary(summary)
+    return summary
 
 
 def plan_training(
@@ -97,4 +125,4 @@ def plan_training(
     return TrainingPlan(algo, preset, run_dir, seed, command, resume, tree, cfg)
 
 
-__all__ = ["ALGOS", "TrainingPlan", "default_run_dir", "plan_training"]
+__all__ = ["ALGOS", "TrainingPlan", "default_run_dir", "finish_recipe", "plan_training", "train_shac_recipe"]

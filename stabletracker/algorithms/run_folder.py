@@ -2,7 +2,8 @@
 
 ``RUN/config.yaml`` (seed, command, resolved airframe, resolved config), ``metrics.csv`` and
 ``tb/`` (the logger's), ``checkpoint.pt`` (everything to resume), ``policy.pt`` (what evaluation
-loads), ``snapshots/policy_<steps>.pt`` and ``summary.json``. Every file goes through the one
+loads), ``snapshots/policy_<steps>.pt`` and ``summary.json``; after a recipe's vertical trim
+(evaluation/trim.py) also ``policy_untrimmed.pt`` and ``trim.json``. Every file goes through the one
 atomic writer (:mod:`stabletracker.atomic`) except the logger's append-only rows, which a
 resume truncates to the checkpoint (:meth:`RunFolder.truncate_metrics`).
 """

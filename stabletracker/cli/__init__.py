@@ -1,4 +1,4 @@
-"""Command line: ``stabletracker eval|train|select|ship|export|bench|demo|reproduce|report|fly|sim-vehicle|flylog``.
+"""Command line: ``stabletracker eval|train|sweep|select|trim|ship|export|bench|demo|reproduce|report|fly|...``.
 
 Every user mistake (bad argument, missing or malformed file, invalid config) prints one line
 ``error: ...`` and exits with code 2; no traceback.
@@ -38,11 +38,13 @@ def build_parser() -> argparse.ArgumentParser:
         sim_vehicle,
         sweep,
         train,
+        trim,
     )  # fmt: skip
 
     p = _Parser(prog="stabletracker", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    commands = (evaluate, train, sweep, bench, select, ship, export, demo, reproduce, report, fly, sim_vehicle, flylog)
+    commands = (evaluate, train, sweep, bench, select, trim, ship, export, demo, reproduce, report, fly, sim_vehicle,
+                flylog)  # fmt: skip
     for command in commands:  # help order
         command.add_parser(sub)
     return p

@@ -150,6 +150,22 @@ def _perception() -> list[RunSpec]:
     return [s for s in _bar() if s.distance_m == 3.0]
 
 
+TRIM_LOOPS = ("val1", "val2", "val3", "val4")
+TRIM_SPEEDS_MPS = (0.5, 1.0, 1.5)
+TRIM_DISTANCES_M = (1.0, 2.0, 3.0, 4.5, 6.0)
+TRIM_DURATION_S = 20.0
+
+
+def trim_specs(distances_m: tuple[float, ...] = TRIM_DISTANCES_M) -> list[RunSpec]:
+    """The runs the vertical trim is calibrated on (evaluation/trim.py) at ``distances_m``."""
+    # Slow targets (the speeds of the bar's centring check) on four held-out loops that are in
+    # neither validation_bar nor 8/B/D, from the front, across the trained range of d: 60 runs of
+    # 20 s (about 5 s of CPU time), so that the trim adds little to the recipe's two minutes.
+    return [
+        RunSpec(loop, v, d, 0.0, TRIM_DURATION_S) for d in distances_m for loop in TRIM_LOOPS for v in TRIM_SPEEDS_MPS
+    ]
+
+
 SUITES = {
     "paper": _paper,
     "bar": _bar,
@@ -161,6 +177,7 @@ SUITES = {
     "validation": _validation,
     "recovery": _recovery,
     "perception": _perception,
+    "trim": trim_specs,
 }
 
 # The sensor a suite runs with unless the command names one (`eval --sensor`); every other suite: "ideal".

@@ -215,7 +215,8 @@ def sweep_table(doc: dict[str, Any]) -> str:
         f"# Sweep: preset {doc['preset']}, {len(doc['trials'])} trials, {doc['passed']} pass the bar",
         "",
         f"Command: `{doc['command']}`; overrides {doc['overrides'] or 'none'}; engine {doc['engine']}, "
-        f"{doc['jobs']} job(s) x {doc['threads']} thread(s). Median training wall time "
+        f"{doc['jobs']} job(s) x {doc['threads']} thread(s). Median wall time of the recipe (training, and "
+        "the vertical trim where the recipe trims) "
         f"{doc['median_wall_time_s']:.0f} s. Bar: `stabletracker.evaluation.bar` on the `bar` suite "
         "(8/B/D, never used for choices), with the centring check slow |e_V| <= 0.05 at 3 m.",
         "",

@@ -4,7 +4,11 @@ from stabletracker.task.camera import CameraConfig, Projection, project, target_
 from stabletracker.task.reward import RewardTerms, RewardWeights, reward_terms
 from stabletracker.task.tracking import (
     ACT_DIM,
+    OBS_DESIRED_DISTANCE,
     OBS_DIM,
+    OBS_TARGET_REL_VEL,
+    OBS_TARGET_REL_Z,
+    OBS_VEL,
     StepResult,
     TaskConfig,
     TaskState,
@@ -13,7 +17,11 @@ from stabletracker.task.tracking import (
 
 __all__ = [
     "ACT_DIM",
+    "OBS_DESIRED_DISTANCE",
     "OBS_DIM",
+    "OBS_TARGET_REL_VEL",
+    "OBS_TARGET_REL_Z",
+    "OBS_VEL",
     "CameraConfig",
     "Projection",
     "RewardTerms",

@@ -56,6 +56,13 @@ from stabletracker.task.reward import RewardTerms, RewardWeights, reward_terms, 
 from stabletracker.task.wind import WindConfig, wind_velocity
 
 OBS_DIM = 16
+# Where things sit in the observation (module docstring): the drone's velocity v_H (3, m/s), the
+# target's relative height (z of p^t_H, m), its relative velocity v^t_H (3, m/s) and, with
+# ``obs_distance``, the desired distance d (m) followed by the range error.
+OBS_VEL = 0
+OBS_TARGET_REL_Z = 12
+OBS_TARGET_REL_VEL = 13
+OBS_DESIRED_DISTANCE = 16
 PERCEPTION_MIX_FORK = 3  # noise.fork branch of the per-agent perception draw (1, 2: estimator; 7: gusts)
 ACT_DIM = 4
 OBS_ATTITUDES = ("world", "heading")

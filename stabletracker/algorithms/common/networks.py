@@ -7,6 +7,9 @@ import math
 import torch
 from torch import Tensor, nn
 
+from stabletracker.errors import ConfigError
+from stabletracker.task import OBS_DESIRED_DISTANCE, OBS_TARGET_REL_VEL, OBS_TARGET_REL_Z, OBS_VEL
+
 
 def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int, layer_norm: bool = True) -> nn.Sequential:
     """ELU MLP; LayerNorm after each hidden linear layer (as SHAC) keeps BPTT gradients tame."""
@@ -87,8 +90,65 @@ class GaussianActor(nn.Module):
         self.log_std = nn.Parameter(torch.full((act_dim,), math.log(init_std)))
         bias = action_bias if action_bias is not None else torch.zeros(act_dim)
         self.register_buffer("action_bias", torch.atanh(bias.clamp(-0.999, 0.999)).float())
+        # The vertical trim (evaluation/trim.py): none until calibrated. Not in the state dict:
+        # a policy file stores it under "trim" (policy.py), so training checkpoints and files
+        # written before it existed load unchanged.
+        self.register_buffer("trim_distance_m", torch.zeros(0), persistent=False)
+        self.register_buffer("trim_shift_m", torch.zeros(0), persistent=False)
+        self.register_buffer("trim_fade_mps", torch.zeros(0), persistent=False)
+
+    def set_trim(self, distance_m: list[float], shift_m: list[float], fade_mps: list[float] | None = None) -> None:
+        """Lower the target the actor observes by ``shift_m`` (m), interpolated linearly in the
+        observed desired distance between the points ``distance_m`` (m, increasing) and held
+        constant beyond them; one point (or an actor without d in its observation): a constant.
+        ``fade_mps`` = (full, zero): the whole shift while the target (own velocity plus its
+        relative velocity, as observed) is slower than ``full`` m/s, none from ``zero`` m/s,
+        linear between; None: at every speed. Empty lists remove the trim. The range error is
+        recomputed from the shifted position, so the actor sees exactly the observation of a
+        target that much lower."""
+        x, y = torch.tensor(distance_m, dtype=torch.float32), torch.tensor(shift_m, dtype=torch.float32)
+        fade = torch.tensor(fade_mps if fade_mps is not None else [], dtype=torch.float32)
+        if x.shape != y.shape or x.ndim != 1:
+            raise ConfigError(f"trim needs as many distances as shifts, got {len(distance_m)} and {len(shift_m)}")
+        if not (torch.isfinite(x).all() and torch.isfinite(y).all()) or bool((x[1:] <= x[:-1]).any()):
+            raise ConfigError(f"trim distances must be finite and increasing, shifts finite: {distance_m}, {shift_m}")
+        if fade.numel() and not (fade.shape == (2,) and torch.isfinite(fade).all() and 0 <= fade[0] < fade[1]):
+            raise ConfigError(f"trim fade must be two speeds 0 <= full < zero (m/s), got {fade_mps}")
+        device = self.action_bias.device
+        self.trim_distance_m, self.trim_shift_m, self.trim_fade_mps = x.to(device), y.to(device), fade.to(device)
+
+    def trim_shift(self, obs: Tensor) -> Tensor:
+        """(N,) m, how far the trim lowers the observed target for each row of ``obs`` (N, obs_dim)."""
+        x, y = self.trim_distance_m.to(obs.dtype), self.trim_shift_m.to(obs.dtype)
+        if x.numel() == 1 or obs.shape[-1] <= OBS_DESIRED_DISTANCE:
+            shift = y[0].expand(obs.shape[:-1])
+        else:  # piecewise linear as a sum of clamped ramps: plain tensor ops, so that it exports to ONNX
+            widths = x[1:] - x[:-1]
+            ramps = torch.minimum((obs[..., OBS_DESIRED_DISTANCE, None] - x[:-1]).clamp(min=0.0), widths)
+            shift = y[0] + (ramps * (y[1:] - y[:-1]) / widths).sum(-1)
+        if self.trim_fade_mps.numel():
+            full, zero = self.trim_fade_mps.to(obs.dtype).unbind()
+            v, u = OBS_VEL, OBS_TARGET_REL_VEL
+            target_vel = obs[..., v : v + 3] + obs[..., u : u + 3]
+            speed = (target_vel * target_vel).sum(-1).sqrt()
+            shift = shift * ((zero - speed) / (zero - full)).clamp(0.0, 1.0)
+        return shift
+
+    def _trimmed(self, obs: Tensor) -> Tensor:
+        z = OBS_TARGET_REL_Z
+        rel_z = obs[..., z : z + 1] - self.trim_shift(obs).unsqueeze(-1)
+        parts = [obs[..., :z], rel_z]
+        if obs.shape[-1] > OBS_DESIRED_DISTANCE:  # d, then the range error |p^t| - d of the shifted p^t
+            norm = lambda v: (v * v).sum(-1, keepdim=True).sqrt()  # noqa: E731
+            change = norm(torch.cat((obs[..., z - 2 : z], rel_z), -1)) - norm(obs[..., z - 2 : z + 1])
+            parts += [obs[..., z + 1 : OBS_DESIRED_DISTANCE + 1], obs[..., OBS_DESIRED_DISTANCE + 1 :] + change]
+        else:
+            parts.append(obs[..., z + 1 :])
+        return torch.cat(parts, -1)
 
     def mean_pre_tanh(self, obs: Tensor) -> Tensor:
+        if self.trim_shift_m.numel():
+            obs = self._trimmed(obs)
         return self.net(self.norm(obs)) + self.action_bias
 
     def forward(self, obs: Tensor) -> Tensor:

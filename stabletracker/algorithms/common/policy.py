@@ -50,6 +50,7 @@ def save_policy(
             "act_dim": ACT_DIM,
             "squash": squash,
             "state_dict": {k: v.detach().cpu() for k, v in actor.state_dict().items()},
+            **({"trim": trim_record(actor)} if actor.trim_shift_m.numel() else {}),
             "task": to_dict(task_cfg),
             # The vehicle itself, not only its name: a later edit of the airframe file must not
             # make this policy silently "match" a different vehicle (check_airframe).
@@ -58,6 +59,13 @@ def save_policy(
         },
         path,
     )
+
+
+def trim_record(actor: GaussianActor) -> dict[str, list[float]]:
+    """The actor's vertical trim as a policy file stores it (evaluation/trim.py)."""
+    fade = actor.trim_fade_mps.tolist()
+    return {"distance_m": actor.trim_distance_m.tolist(), "shift_m": actor.trim_shift_m.tolist(),
+            "fade_mps": fade or None}  # fmt: skip
 
 
 def check_airframe(path: str | Path, data: dict[str, Any], allow_change: bool = False) -> bool:
@@ -96,6 +104,12 @@ def actor_from_policy_file(data: dict[str, Any]) -> GaussianActor:
         raise StableTrackerError(
             f"policy weights do not match the network: {str(exc).splitlines()[0]}"
         ) from None
+    trim = data.get("trim")
+    if trim:
+        try:
+            actor.set_trim(list(trim["distance_m"]), list(trim["shift_m"]), trim.get("fade_mps"))
+        except (KeyError, TypeError) as exc:
+            raise StableTrackerError(f"policy trim is malformed ({exc!r}): need lists distance_m, shift_m") from None
     actor.eval()
     return actor
 

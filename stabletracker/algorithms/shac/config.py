@@ -50,6 +50,9 @@ class SHACConfig:
     test_steps: int = 300
     checkpoint_every_steps: int = 1_000_000
     compile_dynamics: bool = True
+    # After training, calibrate the final policy's vertical trim on held-out loops
+    # (evaluation/trim.py): `stabletracker train` and `sweep` do it, the trainer never evaluates.
+    trim: bool = False
 
     def __post_init__(self) -> None:
         if self.horizon < 1 or self.total_steps < 1:
@@ -133,6 +136,12 @@ def _quick() -> SHACConfig:
     #   `task.reward.image_slow_vertical=0.45`): it centres every seed (slow |e_V| 0.018-0.027) but
     #   its 10-seed sweep passed the bar on 6 (4 lost 7-18 % at 3 m/s), against 8 for this recipe,
     #   which the shipped policy was trained with.
+    # * Since 2026-12-15, afternoon (docs/training.md, "The vertical trim"): after training, the final
+    #   policy's steady vertical offset is measured on held-out slow loops and trimmed out of its
+    #   input (evaluation/trim.py, ~5 s). The height a policy settles at differs between seeds
+    #   (slow |e_V| at 3 m 0.026-0.056 over 10 seeds); every way of pinning it in training lost
+    #   the target in fast turns. On validation_bar the trim took the 10 seeds' slow |e_V| to
+    #   0.033-0.042 (from 0.033-0.064) and left their 3 m/s losses as they were.
     base = quick_task_d3()
     task = dataclasses.replace(
         base, num_scenes=128, distance_range_m=(1.0, 6.0), distance_changes_per_s=0.1, obs_distance=True,
@@ -152,6 +161,7 @@ def _quick() -> SHACConfig:
         final_std=0.05,
         test_every_steps=1_000_000,
         checkpoint_every_steps=1_000_000,
+        trim=True,
     )
 
 

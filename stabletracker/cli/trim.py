@@ -1,0 +1,41 @@
+"""``stabletracker trim``: calibrate a trained policy's vertical trim on held-out loops (evaluation/trim.py)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_parser(sub) -> None:
+    tr = sub.add_parser(
+        "trim", help="measure a policy's steady vertical offset on held-out slow loops and trim it out (never 8/B/D)"
+    )
+    tr.add_argument("policy", help="a run folder (its policy.pt is trimmed in place) or a policy file")
+    tr.add_argument("--output", help="where a policy file's trimmed copy goes (default: NAME_trimmed.pt beside it)")
+    tr.add_argument("--seed", type=int, default=0, help="observation-noise seed of the calibration runs")
+    tr.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
+    tr.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Trim a run's policy.pt in place (keeping policy_untrimmed.pt), or write a trimmed copy of a policy file."""
+    from pathlib import Path
+
+    from stabletracker.errors import StableTrackerError
+    from stabletracker.evaluation.trim import print_record, trim_policy, trim_run
+    from stabletracker.runtime import configure_process
+
+    configure_process(args.threads)
+    src = Path(args.policy)
+    if src.is_dir():
+        if args.output:
+            raise StableTrackerError("--output is for a policy file; a run folder's policy.pt is trimmed in place")
+        record = trim_run(src, args.seed)
+        written = src / "policy.pt"
+    elif src.is_file():
+        written = Path(args.output) if args.output else src.with_name(f"{src.stem}_trimmed.pt")
+        record = trim_policy(src, written, args.seed)
+    else:
+        raise StableTrackerError(f"policy not found: {src}")
+    print_record(record)
+    print(f"wrote {written}")
+    return 0
