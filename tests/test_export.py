@@ -61,3 +61,28 @@ def test_export_cli_and_its_errors(policy_file: Path, tmp_path: Path, capsys) ->
     )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:")
+
+
+def test_a_trimmed_distance_policy_exports_with_its_trim(tmp_path: Path) -> None:
+    # The trim (evaluation/trim.py) is part of the actor's forward, so the exported graph carries it:
+    # onnxruntime matches torch, and both differ from the same weights without the trim.
+    from stabletracker.algorithms.common.policy import LearnedPolicy
+
+    torch.manual_seed(1)
+    actor = GaussianActor(18, ACT_DIM, (32, 32))
+    with torch.no_grad():
+        actor.norm.update(torch.randn(500, 18) * 2 + 1)
+        actor.net[-1].weight.normal_(0, 0.3)
+    cfg = TaskConfig(obs_distance=True, obs_attitude="heading")
+    save_policy(tmp_path / "plain.pt", actor, "shac", (32, 32), True, cfg)
+    actor.set_trim([1.0, 3.0, 6.0], [0.05, 0.2, 0.6], [1.5, 2.5])
+    save_policy(tmp_path / "trimmed.pt", actor, "shac", (32, 32), True, cfg)
+    assert export_onnx(tmp_path / "trimmed.pt", tmp_path / "t.onnx") <= 1e-5
+    obs = _random_obs(40, 18, seed=2) * 0.3  # slow targets (the trim acts) and some faster
+    obs[:, 16] = torch.linspace(0.5, 7.0, 40)
+    out = ort.InferenceSession(str(tmp_path / "t.onnx")).run(None, {"obs": obs.numpy()})[0]
+    with torch.no_grad():
+        ref = LearnedPolicy.load(tmp_path / "trimmed.pt").actor(obs).numpy()
+        plain = LearnedPolicy.load(tmp_path / "plain.pt").actor(obs).numpy()
+    assert np.abs(out - ref).max() <= 1e-5
+    assert np.abs(ref - plain).max() > 1e-3

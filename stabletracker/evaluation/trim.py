@@ -59,7 +59,8 @@ def measure_offsets(policy: LearnedPolicy, seed: int = 0) -> dict[str, Any]:
     """Fly ``policy`` (with whatever trim it has) on the trim runs; per calibration distance the
     mean camera-frame "down" offset of the target (m, > 0: the drone is too high), the mean signed
     and absolute e_V, over the frames after :data:`SETTLE_S` with the target in view, and the lost
-    fraction of those frames."""
+    fraction of those frames. Where the target is never in view (a policy early in training) the
+    offset and signed e_V are None: there is nothing to measure."""
     distances = calibration_distances(policy)
     specs = trim_specs(distances)
     result = evaluate(policy, specs, task_config_for(["policy"], [policy]), seed=seed)
@@ -69,13 +70,11 @@ def measure_offsets(policy: LearnedPolicy, seed: int = 0) -> dict[str, Any]:
     for d in distances:
         lost = result.lost[at_d == d, first:]
         seen = ~lost
-        if not seen.any():
-            raise StableTrackerError(f"trim: the policy never holds the target in view at d = {d:g} m")
         e_v = result.e_v[at_d == d, first:]
         rows.append({
             "distance_m": d,
-            "down_m": float(result.target_cam[at_d == d, first:, 1][seen].mean()),
-            "signed_e_v": float(e_v[seen].mean()),
+            "down_m": float(result.target_cam[at_d == d, first:, 1][seen].mean()) if seen.any() else None,
+            "signed_e_v": float(e_v[seen].mean()) if seen.any() else None,
             "abs_e_v": float(np.abs(e_v).mean()),
             "lost_fraction": float(lost.mean()),
         })  # fmt: skip
@@ -96,16 +95,21 @@ def _shift_at(policy: LearnedPolicy, distances: tuple[float, ...]) -> list[float
 def trim_policy(src: str | Path, dst: str | Path, seed: int = 0) -> dict[str, Any]:
     """Calibrate the trim of the policy file ``src`` and write the trimmed file to ``dst`` (may be
     ``src``; written atomically). Returns the record: the offsets measured before, the trim, the
-    wall time."""
+    wall time. Distances where the target was never in view are left out of the trim (it holds
+    the nearest measured point there); with none measured the policy is written as it was and the
+    record's trim is None."""
     t0 = time.perf_counter()
-    data = load_checkpoint(src, expect_kind="policy")
+    data = {k: v for k, v in load_checkpoint(src, expect_kind="policy").items() if k != "format_version"}
     policy = LearnedPolicy.load(src)
     before = measure_offsets(policy, seed)
-    distances = tuple(r["distance_m"] for r in before["distances"])
-    shift = [s + r["down_m"] for s, r in zip(_shift_at(policy, distances), before["distances"], strict=True)]
-    policy.actor.set_trim(list(distances), shift, list(FADE_MPS))  # checks the numbers before anything is written
-    record = {"before": before, "trim": trim_record(policy.actor), "wall_time_s": time.perf_counter() - t0}
-    save_atomic({**{k: v for k, v in data.items() if k != "format_version"}, "trim": record["trim"]}, dst)
+    measured = [r for r in before["distances"] if r["down_m"] is not None]
+    if measured:
+        distances = tuple(r["distance_m"] for r in measured)
+        shift = [s + r["down_m"] for s, r in zip(_shift_at(policy, distances), measured, strict=True)]
+        policy.actor.set_trim(list(distances), shift, list(FADE_MPS))  # checks the numbers before anything is written
+        data["trim"] = trim_record(policy.actor)
+    record = {"before": before, "trim": data.get("trim") if measured else None, "wall_time_s": time.perf_counter() - t0}
+    save_atomic(data, dst)
     return record
 
 
@@ -128,12 +132,17 @@ def print_record(record: dict[str, Any], file=None) -> None:
     """The calibration as a small table: per d the offset removed and the trim now in force
     (to ``file``, default standard error)."""
     file = file or sys.stderr
-    trim = dict(zip(record["trim"]["distance_m"], record["trim"]["shift_m"], strict=True))
+    trim = dict(zip(record["trim"]["distance_m"], record["trim"]["shift_m"], strict=True)) if record["trim"] else {}
     print(f"trim ({record['before']['runs']} runs, {record['wall_time_s']:.1f} s): d m | offset down m | "
           "slow e_V signed / abs | trim m", file=file)  # fmt: skip
     for r in record["before"]["distances"]:
+        if r["down_m"] is None:
+            print(f"  {r['distance_m']:4.1f} | target never in view: not measured", file=file)
+            continue
         print(f"  {r['distance_m']:4.1f} | {r['down_m']:+.3f} | {r['signed_e_v']:+.4f} / {r['abs_e_v']:.4f} | "
               f"{trim[r['distance_m']]:+.3f}", file=file)  # fmt: skip
+    if not trim:
+        print("  no trim: the target was never in view (the policy is unchanged)", file=file)
 
 
 __all__ = ["FADE_MPS", "SETTLE_S", "UNTRIMMED", "calibration_distances", "measure_offsets", "print_record",

@@ -120,6 +120,18 @@ def model_card(name: str, policy_file: dict[str, Any], config: dict[str, Any], s
         + (f"d drawn per agent from {rng[0]:g}-{rng[1]:g} m (changing {task.get('distance_changes_per_s', 0):g} "
            "times per s on average)" if rng else f"d = {task['distance_m']} m"),
     ]
+    trim = policy_file.get("trim")
+    if trim:
+        fade = trim.get("fade_mps")
+        points = ", ".join(f"{s:+.3f} m at {d:g} m" for d, s in zip(trim["distance_m"], trim["shift_m"], strict=True))
+        lines.append(
+            f"- vertical trim (`stabletracker trim`, on held-out slow loops, never 8/B/D): the observed target "
+            f"is lowered by {points}"
+            + (f", whole up to {fade[0]:g} m/s of target speed and none from {fade[1]:g} m/s" if fade else "")
+            + (f"; {summary['trim_wall_time_s']:.1f} s, so the recipe took {summary['recipe_wall_time_s']:.0f} s"
+               if "recipe_wall_time_s" in summary else "")
+            + " (`trim.json`)"
+        )
     if why:
         lines.append(f"- why this policy: {why}")
     if selection is not None:
@@ -169,7 +181,9 @@ def ship_policy(run: Path, out: Path, policy_path: Path | None = None, duration_
     out.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(policy_path, out / "policy.pt")
     # The training record travels with the policy: `stabletracker report` draws its curves.
-    for name in ("metrics.csv", "config.yaml"):
+    # trim.json describes the run's own policy.pt only (a chosen snapshot is not trimmed).
+    own = policy_path.resolve() == (run / "policy.pt").resolve()
+    for name in ("metrics.csv", "config.yaml") + (("trim.json",) if own and "trim" in data else ()):
         if (run / name).is_file():
             shutil.copyfile(run / name, out / name)
     if selection is not None:

@@ -143,3 +143,23 @@ def test_the_trim_command(tiny_run: Path, tmp_path: Path, capsys) -> None:
     assert capsys.readouterr().err.strip() == f"error: policy not found: {tmp_path / 'missing.pt'}"
     assert main(["trim", str(tiny_run), "--output", str(tmp_path / "x.pt")]) == 2
     assert "trimmed in place" in capsys.readouterr().err
+
+
+def test_distances_never_in_view_are_left_out_of_the_trim(tiny_run: Path, tmp_path: Path, monkeypatch) -> None:
+    # A policy early in training may never hold the target at some d: nothing to measure there.
+    import stabletracker.evaluation.trim as trim_module
+
+    def offsets(down_by_d: dict) -> dict:
+        rows = [{"distance_m": d, "down_m": v, "signed_e_v": None if v is None else 0.1, "abs_e_v": 1.0,
+                 "lost_fraction": 1.0 if v is None else 0.0} for d, v in down_by_d.items()]  # fmt: skip
+        return {"runs": 60, "settle_s": SETTLE_S, "seed": 0, "distances": rows}
+
+    src = tiny_run / UNTRIMMED
+    monkeypatch.setattr(trim_module, "measure_offsets", lambda p, seed=0: offsets({1.0: None, 3.0: 0.2, 6.0: 0.5}))
+    record = trim_policy(src, tmp_path / "part.pt")
+    assert record["trim"]["distance_m"] == [3.0, 6.0] and record["trim"]["shift_m"] == pytest.approx([0.2, 0.5])
+    assert load_checkpoint(tmp_path / "part.pt", expect_kind="policy")["trim"] == record["trim"]
+    monkeypatch.setattr(trim_module, "measure_offsets", lambda p, seed=0: offsets({1.0: None, 3.0: None}))
+    record = trim_policy(src, tmp_path / "none.pt")
+    assert record["trim"] is None
+    assert "trim" not in load_checkpoint(tmp_path / "none.pt", expect_kind="policy")
