@@ -3,14 +3,16 @@
 A sweep (``stabletracker sweep --preset quick --seeds 0-9 --snapshots --out SWEEP_DIR``) trains
 each seed with the default command and checks every snapshot and the final policy on the ``bar``
 suite (unseen shapes 8, B, D at 1.5, 3 and 4.5 m, with the centring check; a measurement, never a
-choice). This prints, per seed, the agent-steps and training wall time at which a snapshot first
-passes, whether the final policy passes and the run's whole training time, and the medians.
+choice). This prints, per seed, the agent-steps and wall time at which a snapshot first passes,
+whether the final policy passes and the run's whole recipe time, and the medians.
 
-The recipe's time is the whole training's wall time for a seed whose *final* policy passes (the
-recipe ships the final policy; no selection step), NaN for one whose final policy fails. Wall
+The recipe's time is the training's wall time plus, for a recipe that trims (the quick preset since
+2026-12-15, afternoon: ``trim=true``), the vertical trim's (evaluation/trim.py, ~5 s), for a seed
+whose *final* policy passes (the recipe ships the final policy; no selection step), NaN for one
+whose final policy fails; a snapshot's time likewise includes the trim of that snapshot. Wall
 times are those the runs recorded (``time.perf_counter`` inside the training loop, from the first
-window to the last checkpoint); they are figures only when the sweep ran alone on the machine
-(``--jobs 1``), which ``sweep.json`` records.
+window to the last checkpoint, and around the trim); they are figures only when the sweep ran
+alone on the machine (``--jobs 1``), which ``sweep.json`` records.
 """
 
 from __future__ import annotations
@@ -57,15 +59,16 @@ def main(argv: list[str]) -> int:
     doc, rows = rows_of(folder)
     print(f"sweep {folder}: preset {doc['preset']}, {doc['jobs']} job(s) x {doc['threads']} thread(s)"
           f"{'' if doc['jobs'] == 1 else ' (several at once: the wall times are not figures)'}")  # fmt: skip
-    print(f"{'trial':>12} | {'first passing snapshot':>26} | {'final policy':>12} | {'training':>9}")
+    print(f"{'trial':>12} | {'first passing snapshot':>26} | {'final policy':>12} | {'recipe':>9}")
     for r in rows:
         first = ("not checked" if not r["has_snapshots"] else "none" if r["first_pass_steps"] is None
                  else f"{r['first_pass_steps'] / 1e6:.2f} M steps, {r['first_pass_s']:.0f} s")  # fmt: skip
         print(f"{r['trial']:>12} | {first:>26} | {'PASS' if r['final_pass'] else 'FAIL':>12} | {r['train_s']:>7.0f} s")
     passed = sum(r["final_pass"] for r in rows)
     median_train_s = statistics.median(r["train_s"] for r in rows)
-    print(f"final policies passing: {passed}/{len(rows)}; median training time {median_train_s:.0f} s")
-    print(f"median recipe time (training to a passing final policy; a failing seed counts as slowest): "
+    print(f"final policies passing: {passed}/{len(rows)}; median recipe time (training and any trim) "
+          f"{median_train_s:.0f} s")
+    print(f"median time to a passing final policy (a failing seed counts as slowest): "
           f"{_words(_median([r['recipe_s'] for r in rows]))}")  # fmt: skip
     if any(r["has_snapshots"] for r in rows):
         with_snap = sum(r["first_pass_steps"] is not None for r in rows)

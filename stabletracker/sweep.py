@@ -199,7 +199,7 @@ def _map_ray(
 
 def _announce(row: dict, done: int, total: int) -> dict:
     print(f"[sweep {done}/{total}] {Path(row['run']).name}: bar {'PASS' if row['pass'] else 'FAIL'} "
-          f"({row['wall_time_s']:.0f} s of training)", file=sys.stderr, flush=True)  # fmt: skip
+          f"({row['wall_time_s']:.0f} s of recipe: training and any trim)", file=sys.stderr, flush=True)  # fmt: skip
     return row
 
 

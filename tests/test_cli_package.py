@@ -11,8 +11,8 @@ from stabletracker.evaluation.suites import SUITES
 
 CLI_DIR = Path(cli.__file__).parent
 COMMANDS = [
-    "eval", "train", "sweep", "bench", "select", "ship", "export", "demo", "reproduce", "report", "fly", "sim-vehicle",
-    "flylog",
+    "eval", "train", "sweep", "bench", "select", "trim", "ship", "export", "demo", "reproduce", "report", "fly",
+    "sim-vehicle", "flylog",
 ]  # fmt: skip
 
 

@@ -136,3 +136,14 @@ def test_model_card_speed_tables_are_the_means_of_the_recorded_runs(recorded: di
         for col, key in ((1, "e_H"), (2, "e_V"), (3, "e_d")):
             assert rows[v][col] == f"{sum(r['mae'][key] for r in group) / 12:.3f}", (v, key)
         assert rows[v][7] == f"{100 * sum(r['lost_fraction'] for r in group) / 12:.2f} %", v
+
+
+def test_the_shipped_policy_carries_the_trim_its_record_names() -> None:
+    # The quick recipe trims its final policy (evaluation/trim.py); the card's trim.json is that calibration.
+    from stabletracker.algorithms.common.checkpoint import load_checkpoint
+
+    data = load_checkpoint(SHIPPED / "policy.pt", expect_kind="policy")
+    record = json.loads((SHIPPED / "trim.json").read_text())
+    assert data["trim"] == record["trim"] and data["trim"]["fade_mps"] == [1.5, 2.5]
+    actor = LearnedPolicy.load(SHIPPED / "policy.pt").actor
+    assert actor.trim_shift_m.tolist() == pytest.approx(record["trim"]["shift_m"])

@@ -1,6 +1,6 @@
 seed: 1
-command: 'stabletracker train --preset quick --seed 1 --out runs/sweep_quick2/s1 [in:
-  stabletracker sweep --preset quick --seeds 0-9 --snapshots --out runs/sweep_quick2]'
+command: 'stabletracker train --preset quick --seed 1 --out runs/sweep_quick4/s1 [in:
+  stabletracker sweep --preset quick --seeds 0-9 --snapshots --out runs/sweep_quick4]'
 airframe_record:
   name: visfly
   parameters:
@@ -77,6 +77,9 @@ task:
     tilt_free_deg: 60.0
     image: 0.45
     image_smooth_rad: 0.005
+    image_slow_vertical: 0.0
+    image_slow_speed_mps: 1.5
+    image_fast_speed_mps: 2.5
     relative_velocity: 0.02
   camera:
     width_px: 640
@@ -103,6 +106,27 @@ task:
     holdout_min_distance: 0.15
     dt_s: 0.01
     max_tries: 100
+  perception:
+    sensor:
+      kind: ideal
+      latency_steps: 2
+      pixel_noise_px: 2.0
+      range_noise_frac: 0.05
+      max_range_m: 10.0
+      edge_margin_px: 8.0
+      dropout_prob: 0.05
+      burst_start_prob: 0.005
+      burst_steps: 10
+    estimator:
+      accel_noise_mps2: 2.0
+      init_pos_std_m: 0.1
+      init_vel_std_mps: 0.2
+      own_pos_noise_m: 0.02
+      own_vel_noise_mps: 0.05
+      own_att_noise_deg: 0.5
+      own_gyro_noise_radps: 0.02
+      coast_limit_s: 0.5
+  perception_fraction: 1.0
 total_steps: 4000000
 horizon: 32
 gamma: 0.99
@@ -137,3 +161,4 @@ test_every_steps: 1000000
 test_steps: 300
 checkpoint_every_steps: 1000000
 compile_dynamics: true
+trim: true
