@@ -6,7 +6,8 @@ weakly by the reward, and differs from seed to seed (sweeps of 10 seeds: slow me
 0.026-0.056, limit 0.05); pinning it harder in training lost the target in fast turns. Because the
 observation holds only relative positions and velocities, the closed loop does not change when
 everything is shifted in height: lowering the target the policy *observes* by h lowers its whole
-flight by exactly h (measured: the drone-target height difference moved by the shift to 1 mm).
+flight by exactly h (measured: the drone-target height difference moved by the shift to 1 mm;
+tests/evaluation/test_trim.py checks it to 3 mm).
 So the offset can be measured once and taken out in the policy's input.
 
 What :func:`trim_policy` does: fly the policy on the ``trim`` suite (suites.py: slow targets on
@@ -15,8 +16,8 @@ four held-out loops, never 8/B/D nor validation_bar's, at several desired distan
 coordinate in the camera frame, in m: how far the target sits below the optical axis at that d.
 The trim lowers the observed target by that much (:meth:`GaussianActor.set_trim`, interpolated in
 d between the calibration distances) while the target is slow, fading out with its speed
-(:data:`FADE_MPS`). One pass leaves a residual of about 1 mm
-(docs/training.md); calibrating a trimmed policy again adds what is left.
+(:data:`FADE_MPS`). One pass leaves a residual of 0.1-4 mm (docs/training.md); calibrating a
+trimmed policy again adds what is left.
 """
 
 from __future__ import annotations
