@@ -7,8 +7,11 @@ train`` runs), evaluates the final policy on the ``bar`` suite (the unseen shape
 3 and 4.5 m; it is a measurement, nothing is chosen on it) and writes ``sweep.json`` and
 ``SWEEP.md``. With ``--snapshots`` every snapshot is checked too, in training order, and the
 first that passes is recorded (agent-steps and wall time): what ``benchmarks/time_to_bar.py``
-reports. A trial whose folder already holds a finished run is not trained again, one with a
-checkpoint is resumed, so an interrupted sweep continues where it stopped.
+reports. A recipe that trims (``trim=true``, the quick preset) trims its final policy as ``train``
+does, and each snapshot is checked as the recipe would ship it, trimmed (``snapshots_trimmed/``),
+with the trim's seconds in its wall time. A trial whose folder already holds a finished run is
+not trained again, one with a checkpoint is resumed, so an interrupted sweep continues where it
+stopped.
 
 Engines (neither is ours; we only hand them trials):
 * ``local``: the standard library's process pool, ``--jobs`` trainings at once with
