@@ -147,3 +147,7 @@ def test_the_shipped_policy_carries_the_trim_its_record_names() -> None:
     assert data["trim"] == record["trim"] and data["trim"]["fade_mps"] == [1.5, 2.5]
     actor = LearnedPolicy.load(SHIPPED / "policy.pt").actor
     assert actor.trim_shift_m.tolist() == pytest.approx(record["trim"]["shift_m"])
+    # The card names the trim in force, point by point.
+    trim = record["trim"]
+    points = ", ".join(f"{s:+.3f} m at {d:g} m" for d, s in zip(trim["distance_m"], trim["shift_m"], strict=True))
+    assert f"the observed target is lowered by {points}, whole up to 1.5 m/s" in _card()

@@ -9,6 +9,7 @@ from torch import Tensor, nn
 
 from stabletracker.errors import ConfigError
 from stabletracker.task import OBS_DESIRED_DISTANCE, OBS_TARGET_REL_VEL, OBS_TARGET_REL_Z, OBS_VEL
+from stabletracker.task.reward import safe_norm
 
 
 def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int, layer_norm: bool = True) -> nn.Sequential:
@@ -129,8 +130,7 @@ class GaussianActor(nn.Module):
         if self.trim_fade_mps.numel():
             full, zero = self.trim_fade_mps.to(obs.dtype).unbind()
             v, u = OBS_VEL, OBS_TARGET_REL_VEL
-            target_vel = obs[..., v : v + 3] + obs[..., u : u + 3]
-            speed = (target_vel * target_vel).sum(-1).sqrt()
+            speed = safe_norm(obs[..., v : v + 3] + obs[..., u : u + 3])  # the target's, as observed
             shift = shift * ((zero - speed) / (zero - full)).clamp(0.0, 1.0)
         return shift
 
@@ -139,9 +139,10 @@ class GaussianActor(nn.Module):
         rel_z = obs[..., z : z + 1] - self.trim_shift(obs).unsqueeze(-1)
         parts = [obs[..., :z], rel_z]
         if obs.shape[-1] > OBS_DESIRED_DISTANCE:  # d, then the range error |p^t| - d of the shifted p^t
-            norm = lambda v: (v * v).sum(-1, keepdim=True).sqrt()  # noqa: E731
-            change = norm(torch.cat((obs[..., z - 2 : z], rel_z), -1)) - norm(obs[..., z - 2 : z + 1])
-            parts += [obs[..., z + 1 : OBS_DESIRED_DISTANCE + 1], obs[..., OBS_DESIRED_DISTANCE + 1 :] + change]
+            # safe_norm: the norm the observation's range error is computed with (tracking.observation)
+            change = safe_norm(torch.cat((obs[..., z - 2 : z], rel_z), -1)) - safe_norm(obs[..., z - 2 : z + 1])
+            d = OBS_DESIRED_DISTANCE
+            parts += [obs[..., z + 1 : d + 1], obs[..., d + 1 :] + change.unsqueeze(-1)]
         else:
             parts.append(obs[..., z + 1 :])
         return torch.cat(parts, -1)
