@@ -184,6 +184,7 @@ class FlyNode:
                         self.link.command(name)
                         self.event(f"sent {name.upper()}")
                 self.phase, self._flight_start_usec = "flying", vehicle.time_usec
+                self.controller.reset_memory()  # engaged: the policy's history starts from here
         elif self.cfg.duration_s is not None and self._flight_start_usec is not None:
             if (vehicle.time_usec - self._flight_start_usec) * 1e-6 >= self.cfg.duration_s - 1e-9:
                 self.stop(f"flight duration {self.cfg.duration_s:g} s reached", "hold")

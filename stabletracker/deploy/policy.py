@@ -16,7 +16,9 @@ from stabletracker.deploy.thrust import ThrustMap
 from stabletracker.dynamics import Airframe, QuadState
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.policies import load_policy, task_config_for
+from stabletracker.dynamics import Quadrotor
 from stabletracker.task import TaskConfig
+from stabletracker.task import history as hist
 from stabletracker.task.tracking import observation
 
 RUNTIMES = ("torch", "onnx")
@@ -59,6 +61,11 @@ class PolicyController:
         airframe = Airframe.builtin(self.task.airframe)
         self.thrust_map = ThrustMap.for_airframe(airframe, self.task.sim.gravity_mps2, hover_throttle)
         self.actor = policy.actor.eval()
+        # The policy's memory (task/history.py), kept exactly as the training task keeps it.
+        self.history_steps = int(self.obs_keys.get("obs_history_steps", 0))
+        self._hover_action = Quadrotor(airframe, self.task.sim).hover_action
+        self._history: torch.Tensor | None = None
+        self._last_action: torch.Tensor | None = None
         self.runtime = runtime
         self._session = self._onnx_session(name) if runtime == "onnx" else None
 
@@ -78,17 +85,35 @@ class PolicyController:
         return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
 
     def observation(self, vehicle: VehicleSample, target: TargetSample, target_vel_ned_mps: np.ndarray) -> np.ndarray:
-        """(obs_dim,) float32: :func:`stabletracker.task.tracking.observation` without noise."""
+        """(obs_dim,) float32: :func:`stabletracker.task.tracking.observation` without noise, and
+        for a policy with memory its history (task/history.py): begun afresh on the first call
+        after :meth:`reset_memory`, then the last action sent and this own state pushed in."""
         quad = quad_state_enu(vehicle)
         tgt_p = torch.as_tensor(ned_enu(target.pos_ned_m), dtype=torch.float32).reshape(1, 3)
         tgt_v = torch.as_tensor(ned_enu(target_vel_ned_mps), dtype=torch.float32).reshape(1, 3)
         distance = self.distance_m if self.obs_keys.get("obs_distance") else None
         obs = observation(quad, tgt_p, tgt_v, None, distance, self.obs_keys.get("obs_attitude", "world"))
+        if self.history_steps:
+            if self._history is None or self._last_action is None:
+                self._history = hist.fresh(obs, self._hover_action, self.history_steps)
+            else:
+                self._history = hist.push(self._history, obs, self._last_action)
+            obs = hist.with_history(obs, self._history)
         return obs[0].numpy()
+
+    def reset_memory(self) -> None:
+        """Forget the history: the next observation begins it as a reset in training does (on
+        engage: what happened before the policy flew is not its own past)."""
+        self._history, self._last_action = None, None
 
     @torch.inference_mode()
     def action(self, obs: np.ndarray) -> np.ndarray:
-        """(4,) CTBR action of one observation."""
+        """(4,) CTBR action of one observation; remembered as the last action sent (the history's
+        next row), so call it once per cycle with the observation just built."""
         if self._session is not None:
-            return self._session.run(None, {"obs": obs.reshape(1, -1)})[0][0]
-        return self.actor(torch.from_numpy(obs).reshape(1, -1))[0].numpy()
+            act = self._session.run(None, {"obs": obs.reshape(1, -1)})[0][0]
+        else:
+            act = self.actor(torch.from_numpy(obs).reshape(1, -1))[0].numpy()
+        if self.history_steps:
+            self._last_action = torch.as_tensor(np.asarray(act, dtype=np.float32)).reshape(1, -1)
+        return act

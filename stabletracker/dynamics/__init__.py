@@ -2,9 +2,10 @@
 
 from stabletracker.dynamics.params import Airframe, Plant, SimConfig, builtin_airframes
 from stabletracker.dynamics.quadrotor import Quadrotor, allocation_matrix, clamp_straight_through
-from stabletracker.dynamics.state import QuadState
+from stabletracker.dynamics.state import AgentPlant, QuadState
 
 __all__ = [
+    "AgentPlant",
     "Airframe",
     "Plant",
     "QuadState",

@@ -44,7 +44,7 @@ from stabletracker.dynamics.rotations import (
     rotate_parts,
     rotmat_parts,
 )
-from stabletracker.dynamics.state import QuadState
+from stabletracker.dynamics.state import AgentPlant, QuadState
 
 
 def clamp_straight_through(x: Tensor, lo: Tensor | float, hi: Tensor | float) -> Tensor:
@@ -119,6 +119,17 @@ class _Parts(NamedTuple):
         )
 
 
+class _Body(NamedTuple):
+    """The rigid body and rotors one sub-step integrates, per agent (N,) each (or Python floats
+    for the Quadrotor's own plant): mass kg, inertia kg m^2 per body axis, rotor thrust gain,
+    and the motor lag's per-sub-step factor alpha = 1 - exp(-dt / tau)."""
+
+    mass_kg: Tensor | float
+    inertia_kgm2: tuple[Tensor | float, ...]
+    thrust_gain: Tensor | float
+    motor_alpha: Tensor | float
+
+
 def columns(parts: Parts) -> Tensor:
     """Stack (N,) parts into an (N, k) tensor stored column-major (strides (1, N)).
 
@@ -163,6 +174,7 @@ class Quadrotor:
         self.alloc_inv: list[list[float]] = torch.linalg.inv(alloc).tolist()
         self.max_thrust_n = af.max_thrust_per_rotor_n
         tau = af.motor_time_constant_s if self.plant.motor_time_constant_s is None else self.plant.motor_time_constant_s
+        self.motor_time_constant_s = tau  # the rotors' true lag, s
         self.motor_alpha = 1.0 if tau == 0 else 1.0 - math.exp(-sim.physics_dt_s / tau)
         self.rate_kp = tuple(af.rate_kp_per_s)
         self.rate_kd = tuple(af.rate_kd_s)
@@ -261,13 +273,29 @@ class Quadrotor:
         cmd = const_matvec(self.alloc_inv, (thrust_n, *tau_des))
         return tuple(self._clamp(c, 0.0, self.max_thrust_n) for c in cmd)
 
-    def _substep(self, x: _Parts, rotor_cmd_n: Parts, wind: Parts | None = None) -> _Parts:
+    def _body(self, plant: AgentPlant | None) -> _Body:
+        """What a sub-step integrates: the Quadrotor's own plant (Python floats), or with a
+        per-agent ``plant`` its factors on top of it and the agents' own motor lags."""
+        if plant is None:
+            return _Body(self.body_mass_kg, self.body_inertia_kgm2, self.thrust_gain, self.motor_alpha)
+        tau = plant.motor_time_constant_s
+        # 1 - exp(-dt / tau) as -expm1 (exact for small dt / tau); tau = 0: the rotor follows at once.
+        alpha = torch.where(tau > 0, -torch.expm1(-self.dt_s / tau.clamp(min=1e-9)), torch.ones_like(tau))
+        return _Body(
+            self.body_mass_kg * plant.mass_scale,
+            tuple(j * plant.inertia_scale for j in self.body_inertia_kgm2),
+            self.thrust_gain * plant.thrust_scale,
+            alpha,
+        )
+
+    def _substep(self, x: _Parts, rotor_cmd_n: Parts, wind: Parts | None = None, body: _Body | None = None) -> _Parts:
         """Advance one physics sub-step of ``physics_dt_s`` under rotor thrust commands, in the
-        air velocity ``wind`` (world, m/s; None: still air)."""
-        dt, j, m = self.dt_s, self.body_inertia_kgm2, self.body_mass_kg
-        if self.thrust_gain != 1.0:  # a Python-level branch: the nominal plant runs the same ops as before
-            rotor_cmd_n = tuple(c * self.thrust_gain for c in rotor_cmd_n)
-        thrust = tuple(t + self.motor_alpha * (c - t) for t, c in zip(x.thrust, rotor_cmd_n, strict=True))
+        air velocity ``wind`` (world, m/s; None: still air), for ``body`` (None: the Quadrotor's plant)."""
+        m, j, gain, alpha = body if body is not None else self._body(None)
+        dt = self.dt_s
+        if not (isinstance(gain, float) and gain == 1.0):  # Python-level: the nominal plant runs the same ops
+            rotor_cmd_n = tuple(c * gain for c in rotor_cmd_n)
+        thrust = tuple(t + alpha * (c - t) for t, c in zip(x.thrust, rotor_cmd_n, strict=True))
         wrench = const_matvec(self.alloc, thrust)  # collective, tau_x, tau_y, tau_z
         rows = rotmat_parts(x.quat)
         air = x.vel if wind is None else tuple(v - w for v, w in zip(x.vel, wind, strict=True))
@@ -292,11 +320,13 @@ class Quadrotor:
             thrust=thrust,
         )
 
-    def ctbr_command(self, state: QuadState, action: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    def ctbr_command(
+        self, state: QuadState, action: Tensor, plant: AgentPlant | None = None
+    ) -> tuple[Tensor, Tensor, Tensor]:
         """What :meth:`step_ctbr` hands its rate controller for CTBR ``action`` (N, 4): collective
-        thrust (N,) N, body-rate setpoint (N, 3) rad/s, and the new delay queue. For a second
-        simulator that flies the same command (dynamics/rotorpy_sim.py)."""
-        applied, queue = self._delay(state, action)
+        thrust (N,) N, body-rate setpoint (N, 3) rad/s, and the new delay queue (``plant``: the
+        agents' own delays). For a second simulator that flies the same command (dynamics/rotorpy_sim.py)."""
+        applied, queue = self._delay(state, action, None if plant is None else plant.delay_steps)
         thrust_n, omega_des = self._ctbr_setpoint(applied)
         return thrust_n, torch.stack(omega_des, -1), queue
 
@@ -304,52 +334,74 @@ class Quadrotor:
         """Rotor thrust commands (N, 4) from collective thrust (N,) and body-rate setpoint (N, 3)."""
         return torch.stack(self._rate_controller(_Parts.of(state), thrust_n, omega_des_b.unbind(-1)), -1)
 
-    def substep(self, state: QuadState, rotor_cmd_n: Tensor, wind_w: Tensor | None = None) -> QuadState:
+    def substep(
+        self, state: QuadState, rotor_cmd_n: Tensor, wind_w: Tensor | None = None, plant: AgentPlant | None = None
+    ) -> QuadState:
         """One physics sub-step under rotor thrust commands (N, 4) in wind ``wind_w`` (N, 3) m/s,
-        world (None: still air); the delay queue is untouched."""
+        world (None: still air), for the agents' vehicles ``plant`` (None: the Quadrotor's); the
+        delay queue is untouched."""
         wind = None if wind_w is None else wind_w.unbind(-1)
-        return self._substep(_Parts.of(state), rotor_cmd_n.unbind(-1), wind).into(state, state.cmd_queue)
+        x = self._substep(_Parts.of(state), rotor_cmd_n.unbind(-1), wind, self._body(plant))
+        return x.into(state, state.cmd_queue)
 
-    def _delay(self, state: QuadState, command: Tensor) -> tuple[Tensor, Tensor]:
-        """Push ``command`` into the FIFO, pop the one due now. Returns (applied, new queue)."""
-        if state.cmd_queue.shape[1] == 0:
+    def _delay(self, state: QuadState, command: Tensor, delay_steps: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """Push ``command`` into the FIFO, pop the one due now. Returns (applied, new queue).
+
+        The queue holds the last D commands (D = ``command_delay_steps``); ``delay_steps`` (N,)
+        picks each agent's own delay k <= D: the command sent k steps ago (None: k = D for all)."""
+        depth = state.cmd_queue.shape[1]
+        if depth == 0:
             return command, state.cmd_queue
-        queue = torch.cat((state.cmd_queue, command.unsqueeze(1)), dim=1)
-        return queue[:, 0], queue[:, 1:]
+        queue = torch.cat((state.cmd_queue, command.unsqueeze(1)), dim=1)  # (N, D + 1, 4), oldest first
+        if delay_steps is None:
+            return queue[:, 0], queue[:, 1:]
+        idx = (depth - delay_steps.clamp(0, depth)).reshape(-1, 1, 1).expand(-1, 1, queue.shape[-1])
+        return queue.gather(1, idx).squeeze(1), queue[:, 1:]
 
     def _controlled_substep_eager(
-        self, x: _Parts, thrust_n: Tensor, omega_des: Parts, wind: Parts | None = None
+        self, x: _Parts, thrust_n: Tensor, omega_des: Parts, wind: Parts | None = None, body: _Body | None = None
     ) -> _Parts:
-        return self._substep(x, self._rate_controller(x, thrust_n, omega_des), wind)
+        return self._substep(x, self._rate_controller(x, thrust_n, omega_des), wind, body)
 
-    def _step_ctbr(self, state: QuadState, action: Tensor, wind: Parts | None = None) -> QuadState:
-        applied, queue = self._delay(state, action)
+    def _step_ctbr(
+        self, state: QuadState, action: Tensor, wind: Parts | None = None, plant: AgentPlant | None = None
+    ) -> QuadState:
+        applied, queue = self._delay(state, action, None if plant is None else plant.delay_steps)
         thrust_n, omega_des = self._ctbr_setpoint(applied)
+        body = None if plant is None else self._body(plant)
         x = _Parts.of(state)
         for _ in range(self.substeps):
-            x = self._controlled_substep(x, thrust_n, omega_des, wind)
+            x = self._controlled_substep(x, thrust_n, omega_des, wind, body)
         return x.into(state, queue)
 
-    def _step_rotor(self, state: QuadState, rotor_cmd_n: Tensor, wind: Parts | None = None) -> QuadState:
-        applied, queue = self._delay(state, rotor_cmd_n)
+    def _step_rotor(
+        self, state: QuadState, rotor_cmd_n: Tensor, wind: Parts | None = None, plant: AgentPlant | None = None
+    ) -> QuadState:
+        applied, queue = self._delay(state, rotor_cmd_n, None if plant is None else plant.delay_steps)
         cmd = self._clamp(applied, 0.0, self.max_thrust_n).unbind(-1)
+        body = self._body(plant)
         x = _Parts.of(state)
         for _ in range(self.substeps):
-            x = self._substep(x, cmd, wind)
+            x = self._substep(x, cmd, wind, body)
         return x.into(state, queue)
 
     # ----------------------------------------------------------------- public steps
     # ``wind_w`` (N, 3) m/s, world: the air velocity, held over the control step (gusts vary on
     # the scale of seconds, not of a 30 ms step); None: still air, the exact physics of before.
-    def step_ctbr(self, state: QuadState, action: Tensor, wind_w: Tensor | None = None) -> QuadState:
+    # ``plant``: each agent's own vehicle (AgentPlant, domain randomisation); None: the Quadrotor's.
+    def step_ctbr(
+        self, state: QuadState, action: Tensor, wind_w: Tensor | None = None, plant: AgentPlant | None = None
+    ) -> QuadState:
         """One control step under CTBR actions (N, 4) in [-1, 1], in wind ``wind_w``."""
         wind = None if wind_w is None else wind_w.unbind(-1)
-        return self._ctbr_impl(state, columns(action.unbind(-1)), wind)
+        return self._ctbr_impl(state, columns(action.unbind(-1)), wind, plant)
 
-    def step_rotor(self, state: QuadState, rotor_cmd_n: Tensor, wind_w: Tensor | None = None) -> QuadState:
+    def step_rotor(
+        self, state: QuadState, rotor_cmd_n: Tensor, wind_w: Tensor | None = None, plant: AgentPlant | None = None
+    ) -> QuadState:
         """One control step under per-rotor thrust commands (N, 4) in newtons, in wind ``wind_w``."""
         wind = None if wind_w is None else wind_w.unbind(-1)
-        return self._rotor_impl(state, columns(rotor_cmd_n.unbind(-1)), wind)
+        return self._rotor_impl(state, columns(rotor_cmd_n.unbind(-1)), wind, plant)
 
     def compile(self, granularity: str = "step", **compile_kwargs: object) -> Quadrotor:
         """Use torch.compile (in place, returns self); results equal the eager ones.

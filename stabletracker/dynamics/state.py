@@ -51,3 +51,32 @@ class QuadState(NamedTuple):
         """(N,) bool: every entry of the agent's state is finite."""
         flat = torch.cat([t.reshape(t.shape[0], -1) for t in self], dim=1)
         return torch.isfinite(flat).all(dim=1)
+
+
+class AgentPlant(NamedTuple):
+    """How each agent's true vehicle differs from the airframe its flight controller is set up for:
+    :class:`~stabletracker.dynamics.params.Plant`'s keys as (N,) tensors, one vehicle per agent
+    (domain randomisation in training). Factors apply on top of the Quadrotor's own plant.
+    """
+
+    mass_scale: Tensor  # (N,) true mass / airframe mass
+    inertia_scale: Tensor  # (N,) true inertia / airframe inertia, every axis
+    thrust_scale: Tensor  # (N,) rotor thrust per unit commanded
+    motor_time_constant_s: Tensor  # (N,) s, the rotors' true first-order lag (0: instant)
+    delay_steps: Tensor  # (N,) int64 control steps of command delay, 0 .. the simulator's queue length
+
+    @staticmethod
+    def nominal(n: int, motor_time_constant_s: float, delay_steps: int, like: Tensor) -> AgentPlant:
+        """N agents flying the nominal vehicle (scales 1) with the given lag and delay."""
+        ones = torch.ones(n, dtype=like.dtype, device=like.device)
+        return AgentPlant(
+            ones, ones.clone(), ones.clone(), torch.full_like(ones, motor_time_constant_s),
+            torch.full((n,), delay_steps, dtype=torch.long, device=like.device),
+        )  # fmt: skip
+
+    def where(self, mask: Tensor, other: AgentPlant) -> AgentPlant:
+        """Per agent: ``other`` where ``mask`` (N,) is true, else self."""
+        return AgentPlant(*(torch.where(mask, b, a) for a, b in zip(self, other, strict=True)))
+
+    def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> AgentPlant:
+        return AgentPlant(*(t.to(device=device, dtype=dtype if t.is_floating_point() else None) for t in self))

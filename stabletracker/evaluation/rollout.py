@@ -42,9 +42,11 @@ from stabletracker.targets import (
     maneuver_sequence,
     validation_loop,
 )
+from stabletracker.targets.agile import AGILE_PREFIX, heldout_agile_path
 from stabletracker.task import StepResult, TaskConfig, TaskState, TrackingTask, target_in_camera
 from stabletracker.task.noise import key_of
 from stabletracker.task.perception import Perceived, PerceptionConfig
+from stabletracker.task.randomisation import RandomisationConfig
 
 SCENARIOS = {"accel": accel_decel, "maneuver": maneuver_sequence}
 
@@ -141,11 +143,15 @@ def build_target(spec: RunSpec) -> SampledTrajectory:
         index = _held_out_index(spec.trajectory, prefix)
         if index is not None:
             return validation_loop(index, spec.speed_mps, tight=prefix == TIGHT_PREFIX)
+    agile = _held_out_index(spec.trajectory, AGILE_PREFIX)
+    if agile is not None:  # drone-like manoeuvres, commanded speeds up to the spec's
+        return heldout_agile_path(agile, spec.speed_mps)
     if spec.trajectory.lower().endswith(".csv") or Path(spec.trajectory).exists():
         return load_csv_path(spec.trajectory)
     raise ConfigError(
         f"unknown trajectory '{spec.trajectory}' (built-in: {', '.join(SHAPE_NAMES + tuple(SCENARIOS))}, "
-        f"{VALIDATION_PREFIX}0, {VALIDATION_PREFIX}1, ... and {TIGHT_PREFIX}0, ... (held-out random loops) "
+        f"{VALIDATION_PREFIX}0, {VALIDATION_PREFIX}1, ..., {TIGHT_PREFIX}0, ... (held-out random loops), "
+        f"{AGILE_PREFIX}0, ... (held-out drone-like manoeuvres) "
         "or a .csv path)"
     )
 
@@ -261,6 +267,8 @@ def _eval_task(
         base, num_scenes=len(batch), agents_per_scene=1, episode_steps=steps + 1, redraw_every_steps=0,
         **getattr(policy, "obs_keys", {}), distance_range_m=None, distance_changes_per_s=0.0,
         perception=perception or PerceptionConfig(), perception_fraction=1.0,
+        # Evaluation flies the runs' own conditions: no training randomisation, no drawn paths.
+        randomisation=RandomisationConfig(), agile_fraction=0.0,
     )  # fmt: skip
     target = SampledTrajectory.stack([build_target(s) for s in batch])
     gen = torch.Generator(device=device).manual_seed(seed)

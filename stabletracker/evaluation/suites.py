@@ -150,6 +150,30 @@ def _perception() -> list[RunSpec]:
     return [s for s in _bar() if s.distance_m == 3.0]
 
 
+def _robust() -> list[RunSpec]:
+    # The robustness bar's runs (evaluation/robust.py; each is flown under every condition there):
+    # the bar's d = 3 m grid on 8, B, D, 72 runs of 30 s.
+    return [s for s in _bar() if s.distance_m == 3.0]
+
+
+def _robust_validation() -> list[RunSpec]:
+    # The same grid on validation_bar's held-out loops turning both ways (never 8/B/D), for
+    # choosing robust recipes: 144 runs of 30 s per condition.
+    return [s for s in _validation_bar() if s.distance_m == 3.0]
+
+
+AGILE_PATHS = 12
+AGILE_SPEED_MPS = 4.0
+
+
+def _agile() -> list[RunSpec]:
+    # Held-out drone-like manoeuvres (targets/agile.py, their own seed, never trained on): stops,
+    # reversals and sharp turns at 5-10 m/s^2, commanded speeds up to 4 m/s; 12 paths from the
+    # front and from behind, d = 3 m, 30 s; 24 runs.
+    return [RunSpec(f"agile{k}", AGILE_SPEED_MPS, 3.0, p, PAPER_DURATION_S)
+            for k in range(AGILE_PATHS) for p in (0.0, 180.0)]  # fmt: skip
+
+
 TRIM_LOOPS = ("val1", "val2", "val3", "val4")
 TRIM_SPEEDS_MPS = (0.5, 1.0, 1.5)
 TRIM_DISTANCES_M = (1.0, 2.0, 3.0, 4.5, 6.0)
@@ -178,7 +202,12 @@ SUITES = {
     "recovery": _recovery,
     "perception": _perception,
     "trim": trim_specs,
+    "robust": _robust,
+    "robust_validation": _robust_validation,
+    "agile": _agile,
 }
+# Suites flown once per robustness condition (evaluation/robust.py) rather than once.
+CONDITION_SUITES = ("robust", "robust_validation")
 
 # The sensor a suite runs with unless the command names one (`eval --sensor`); every other suite: "ideal".
 SUITE_SENSORS = {"perception": "realistic"}

@@ -28,6 +28,7 @@ per agent at every (re)start from ``distance_range_m`` and change it mid-episode
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -47,13 +48,16 @@ from stabletracker.dynamics.rotations import (
 )
 from stabletracker.errors import ConfigError
 from stabletracker.targets import RandomPathConfig, SampledTrajectory, TargetState
+from stabletracker.targets.agile import AgileConfig, random_agile_paths
 from stabletracker.targets.random_paths import random_closed_splines
+from stabletracker.task import history as hist
 from stabletracker.task import noise
 from stabletracker.task import perception as perc
 from stabletracker.task.camera import CameraConfig, project, target_in_camera
 from stabletracker.task.perception import PerceptionConfig, PerceptionState
+from stabletracker.task.randomisation import AgentWorld, RandomisationConfig, draw_world
 from stabletracker.task.reward import RewardTerms, RewardWeights, reward_terms, safe_norm
-from stabletracker.task.wind import WindConfig, wind_velocity
+from stabletracker.task.wind import WindConfig, agent_wind_velocity, wind_velocity
 
 OBS_DIM = 16
 # Where things sit in the observation (module docstring): the drone's velocity v_H (3, m/s), the
@@ -114,6 +118,16 @@ class TaskConfig:
     # at every (re)start; the others observe the true state with the noise above (training on a
     # mix keeps the fast-target practice that a lagging estimate would take away).
     perception_fraction: float = 1.0
+    # Real-flight variation per agent (task/randomisation.py): each agent's vehicle (delay, motor
+    # lag, thrust, mass, inertia) and wind, drawn at every (re)start; the default varies nothing.
+    randomisation: RandomisationConfig = field(default_factory=RandomisationConfig)
+    # The policy's memory (task/history.py): its last k commands and own-state observations,
+    # appended to the observation (10 numbers per step); 0: none (the paper's memoryless input).
+    obs_history_steps: int = 0
+    # Fraction of the random training scenes that manoeuvre like a drone (targets/agile.py:
+    # stops, reversals, sharp turns at up to 10 m/s^2) instead of following a smooth loop.
+    agile_fraction: float = 0.0
+    agile: AgileConfig = field(default_factory=AgileConfig)
 
     def __post_init__(self) -> None:
         if self.num_scenes < 1 or self.agents_per_scene < 1:
@@ -140,6 +154,13 @@ class TaskConfig:
             raise ConfigError(f"perception_fraction must lie in [0, 1], got {self.perception_fraction}")
         if self.obs_attitude not in OBS_ATTITUDES:
             raise ConfigError(f"obs_attitude must be one of {', '.join(OBS_ATTITUDES)}, got '{self.obs_attitude}'")
+        k = self.obs_history_steps
+        if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= hist.MAX_HISTORY_STEPS:
+            raise ConfigError(f"obs_history_steps must be a whole number in [0, {hist.MAX_HISTORY_STEPS}], got {k}")
+        if k and not self.obs_distance:  # the history follows d and the range error (task/history.py)
+            raise ConfigError("obs_history_steps > 0 needs obs_distance=true")
+        if not 0.0 <= self.agile_fraction <= 1.0:
+            raise ConfigError(f"agile_fraction must lie in [0, 1], got {self.agile_fraction}")
 
     @property
     def num_agents(self) -> int:
@@ -147,6 +168,11 @@ class TaskConfig:
 
     @property
     def obs_dim(self) -> int:
+        return self.base_obs_dim + hist.ROW_DIM * self.obs_history_steps
+
+    @property
+    def base_obs_dim(self) -> int:
+        """The numbers before the history: 16, or 18 with d and the range error."""
         return OBS_DIM + (2 if self.obs_distance else 0)
 
 
@@ -166,6 +192,10 @@ class TaskState(NamedTuple):
     redraw_step: int
     # The sensor's frames in flight and the target filter (realistic perception only, else None).
     perception: PerceptionState | None = None
+    # Each agent's drawn vehicle and wind (TaskConfig.randomisation active, else None).
+    world: AgentWorld | None = None
+    # (N, k, 10) the policy's recent commands and own-state observations (obs_history_steps > 0).
+    history: Tensor | None = None
 
 
 class StepResult(NamedTuple):
@@ -244,7 +274,11 @@ class TrackingTask:
         self.device = torch.device(device or "cpu")
         self.dtype = dtype
         self.generator = generator or torch.Generator(device=self.device).manual_seed(0)
-        self.quad = Quadrotor(Airframe.builtin(cfg.airframe), cfg.sim, self.device, dtype, plant=plant)
+        sim = cfg.sim
+        if cfg.randomisation.max_delay_steps > sim.command_delay_steps:  # the queue holds the longest drawn delay
+            sim = dataclasses.replace(sim, command_delay_steps=cfg.randomisation.max_delay_steps)
+        self.quad = Quadrotor(Airframe.builtin(cfg.airframe), sim, self.device, dtype, plant=plant)
+        self.randomisation = cfg.randomisation if cfg.randomisation.active else None
         self.wind = None if wind is None or wind.calm else wind
         self.perception = cfg.perception if cfg.perception.realistic else None
         self.believed_camera = believed_camera or cfg.camera
@@ -287,7 +321,12 @@ class TrackingTask:
         cpu_gen = torch.Generator().manual_seed(
             int(torch.randint(0, 2**62, (1,), generator=self.generator, device=self.generator.device).item())
         )
-        return random_closed_splines(self.cfg.num_scenes, cpu_gen, self.cfg.paths).to(self.device, self.dtype)
+        loops = random_closed_splines(self.cfg.num_scenes, cpu_gen, self.cfg.paths)
+        n_agile = round(self.cfg.agile_fraction * self.cfg.num_scenes)
+        if n_agile:  # the last scenes manoeuvre like a drone (drawn after the loops: loops keep their stream)
+            agile = random_agile_paths(n_agile, cpu_gen, dataclasses.replace(self.cfg.agile, dt_s=self.cfg.paths.dt_s))
+            loops = SampledTrajectory.stack([loops.select(list(range(self.cfg.num_scenes - n_agile))), agile])
+        return loops.to(self.device, self.dtype)
 
     def set_target(self, target: SampledTrajectory) -> None:
         if target.num_scenes != self.cfg.num_scenes:
@@ -370,7 +409,23 @@ class TrackingTask:
             noise_step=zeros.clone(),
             redraw_step=0,
             perception=self._perception_start(quad, time_s, key, zeros),
+            world=self._world_start(key, zeros),
         )
+
+    def _world_start(self, key: Tensor, step: Tensor) -> AgentWorld | None:
+        """Each agent's vehicle and wind for a (re)start at ``step`` (None without randomisation)."""
+        if self.randomisation is None:
+            return None
+        return draw_world(self.randomisation, self.quad.motor_time_constant_s, key, step, self.dtype)
+
+    def _started(self, state: TaskState) -> tuple[TaskState, Tensor]:
+        """A fresh state with its history begun, and its observation."""
+        obs = self.observe(state)
+        if self.cfg.obs_history_steps:
+            history = hist.fresh(obs, self.quad.hover_action, self.cfg.obs_history_steps)
+            state = state._replace(history=history)
+            obs = hist.with_history(obs, history)
+        return state, obs
 
     def _perception_start(self, quad: QuadState, time_s: Tensor, key: Tensor, step: Tensor) -> PerceptionState | None:
         """A locked track on every agent's target, and which agents observe through it
@@ -392,7 +447,7 @@ class TrackingTask:
         quad = self._random_quad(time_s)
         drawn = self._random_distance()
         state = self._fresh(quad, time_s, self._nominal_distance() if drawn is None else drawn)
-        return state, self.observe(state)
+        return self._started(state)
 
     def reset_at(
         self, perspective_deg: Tensor, distance_m: Tensor, drag_scale: Tensor | None = None,
@@ -422,7 +477,7 @@ class TrackingTask:
             tilt,
         )
         state = self._fresh(quad, time_s, distance_m.to(self.device, self.dtype), noise_key)
-        return state, self.observe(state)
+        return self._started(state)
 
     # ----------------------------------------------------------------- observation, metrics
     def _noise(self, key: Tensor, step: Tensor, stream: int = 0) -> tuple[Tensor, Tensor] | None:
@@ -455,7 +510,7 @@ class TrackingTask:
         )  # fmt: skip
         if noise and state.perception is not None and self.perception is not None:
             obs = torch.where(state.perception.active.unsqueeze(-1), self._believed_obs(state, state.perception), obs)
-        return obs
+        return hist.with_history(obs, state.history)
 
     def _believed_obs(self, state: TaskState, pstate: PerceptionState) -> Tensor:
         """(N, obs_dim) observation of what the drone believes in ``state`` (perception on)."""
@@ -477,10 +532,13 @@ class TrackingTask:
     def step(self, state: TaskState, action: Tensor, auto_reset: bool = True) -> StepResult:
         """Advance every agent by one control step under CTBR ``action`` (N, 4) in [-1, 1]."""
         c = self.cfg
-        wind_w = None
-        if self.wind is not None:
+        wind_w, world = None, state.world
+        if world is not None:
+            wind_w = agent_wind_velocity(world.wind_mps, world.wind_dir_rad, world.gust_mps, state.noise_key,
+                                         state.time_s[self.scene_of_agent])  # fmt: skip
+        elif self.wind is not None:
             wind_w = wind_velocity(self.wind, state.noise_key, state.time_s[self.scene_of_agent])
-        quad = self.quad.step_ctbr(state.quad, action, wind_w)
+        quad = self.quad.step_ctbr(state.quad, action, wind_w, None if world is None else world.plant)
         time_s = state.time_s + self.dt_s
         tgt = self.target_state(time_s)
         noise_step = state.noise_step + 1
@@ -508,12 +566,15 @@ class TrackingTask:
                 redraw_step = 0
                 self.target = self._draw_targets()
                 truncated = ~terminated  # every agent starts over on its new path
-        nxt = TaskState(
-            quad, time_s, action, episode_step, distance_m, state.noise_key, noise_step, redraw_step, pstate
-        )
         if seen is not None and pstate is not None:  # what the drone believes replaces the privileged observation
             believed = self._observation(seen.quad, seen.tgt_pos_w, seen.tgt_vel_w, None, distance_m)
             obs = torch.where(pstate.active.unsqueeze(-1), believed, obs)
+        history = None if state.history is None else hist.push(state.history, obs, action)
+        nxt = TaskState(
+            quad, time_s, action, episode_step, distance_m, state.noise_key, noise_step, redraw_step, pstate,
+            world, history,
+        )  # fmt: skip
+        base_obs, obs = obs, hist.with_history(obs, history)
 
         if not auto_reset:
             return StepResult(nxt, obs, reward, terms, terminated, truncated, obs, seen)
@@ -523,12 +584,18 @@ class TrackingTask:
         drawn = self._random_distance()
         distance_r = distance_m if drawn is None else torch.where(done, drawn, distance_m)
         quad_r, prev_action, episode_step_r, new_obs = self._reset_mix(
-            quad, action, episode_step, obs, done, tgt.pos_w, tgt.vel_w, start,
+            quad, action, episode_step, base_obs, done, tgt.pos_w, tgt.vel_w, start,
             self._noise(state.noise_key, noise_step, stream=1), distance_r,
         )  # fmt: skip
+        world_r = world
+        if world is not None:  # restarted agents fly a newly drawn vehicle in a newly drawn wind
+            fresh_world = self._world_start(state.noise_key, noise_step)
+            assert fresh_world is not None
+            world_r = world.where(done, fresh_world)
         reset_state = TaskState(
-            quad_r, time_s, prev_action, episode_step_r, distance_r, state.noise_key, noise_step, redraw_step, pstate
-        )
+            quad_r, time_s, prev_action, episode_step_r, distance_r, state.noise_key, noise_step, redraw_step, pstate,
+            world_r,
+        )  # fmt: skip
         if pstate is not None:  # restarted agents start a locked track on their (possibly new) target
             fresh = self._perception_start(quad_r, time_s, state.noise_key, noise_step)
             assert fresh is not None
@@ -538,6 +605,11 @@ class TrackingTask:
             # keep the reset observation above (the true state, with the after-reset noise).
             believed = self._believed_obs(reset_state, p_r)
             new_obs = torch.where((done & p_r.active).unsqueeze(-1), believed, new_obs)
+        if history is not None:  # restarted agents begin a history of their new start
+            restarted = hist.fresh(new_obs, self.quad.hover_action, self.cfg.obs_history_steps)
+            history_r = torch.where(done.reshape(-1, 1, 1), restarted, history)
+            reset_state = reset_state._replace(history=history_r)
+            new_obs = hist.with_history(new_obs, history_r)
         return StepResult(reset_state, new_obs, reward, terms, terminated, truncated, obs, seen)
 
     def _changed_distance(self, distance_m: Tensor) -> Tensor:
@@ -608,4 +680,6 @@ class TrackingTask:
             state.quad.detach(), state.time_s.detach(), state.prev_action.detach(), state.episode_step,
             state.distance_m.detach(), state.noise_key, state.noise_step, state.redraw_step,
             None if state.perception is None else perc.detach(state.perception),
+            state.world,  # drawn numbers, never in the graph
+            None if state.history is None else state.history.detach(),
         )

@@ -54,6 +54,20 @@ def wind_velocity(cfg: WindConfig, noise_key: Tensor, time_s: Tensor) -> Tensor:
     wind = (cfg.speed_mps * mean).expand(time_s.shape[0], 3)
     if cfg.gust_mps == 0:
         return wind
+    return wind + gusts(cfg.gust_mps, noise_key, time_s)
+
+
+def agent_wind_velocity(
+    speed_mps: Tensor, direction_rad: Tensor, gust_mps: Tensor, noise_key: Tensor, time_s: Tensor
+) -> Tensor:  # fmt: skip
+    """(N, 3) m/s, world: as :func:`wind_velocity`, with each agent's own wind (N,) each (domain
+    randomisation): speed m/s towards world heading ``direction_rad``, gust RMS m/s per axis."""
+    mean = torch.stack((torch.cos(direction_rad), torch.sin(direction_rad), torch.zeros_like(direction_rad)), -1)
+    return (speed_mps.unsqueeze(-1) * mean).to(time_s.dtype) + gusts(gust_mps, noise_key, time_s)
+
+
+def gusts(gust_mps: float | Tensor, noise_key: Tensor, time_s: Tensor) -> Tensor:
+    """(N, 3) m/s, world: the gust part of the wind, RMS ``gust_mps`` (a float or (N,)) per axis."""
     key = noise.fork(noise_key, GUST_FORK)
     # Phases (N, 3 axes, 3 frequencies): one draw of 3 lanes per axis, axis k at counter step k.
     phases = torch.stack(
@@ -62,5 +76,6 @@ def wind_velocity(cfg: WindConfig, noise_key: Tensor, time_s: Tensor) -> Tensor:
     freqs = torch.tensor(GUST_FREQS_HZ, dtype=torch.float64, device=time_s.device)
     amps = torch.tensor(_GUST_AMPS, dtype=torch.float64, device=time_s.device)
     arg = 2 * math.pi * freqs * time_s.double().reshape(-1, 1, 1) + phases
-    gust = (cfg.gust_mps * _GUST_NORM) * (amps * torch.sin(arg)).sum(-1)
-    return wind + gust.to(time_s.dtype)
+    rms = gust_mps if isinstance(gust_mps, float | int) else gust_mps.double().reshape(-1, 1)
+    gust = (rms * _GUST_NORM) * (amps * torch.sin(arg)).sum(-1)
+    return gust.to(time_s.dtype)

@@ -142,7 +142,9 @@ class GaussianActor(nn.Module):
             # safe_norm: the norm the observation's range error is computed with (tracking.observation)
             change = safe_norm(torch.cat((obs[..., z - 2 : z], rel_z), -1)) - safe_norm(obs[..., z - 2 : z + 1])
             d = OBS_DESIRED_DISTANCE
-            parts += [obs[..., z + 1 : d + 1], obs[..., d + 1 :] + change.unsqueeze(-1)]
+            parts += [obs[..., z + 1 : d + 1], obs[..., d + 1 : d + 2] + change.unsqueeze(-1)]
+            if obs.shape[-1] > d + 2:  # the history (task/history.py) holds no target position: unchanged
+                parts.append(obs[..., d + 2 :])
         else:
             parts.append(obs[..., z + 1 :])
         return torch.cat(parts, -1)

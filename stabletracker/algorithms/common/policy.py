@@ -123,7 +123,7 @@ def actor_from_policy_file(data: dict[str, Any]) -> GaussianActor:
 BATCH_INVARIANT_ROWS = 16
 
 # The task keys that define what an actor observes, with the paper's values (files that predate them).
-OBSERVATION_KEYS = {"obs_distance": False, "obs_attitude": "world"}
+OBSERVATION_KEYS = {"obs_distance": False, "obs_attitude": "world", "obs_history_steps": 0}
 
 
 class LearnedPolicy:

@@ -9,6 +9,7 @@ from stabletracker.config import replace_nested
 from stabletracker.errors import ConfigError
 from stabletracker.targets import RandomPathConfig
 from stabletracker.task import RewardWeights, TaskConfig
+from stabletracker.task.randomisation import RandomisationConfig
 
 
 @dataclass(frozen=True)
@@ -165,6 +166,26 @@ def _quick() -> SHACConfig:
     )
 
 
+# Real-flight variation for the robust recipe (task/randomisation.py): the ranges of the
+# robustness bar's conditions (docs/robustness.md) and a little beyond, so that every condition
+# lies inside what training met.
+ROBUST_RANDOMISATION = RandomisationConfig(
+    command_delay_steps=(0, 2), motor_time_constant_s=(0.02, 0.06), thrust_scale=(0.8, 1.2),
+    mass_scale=(0.85, 1.2), inertia_scale=(0.7, 1.3), wind_mps=(0.0, 3.0), gust_mps=(0.0, 1.5),
+)  # fmt: skip
+
+
+def _robust() -> SHACConfig:
+    # The quick recipe trained over what real flight varies (docs/robustness.md, "The robust
+    # recipe"): every agent its own vehicle (delay 0-2 steps, motor lag 20-60 ms, thrust x0.8-1.2,
+    # mass x0.85-1.2, inertia x0.7-1.3) in its own wind (0-3 m/s, gusts 0-1.5 m/s), a quarter of
+    # the scenes drone-like manoeuvres (stops, reversals, sharp turns at 5-10 m/s^2), and the
+    # policy's memory: its last 3 commands and own-state observations in the input.
+    base = _quick()
+    task = dataclasses.replace(base.task, randomisation=ROBUST_RANDOMISATION, obs_history_steps=3, agile_fraction=0.25)
+    return dataclasses.replace(base, task=task, total_steps=6_000_000)
+
+
 def _paper() -> SHACConfig:
     # The paper's scale: 256 agents in 32 scenes, 3 x 512, re-draw every 3 M agent-steps.
     task = TaskConfig(num_scenes=32, agents_per_scene=8, redraw_every_steps=3_000_000 // 256)
@@ -189,7 +210,7 @@ def _tiny() -> SHACConfig:
     )
 
 
-PRESETS = {"quick": _quick, "paper": _paper, "tiny": _tiny}
+PRESETS = {"quick": _quick, "robust": _robust, "paper": _paper, "tiny": _tiny}
 
 
 def preset(name: str) -> SHACConfig:

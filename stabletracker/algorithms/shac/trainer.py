@@ -31,6 +31,8 @@ from stabletracker.errors import NonFiniteError
 from stabletracker.task import ACT_DIM, TaskState, TrackingTask
 from stabletracker.task.perception import flatten as perception_tensors
 from stabletracker.task.perception import unflatten as perception_state
+from stabletracker.task.randomisation import flatten as world_tensors
+from stabletracker.task.randomisation import unflatten as world_state
 from stabletracker.task.reward import RewardTerms
 
 
@@ -282,6 +284,9 @@ class SHAC:
                 "redraw_step": self.state.redraw_step,
                 # Realistic perception only: the frames in flight and the target filter.
                 "perception": None if self.state.perception is None else perception_tensors(self.state.perception),
+                # Randomised training only: each agent's drawn vehicle and wind; with memory, the history.
+                "world": None if self.state.world is None else world_tensors(self.state.world),
+                "history": self.state.history,
             },
             "obs": self.obs,
             "target": {
@@ -323,6 +328,8 @@ class SHAC:
             QuadState(*ts["quad"]), ts["time_s"], ts["prev_action"], ts["episode_step"], ts["distance_m"],
             ts["noise_key"], ts["noise_step"], redraw_step,
             None if ts.get("perception") is None else perception_state(ts["perception"]),
+            None if ts.get("world") is None else world_state(ts["world"]),
+            ts.get("history"),
         )
         self.task.agent_keys = self.state.noise_key
         self.obs = data["obs"]
