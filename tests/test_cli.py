@@ -186,3 +186,19 @@ def test_reproduce_tiny_end_to_end(tmp_path) -> None:
     doc = json.loads((tmp_path / "eval" / "quick" / "eval.json").read_text())
     assert doc["policies"][0]["source"] == str(tmp_path / "train" / "shac" / "best_policy.pt")
     assert (tmp_path / "train" / "shac" / "selection.json").is_file()
+
+
+def test_eval_json_with_a_non_finite_metric_is_one_error_line(cli, monkeypatch) -> None:
+    """NaN is no JSON: ``--json`` names the run and the quantity instead of printing ``NaN``."""
+    import stabletracker.evaluation.compare as compare
+    from stabletracker.evaluation.output import aggregate
+
+    run = {"trajectory": "8", "speed": 1.5, "distance": 3.0, "perspective_deg": 0.0, "duration_s": 2.0,
+           "start_tilt_deg": 0.0, "mae": {"e_H": 0.01, "e_V": float("nan"), "e_d": 0.1},
+           "std": {"e_H": 0.0, "e_V": 0.0, "e_d": 0.0}, "lost_fraction": 0.0}  # fmt: skip
+    entry = {"label": "follower", "policy": "follower", "source": "follower", "suite": "custom",
+             "series": "follower.npz", "wall_time_s": 0.1, "runs": [run], "aggregate": aggregate([run])}  # fmt: skip
+    monkeypatch.setattr(compare, "evaluate_policies", lambda *a, **k: {"suite": "custom", "policies": [entry]})
+    code, out, err = cli(["eval", "--trajectory", "8", "--duration", "2", "--json"])
+    _assert_one_error_line(code, out, err, "run 8 at 1.5 m/s, d 3 m, from 0 deg (policy follower): mae.e_V is not "
+                           "finite (nan")  # fmt: skip

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 from stabletracker.cli._common import print_groups, print_table
@@ -102,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from stabletracker.evaluation.compare import evaluate_policies
+    from stabletracker.evaluation.output import results_json
 
     suite, specs = _specs(args)
     names = args.policy or ["follower"]
@@ -120,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
     # One policy: the foundation schema (policy, runs, ...) extended with suite and aggregate.
     single = {k: v for k, v in doc["policies"][0].items() if k not in ("label", "source", "series")}
     if args.json:
-        print(json.dumps(single if len(names) == 1 else doc, indent=2))
+        print(results_json(single if len(names) == 1 else doc, indent=2))  # NaN/inf: a one-line error
         return 0
     _print(doc, len(specs), len(names), args.bar)
     if out is not None:
@@ -140,9 +140,10 @@ def _print(doc: dict, n_runs: int, n_policies: int, bar: bool) -> None:
     for entry in doc["policies"]:  # the distance responses of a --distance-schedule
         for r in entry["runs"]:
             for c in r.get("distance_response", []):
+                rise, settle = (f"{c[k]:.2f} s" if c[k] is not None else "never" for k in ("rise_s", "settle_s"))
                 print(f"{entry['label']} {r['trajectory']} {r['speed']:g} m/s from {r['perspective_deg']:g} deg: "
-                      f"d {c['from_m']:g} -> {c['to_m']:g} m at {c['t_s']:.1f} s: 90 % rise {c['rise_s']:.2f} s, "
-                      f"settled (10 % band) after {c['settle_s']:.2f} s")
+                      f"d {c['from_m']:g} -> {c['to_m']:g} m at {c['t_s']:.1f} s: 90 % rise {rise}, "
+                      f"settled (10 % band) after {settle}")
     for entry in doc["policies"] if bar else []:
         print(f"bar for {entry['label']}:")
         for name, item in entry["bar"]["checks"].items():

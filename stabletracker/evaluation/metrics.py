@@ -128,16 +128,17 @@ RISE_FRACTION = 0.9  # rise time: the range has covered 90 % of a change of d
 SETTLE_BAND_FRACTION = 0.1  # settling time: the range stays within 10 % of the change of d
 
 
-def distance_responses(e_d_m: np.ndarray, desired_m: np.ndarray, dt_s: float) -> list[list[dict[str, float]]]:
+def distance_responses(e_d_m: np.ndarray, desired_m: np.ndarray,
+                       dt_s: float) -> list[list[dict[str, float | None]]]:  # fmt: skip
     """Response of the range to each change of the desired distance, per run.
 
     ``e_d_m`` and ``desired_m`` are (B, T), sample k at time (k + 1) dt (after control step k);
     the range is ``e_d + desired``. For a change from d0 to d1 at sample k: ``rise_s``, time from
     the change until the range first covers 90 % of d1 - d0; ``settle_s``, time until it enters
-    the band |range - d1| <= 0.1 |d1 - d0| for good (up to the next change or the end). NaN when
-    never reached.
+    the band |range - d1| <= 0.1 |d1 - d0| for good (up to the next change or the end). None when
+    never reached (JSON null: a result, not a number gone wrong; NaN is no JSON).
     """
-    out: list[list[dict[str, float]]] = []
+    out: list[list[dict[str, float | None]]] = []
     for e_d, d in zip(np.asarray(e_d_m), np.asarray(desired_m), strict=True):
         rng = e_d + d
         changes = np.flatnonzero(np.diff(d) != 0) + 1
@@ -154,8 +155,8 @@ def distance_responses(e_d_m: np.ndarray, desired_m: np.ndarray, dt_s: float) ->
                 "t_s": float(k * dt_s),
                 "from_m": d0,
                 "to_m": d1,
-                "rise_s": float(rise[0] * dt_s) if rise.size else float("nan"),
-                "settle_s": float(settle * dt_s) if settle < len(seg) else float("nan"),
+                "rise_s": float(rise[0] * dt_s) if rise.size else None,
+                "settle_s": float(settle * dt_s) if settle < len(seg) else None,
             })  # fmt: skip
         out.append(rows)
     return out

@@ -15,7 +15,6 @@ that cannot recover from a bank is one overshoot away from losing the target.
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -23,6 +22,7 @@ from typing import Any
 from stabletracker.algorithms.common.checkpoint import copy_atomic
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.compare import evaluate_policies
+from stabletracker.evaluation.output import results_json
 from stabletracker.evaluation.rollout import RunSpec
 from stabletracker.evaluation.suites import suite_runs
 
@@ -94,7 +94,6 @@ def select_snapshot(
                 flush=True,
             )
     best = min(rows, key=_score)
-    copy_atomic(run / "snapshots" / best["snapshot"], run / "best_policy.pt")
     record = {
         "suites": list(suites),
         "seed": seed,
@@ -103,7 +102,9 @@ def select_snapshot(
         "best": best,
         "snapshots": rows,
     }
-    (run / "selection.json").write_text(json.dumps(record, indent=1))
+    text = results_json(record)  # a non-finite figure fails before best_policy.pt is written
+    copy_atomic(run / "snapshots" / best["snapshot"], run / "best_policy.pt")
+    (run / "selection.json").write_text(text)
     return record
 
 

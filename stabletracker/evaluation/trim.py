@@ -22,7 +22,6 @@ trimmed policy again adds what is left.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
@@ -35,6 +34,7 @@ from stabletracker.algorithms.common.checkpoint import copy_atomic, load_checkpo
 from stabletracker.algorithms.common.policy import LearnedPolicy, trim_record
 from stabletracker.atomic import write_atomic
 from stabletracker.errors import StableTrackerError
+from stabletracker.evaluation.output import results_json
 from stabletracker.evaluation.policies import task_config_for
 from stabletracker.evaluation.rollout import evaluate
 from stabletracker.evaluation.suites import TRIM_DISTANCES_M, trim_specs
@@ -125,7 +125,7 @@ def trim_run(run_dir: str | Path, seed: int = 0) -> dict[str, Any]:
     if "trim" not in load_checkpoint(policy, expect_kind="policy"):  # the trainer's own (a resume rewrites it)
         copy_atomic(policy, run_dir / UNTRIMMED)
     record = trim_policy(policy, policy, seed)
-    write_atomic(run_dir / "trim.json", lambda tmp: tmp.write_text(json.dumps(record, indent=1)))
+    write_atomic(run_dir / "trim.json", lambda tmp: tmp.write_text(results_json(record)))
     return record
 
 

@@ -3,8 +3,6 @@ that observe d (18 numbers) next to the paper's (16)."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 import torch
@@ -30,10 +28,10 @@ def test_distance_response_on_a_hand_made_series() -> None:
     (row,) = rows
     assert row["from_m"] == 3.0 and row["to_m"] == 1.0 and row["t_s"] == pytest.approx(1.0)
     assert row["rise_s"] == pytest.approx(0.3) and row["settle_s"] == pytest.approx(0.5)
-    # No change, no rows; a change never followed gives NaN.
+    # No change, no rows; a change never followed gives None (JSON null: NaN is no JSON).
     assert distance_responses(np.zeros((1, 5)), np.full((1, 5), 3.0), 0.1) == [[]]
     (never,) = distance_responses(np.array([[0.0, 0.0, 1.5, 1.5]]), np.array([[3.0, 3.0, 1.5, 1.5]]), 0.1)[0]
-    assert math.isnan(never["rise_s"]) and math.isnan(never["settle_s"])
+    assert never["rise_s"] is None and never["settle_s"] is None
 
 
 def test_scheduled_distance_is_the_state_distance_from_its_time_on() -> None:
