@@ -1,9 +1,11 @@
 """The one atomic file writer: every checkpoint, policy, snapshot, eval output and SB3 file goes
-through :func:`write_atomic`, so an interrupted write never leaves a truncated file."""
+through :func:`write_atomic`, so an interrupted write never leaves a truncated file;
+:func:`write_folder_atomic` does the same for a whole folder (``stabletracker ship``)."""
 
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 import threading
 from collections.abc import Callable
@@ -59,3 +61,31 @@ def write_atomic(path: str | Path, write: Callable[[Path], Any]) -> Path:
         raise
     return path
 
+
+def write_folder_atomic(path: str | Path, write: Callable[[Path], Any]) -> Path:
+    """``write(tmp)`` fills a new folder beside ``path`` (``NAME.tmp-XXXX``), which then replaces
+    ``path`` whole: nothing of the old folder stays in the new one, and a failed ``write`` leaves
+    the old folder untouched. The swap is two renames (the old folder to ``NAME.old-XXXX``, the new
+    one to ``path``), then the old one is deleted; a crash between them leaves both folders whole
+    beside ``path``, never a half-written one at it. Returns ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f"{path.name}.tmp-"))
+    old = None
+    try:
+        os.chmod(tmp, default_mode(directory=True))
+        write(tmp)
+        if path.exists():
+            old = Path(tempfile.mkdtemp(dir=path.parent, prefix=f"{path.name}.old-"))
+            os.replace(path, old)  # onto the empty placeholder folder: rename(2) allows that
+        os.replace(tmp, path)
+    except BaseException:
+        if old is not None and not path.exists():
+            os.replace(old, path)  # the swap failed halfway: the old folder goes back
+        for leftover in (tmp, old):
+            if leftover is not None:
+                shutil.rmtree(leftover, ignore_errors=True)
+        raise
+    if old is not None:
+        shutil.rmtree(old)
+    return path

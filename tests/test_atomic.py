@@ -71,3 +71,21 @@ def test_the_umask_is_read_without_changing_it(monkeypatch, umask_027: int) -> N
     assert current_umask() == 0o027 and default_mode() == 0o640 and default_mode(directory=True) == 0o750
     monkeypatch.setattr(atomic, "PROC_STATUS", "/nonexistent/status")  # not Linux: set and restore
     assert current_umask() == 0o027 and os.umask(0o027) == 0o027
+
+
+def test_a_folder_swap_that_fails_halfway_puts_the_old_folder_back(tmp_path: Path, monkeypatch) -> None:
+    out = tmp_path / "shipped"
+    out.mkdir()
+    (out / "policy.pt").write_bytes(b"old")
+    replace, calls = os.replace, []
+
+    def second_rename_fails(src, dst) -> None:
+        calls.append(dst)
+        if len(calls) == 2:  # the old folder is aside, the new one cannot move in
+            raise OSError("device busy")
+        replace(src, dst)
+
+    monkeypatch.setattr(atomic.os, "replace", second_rename_fails)
+    with pytest.raises(OSError, match="busy"):
+        atomic.write_folder_atomic(out, lambda folder: (folder / "policy.pt").write_bytes(b"new"))
+    assert (out / "policy.pt").read_bytes() == b"old" and sorted(tmp_path.iterdir()) == [out]

@@ -8,7 +8,9 @@ import argparse
 def add_parser(sub) -> None:
     sh = sub.add_parser("ship", help="package a run's policy with a model card and its measured bar")
     sh.add_argument("run_dir")
-    sh.add_argument("--out", required=True, help="e.g. checkpoints/shac_quick")
+    sh.add_argument("--out", required=True, help="e.g. checkpoints/shac_quick; must be empty or new unless --force")
+    sh.add_argument("--force", action="store_true", help="replace a --out folder that holds files, whole (nothing "
+                    "of the old one stays)")  # fmt: skip
     sh.add_argument("--policy", help="policy file to ship (default RUN_DIR/policy.pt; e.g. RUN_DIR/best_policy.pt "
                     "from `stabletracker select`)")  # fmt: skip
     sh.add_argument("--duration", type=float, default=30.0, help="length of each bar run, s (default 30)")
@@ -25,6 +27,6 @@ def run(args: argparse.Namespace) -> int:
     from stabletracker.report.model_card import ship_policy
 
     _, card = ship_policy(Path(args.run_dir), Path(args.out), Path(args.policy) if args.policy else None,
-                          args.duration, Path(args.sweep) if args.sweep else None, args.why)  # fmt: skip
+                          args.duration, Path(args.sweep) if args.sweep else None, args.why, args.force)  # fmt: skip
     print(card)
     return 0

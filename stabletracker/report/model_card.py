@@ -2,7 +2,8 @@
 distance, its training curve, and (when it came from a sweep) every seed's result.
 
 :func:`ship_policy` is what ``stabletracker ship`` calls: it evaluates the policy on the ``bar``
-suite, copies it with its training record into the shipped folder and writes ``MODEL_CARD.md``.
+suite, copies it with its training record into the shipped folder (new or empty; ``--force``
+replaces an occupied one whole) and writes ``MODEL_CARD.md``.
 """
 
 from __future__ import annotations
@@ -17,8 +18,10 @@ from typing import Any
 import yaml
 
 from stabletracker.algorithms.common.checkpoint import load_checkpoint
+from stabletracker.atomic import write_folder_atomic
+from stabletracker.errors import StableTrackerError
 from stabletracker.evaluation.bar import check_bar
-from stabletracker.evaluation.output import aggregate
+from stabletracker.evaluation.output import aggregate, results_json
 from stabletracker.evaluation.policies import load_policy
 from stabletracker.evaluation.rollout import evaluate
 from stabletracker.evaluation.suites import suite_runs
@@ -89,8 +92,10 @@ def training_curve_lines(metrics_csv: Path) -> list[str]:
 
 def model_card(name: str, policy_file: dict[str, Any], config: dict[str, Any], summary: dict[str, Any],
                runs: list[dict[str, Any]], bar: dict[str, Any], selection: dict | None = None,
-               sweep: dict | None = None, shipped_dir: str = "", why: str | None = None) -> str:  # fmt: skip
-    """MODEL_CARD.md text. ``why``: how this policy was chosen among the recipe's seeds (one line)."""
+               sweep: dict | None = None, shipped_dir: str = "", why: str | None = None,
+               metrics_csv: Path | None = None) -> str:  # fmt: skip
+    """MODEL_CARD.md text. ``why``: how this policy was chosen among the recipe's seeds (one line);
+    ``metrics_csv``: the training record of the curve (default ``shipped_dir/metrics.csv``)."""
     meta = policy_file.get("meta", {})
     task = config["task"]
     steps = meta.get("global_steps", summary.get("global_steps", "?"))
@@ -144,7 +149,7 @@ def model_card(name: str, policy_file: dict[str, Any], config: dict[str, Any], s
     for d in distances:
         lines += ["", f"## Unseen shapes 8, B, D at d = {d:g} m, 4 perspectives, 30 s (deterministic, seed 0)", ""]
         lines += _speed_table(runs, d)
-    lines += training_curve_lines(Path(shipped_dir) / "metrics.csv")
+    lines += training_curve_lines(metrics_csv or Path(shipped_dir) / "metrics.csv")
     lines += ["", f"## Acceptance bar: {'PASS' if bar['pass'] else 'NOT MET'}", ""]
     for check, c in bar["checks"].items():
         lines.append(f"- [{'x' if c['pass'] else ' '}] {check}: {c['value']:.4f} (limit {c['limit']})")
@@ -160,12 +165,33 @@ def model_card(name: str, policy_file: dict[str, Any], config: dict[str, Any], s
     return "\n".join(lines)
 
 
+def check_ship_folder(out: Path, force: bool, sources: tuple[Path, ...] = ()) -> None:
+    """``out`` may be shipped to: empty or absent, or, with ``force``, any folder that holds none of
+    ``sources`` (the run, the policy, the sweep record), since it is replaced whole."""
+    if out.exists() and not out.is_dir():
+        raise StableTrackerError(f"--out {out} exists and is not a folder")
+    held = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
+    if held and not force:
+        listed = ", ".join(held[:3]) + (f" and {len(held) - 3} more" if len(held) > 3 else "")
+        raise StableTrackerError(f"--out {out} is not empty ({listed}); pass --force to replace the folder "
+                                 "whole")  # fmt: skip
+    for source in sources:
+        if source.resolve().is_relative_to(out.resolve()):
+            raise StableTrackerError(f"--out {out} holds {source}, which is being shipped; --force would delete it: "
+                                     "ship to another folder")  # fmt: skip
+
+
 def ship_policy(run: Path, out: Path, policy_path: Path | None = None, duration_s: float = 30.0,
-                sweep_json: Path | None = None, why: str | None = None) -> tuple[dict[str, Any], str]:  # fmt: skip
+                sweep_json: Path | None = None, why: str | None = None,
+                force: bool = False) -> tuple[dict[str, Any], str]:  # fmt: skip
     """Evaluate ``policy_path`` (default ``run/policy.pt``) on the ``bar`` suite, copy it and the
     run's record to ``out`` and write the model card (``why``: how the policy was chosen, a line
-    of the card); returns (bar, card text)."""
+    of the card); returns (bar, card text). An ``out`` that holds anything is refused unless
+    ``force``, which replaces it whole: the new folder is written beside it and swapped in
+    (:func:`~stabletracker.atomic.write_folder_atomic`), so no file of an earlier shipment stays
+    and a crash never leaves a half-written one."""
     policy_path = policy_path or run / "policy.pt"
+    check_ship_folder(out, force, (run, policy_path) + ((sweep_json,) if sweep_json else ()))  # before the bar
     data = load_checkpoint(policy_path, expect_kind="policy")
     selection = None  # a policy chosen by `stabletracker select` carries its record
     if policy_path.name == "best_policy.pt" and (policy_path.parent / "selection.json").is_file():
@@ -178,22 +204,29 @@ def ship_policy(run: Path, out: Path, policy_path: Path | None = None, duration_
           "1.5, 3 and 4.5 m)...", file=sys.stderr)  # fmt: skip
     runs = evaluate(load_policy(str(policy_path)), specs, seed=0).summary()
     bar = check_bar(runs, centring=True)
-    out.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(policy_path, out / "policy.pt")
-    # The training record travels with the policy: `stabletracker report` draws its curves.
-    # trim.json describes the run's own policy.pt only (a chosen snapshot is not trimmed).
-    own = policy_path.resolve() == (run / "policy.pt").resolve()
-    for name in ("metrics.csv", "config.yaml") + (("trim.json",) if own and "trim" in data else ()):
-        if (run / name).is_file():
-            shutil.copyfile(run / name, out / name)
-    if selection is not None:
-        (out / "selection.json").write_text(json.dumps(selection, indent=1))
-    if sweep is not None:
-        (out / "sweep.json").write_text(json.dumps(sweep, indent=1))
     record = {"policy": str(out / "policy.pt"), "runs": runs, "bar": bar}
-    (out / "bar_eval.json").write_text(json.dumps(record, indent=1))
-    card = model_card(out.name, data, config, summary, runs, bar, selection, sweep, str(out), why)
-    (out / "MODEL_CARD.md").write_text(card)
+    bar_eval = results_json(record, indent=1)  # a non-finite figure fails before anything is written
+    # The card names the folder by its final name (its files are written at a temporary one) and
+    # draws the curve from the run's metrics.csv, the one copied.
+    card = model_card(out.name, data, config, summary, runs, bar, selection, sweep, str(out), why,
+                      run / "metrics.csv")  # fmt: skip
+
+    def write(folder: Path) -> None:
+        shutil.copyfile(policy_path, folder / "policy.pt")
+        # The training record travels with the policy: `stabletracker report` draws its curves.
+        # trim.json describes the run's own policy.pt only (a chosen snapshot is not trimmed).
+        own = policy_path.resolve() == (run / "policy.pt").resolve()
+        for name in ("metrics.csv", "config.yaml") + (("trim.json",) if own and "trim" in data else ()):
+            if (run / name).is_file():
+                shutil.copyfile(run / name, folder / name)
+        if selection is not None:
+            (folder / "selection.json").write_text(json.dumps(selection, indent=1))
+        if sweep is not None:
+            (folder / "sweep.json").write_text(json.dumps(sweep, indent=1))
+        (folder / "bar_eval.json").write_text(bar_eval)
+        (folder / "MODEL_CARD.md").write_text(card)
+
+    write_folder_atomic(out, write)
     return bar, card
 
 
