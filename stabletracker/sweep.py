@@ -35,6 +35,7 @@ from typing import Any
 
 from stabletracker.config import apply_overrides
 from stabletracker.errors import ConfigError
+from stabletracker.evaluation.output import results_json
 from stabletracker.report.model_card import sweep_table
 
 ENGINES = ("local", "ray")
@@ -53,18 +54,39 @@ class Trial:
         return f"s{self.seed}" + (f"_{point}" if point else "")
 
 
+# More trainings than this in one sweep is a slip of the keyboard (0-10000 for 0-100), not a plan.
+MAX_SEEDS = 1000
+# The largest seed torch.Generator.manual_seed takes as a signed 64-bit number; the trainer adds
+# 1000 x rank + 2 to it, which its unsigned 64-bit range still holds.
+MAX_SEED = 2**63 - 1
+
+
 def parse_seeds(text: str) -> list[int]:
-    """``0-9``, ``0,3,5`` or ``0-2,7`` -> sorted unique seeds; one-line error otherwise."""
-    seeds: set[int] = set()
-    try:
-        for part in text.split(","):
-            lo, _, hi = part.partition("-")
-            seeds.update(range(int(lo), int(hi or lo) + 1))
-    except ValueError:
-        raise ConfigError(f"--seeds: '{text}' is not a list of seeds like 0-9 or 0,3,5") from None
-    if not seeds:
-        raise ConfigError(f"--seeds: '{text}' names no seed")
-    return sorted(seeds)
+    """``0-9``, ``0,3,5`` or ``0-2,7`` -> the sorted seeds. One-line ConfigErrors, naming the part:
+    not a seed, a seed outside 0..:data:`MAX_SEED`, a descending range, a seed given twice, more
+    than :data:`MAX_SEEDS` seeds."""
+    ranges: list[tuple[int, int]] = []
+    for part in text.split(","):
+        lo, sep, hi = part.partition("-")
+        try:
+            first, last = int(lo), int(hi if sep else lo)
+        except ValueError:
+            raise ConfigError(f"--seeds: '{part}' (of '{text}') is not a seed or a range like 0-9") from None
+        for seed in (first, last):
+            if not 0 <= seed <= MAX_SEED:
+                raise ConfigError(f"--seeds: seed {seed} (in '{part}') is outside 0 to 2**63-1 = {MAX_SEED}, the "
+                                  "range torch's generator is seeded with")  # fmt: skip
+        if last < first:
+            raise ConfigError(f"--seeds: '{part}' is a descending range (write {last}-{first})")
+        ranges.append((first, last))
+    count = sum(last - first + 1 for first, last in ranges)  # before any list is made: 0-2**62 must not fill memory
+    if count > MAX_SEEDS:
+        raise ConfigError(f"--seeds: '{text}' names {count} seeds; at most {MAX_SEEDS} in one sweep")
+    seeds = sorted(seed for first, last in ranges for seed in range(first, last + 1))
+    twice = next((a for a, b in itertools.pairwise(seeds) if a == b), None)
+    if twice is not None:
+        raise ConfigError(f"--seeds: seed {twice} is given twice in '{text}'")
+    return seeds
 
 
 def expand_grid(items: list[str]) -> list[dict[str, Any]]:
@@ -168,7 +190,7 @@ def run_trial(trial: Trial, preset: str, base_overrides: dict[str, Any], out_dir
     if snapshots:
         row["snapshots"] = checked
         row["first_pass"] = next((c for c in checked if c["pass"]), None)
-    (run_dir / "bar.json").write_text(json.dumps({**row, "runs": bar["runs"]}, indent=1))
+    (run_dir / "bar.json").write_text(results_json({**row, "runs": bar["runs"]}))
     return row
 
 
@@ -243,6 +265,6 @@ def run_sweep(
         "trials": rows, "passed": sum(r["pass"] for r in rows),
         "median_wall_time_s": statistics.median(r["wall_time_s"] for r in rows),
     }  # fmt: skip
-    (out_dir / "sweep.json").write_text(json.dumps(doc, indent=1))
+    (out_dir / "sweep.json").write_text(results_json(doc))
     (out_dir / "SWEEP.md").write_text(sweep_table(doc))  # the report layer's table, as in model cards
     return doc

@@ -4,6 +4,7 @@ policy and snapshot checked on the bar suite, the table, resuming a finished swe
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -17,7 +18,7 @@ from stabletracker.sweep import Trial, expand_grid, parse_seeds, run_sweep
 
 
 def test_seed_lists_and_grids_expand() -> None:
-    assert parse_seeds("0-3") == [0, 1, 2, 3] and parse_seeds("5,1-2,5") == [1, 2, 5]
+    assert parse_seeds("0-3") == [0, 1, 2, 3] and parse_seeds("5,1-2") == [1, 2, 5]
     with pytest.raises(ConfigError, match="--seeds"):
         parse_seeds("a-b")
     assert expand_grid([]) == [{}]
@@ -27,6 +28,29 @@ def test_seed_lists_and_grids_expand() -> None:
     with pytest.raises(ConfigError, match="--grid"):
         expand_grid(["horizon"])
     assert Trial(3, {"task.num_scenes": 2}).name == "s3_num_scenes2"
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("9-0", "--seeds: '9-0' is a descending range (write 0-9)"),  # was silently no seed at all
+        ("0-3,7-5", "'7-5' is a descending range"),  # was 0-3 alone, 5-7 dropped without a word
+        ("0-5,3", "seed 3 is given twice in '0-5,3'"),
+        ("2,2", "seed 2 is given twice"),
+        ("0-1000", "names 1001 seeds; at most 1000 in one sweep"),
+        (f"0-{2**62}", "at most 1000"),  # answered at once, no list of 2**62 seeds
+        (f"{2**63}", f"seed {2**63} (in '{2**63}') is outside 0 to 2**63-1 = {2**63 - 1}"),
+        ("-1", "'-1' (of '-1') is not a seed"),
+        ("0,", "'' (of '0,') is not a seed"),
+    ],
+)
+def test_bad_seed_lists_are_one_line_errors_naming_the_part(text: str, message: str) -> None:
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        parse_seeds(text)
+
+
+def test_the_seed_limits_are_accepted() -> None:
+    assert parse_seeds("0-999") == list(range(1000)) and parse_seeds(str(2**63 - 1)) == [2**63 - 1]
 
 
 def test_tiny_sweep_on_two_processes_writes_the_per_seed_table(tmp_path: Path) -> None:
