@@ -10,6 +10,7 @@ import dataclasses
 import math
 import types
 import typing
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -125,8 +126,24 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     return data
 
 
+def check_unique_keys(items: Iterable[str], flag: str = "") -> None:
+    """Each key of ``KEY=VALUE`` items given once, or a ConfigError naming it (``flag``: the option
+    they came from, e.g. "--sensor"): were the last one to win, the value typed first would be
+    dropped without a word. The one check of every key=value list a user types (overrides,
+    ``--perturb``, ``--grid``, the options of ``--sensor`` and ``--sim``)."""
+    seen: dict[str, str] = {}
+    for item in items:
+        key = item.partition("=")[0].strip()
+        if key in seen:
+            where = f"{flag}: " if flag else ""
+            raise ConfigError(f"{where}key '{key}' is given twice ({seen[key]} and {item.strip()}); give it once")
+        seen[key] = item.strip()
+
+
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
-    """Apply ``key.sub=value`` overrides (value parsed as YAML) to a nested dict copy."""
+    """Apply ``key.sub=value`` overrides (value parsed as YAML) to a nested dict copy; a key given
+    twice among ``overrides`` is an error (one given in ``data`` too is overridden, as meant)."""
+    check_unique_keys(overrides)
     out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
     for item in overrides:
         if "=" not in item:

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from stabletracker.config import apply_overrides
+from stabletracker.config import apply_overrides, check_unique_keys
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.output import results_json
 from stabletracker.report.model_card import sweep_table
@@ -92,6 +92,7 @@ def parse_seeds(text: str) -> list[int]:
 def expand_grid(items: list[str]) -> list[dict[str, Any]]:
     """``["actor_lr=1e-3,5e-4", "horizon=32,64"]`` -> the cartesian product as override dicts
     (flat dotted keys, values parsed like key=value overrides)."""
+    check_unique_keys(items, "--grid")  # two axes of one key would collapse into the last
     axes = []
     for item in items:
         key, sep, values = item.partition("=")

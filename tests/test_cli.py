@@ -105,6 +105,10 @@ USER_ERRORS = {
     "suite_and_grid": (["--suite", "quick"], "drop --trajectory"),
     "missing_checkpoint": (["--policy", "no/such/policy.pt"], "no/such/policy.pt"),
     "second_policy_missing": (["--policy", "follower", "--policy", "nowhere"], "unknown policy 'nowhere'"),
+    "sensor_key_twice": (["--sensor", "realistic,latency_steps=2, latency_steps=4"],  # was 4, without a word
+                         "--sensor: key 'latency_steps' is given twice (latency_steps=2 and latency_steps=4)"),
+    "perturb_key_twice": (["--perturb", "wind_mps=2", "--perturb", "wind_mps=3"], "key 'wind_mps' is given twice"),
+    "sim_key_twice": (["--sim", "rotorpy,aero=on,aero=off"], "--sim: key 'aero' is given twice"),
 }
 
 

@@ -40,3 +40,11 @@ def test_optional_tuple_fields_are_coerced_or_cleared():
     assert _override("task.distance_range_m=null").task.distance_range_m is None
     with pytest.raises(ConfigError, match="task.distance_range_m: expected a number"):
         _override("task.distance_range_m=[2,x]")
+
+
+def test_a_key_given_twice_is_an_error_naming_it():
+    with pytest.raises(ConfigError, match=r"key 'task.paths.stretch_max' is given twice \(task.paths.stretch_max=2 and "
+                       r"task.paths.stretch_max=3\); give it once"):  # fmt: skip
+        _override("task.paths.stretch_max=2", "actor_lr=1e-3", " task.paths.stretch_max=3")
+    # A key of the YAML file given again as an override is what overrides are for.
+    assert apply_overrides({"actor_lr": 0.001}, ["actor_lr=0.0005"]) == {"actor_lr": 0.0005}

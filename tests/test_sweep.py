@@ -27,6 +27,8 @@ def test_seed_lists_and_grids_expand() -> None:
                     {"actor_lr": "5e-4", "horizon": "8"}, {"actor_lr": "5e-4", "horizon": "16"}]  # fmt: skip
     with pytest.raises(ConfigError, match="--grid"):
         expand_grid(["horizon"])
+    with pytest.raises(ConfigError, match="--grid: key 'horizon' is given twice"):  # was the last axis alone
+        expand_grid(["horizon=8,16", "horizon=32"])
     assert Trial(3, {"task.num_scenes": 2}).name == "s3_num_scenes2"
 
 

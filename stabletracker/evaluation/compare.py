@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from stabletracker.config import check_unique_keys
 from stabletracker.dynamics.rotorpy_sim import parse_sim
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.output import aggregate, camera_block, save_evaluation
@@ -52,6 +53,9 @@ def evaluate_policies(
     if not names:
         raise ConfigError("no policy given")
     sensor = sensor or suite_sensor(suite)
+    # KIND,key=value,...: their parsers (task/perception.py, dynamics/rotorpy_sim.py) would keep the last
+    for flag, spec in (("--sensor", sensor), ("--sim", sim)):
+        check_unique_keys((spec or "").split(",")[1:], flag)
     perception = PerceptionConfig.from_spec(sensor)  # a bad spec fails before any loading
     sim_cfg = parse_sim(sim)
     perturbation = perturb if isinstance(perturb, Perturbation) else Perturbation.from_items(perturb)

@@ -112,6 +112,8 @@ def test_bad_perturbations_are_one_line_errors(capsys) -> None:
         (["camera_pitch_deg=95"], "camera_pitch_deg"),
         (["wind_mps"], "not of the form key=value"),
         (["thrust_scale=0.2"], "cannot hover"),
+        (["mass_scale=1.2", "wind_mps=2", "mass_scale=1.5"],  # was the last one, 1.5, without a word
+         "--perturb: key 'mass_scale' is given twice (mass_scale=1.2 and mass_scale=1.5); give it once"),
     ):
         argv = ["eval", "--duration", "0.1"] + [a for i in items for a in ("--perturb", i)]
         assert main(argv) == 2, items
