@@ -7,7 +7,10 @@ import argparse
 
 
 def add_parser(sub) -> None:
-    f = sub.add_parser("fly", help="fly a policy on a PX4 vehicle over MAVLink (offboard body rates)")
+    f = sub.add_parser("fly", help="fly a policy on a PX4 vehicle over MAVLink (offboard body rates)",
+                       description="Exit code: 0 at the flight's end (--duration-s, Ctrl-C), 3 on stale vehicle "
+                       "state, 4 on a non-finite observation or action, 5 on a lost target, 2 on a user error or "
+                       "nothing received within --wait-s (docs/deploy.md).")  # fmt: skip
     f.add_argument("--policy", required=True, help="policy.pt, checkpoint.pt or a run folder")
     f.add_argument("--connect", required=True, help="pymavlink URL, e.g. udpin:127.0.0.1:14540")
     f.add_argument("--target", default="mavlink:2", help="mavlink:SYSID, follow_target or udp:HOST:PORT (JSON lines)")
@@ -56,6 +59,6 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     report = fly(args.policy, args.connect, cfg, args.target, args.runtime, args.distance_m, args.hover_throttle,
                  args.log, args.state_messages, _origin(args.origin))  # fmt: skip
-    print(f"stopped: {report.stop_reason}; vehicle sent {report.safe_command.upper()}")
+    print(report.stop_line())
     print(report.latency_line())
-    return 0
+    return report.exit_code  # 0 for a normal end, one code per failsafe (node.EXIT_CODES, docs/deploy.md)

@@ -9,15 +9,18 @@ vehicle that waits for each setpoint before it steps).
 
 Phases: ``prestream`` (setpoints stream, PX4 needs > 2 Hz of them before it accepts OFFBOARD),
 then, after ``prestream_s``, the OFFBOARD and ARM commands if asked, ``flying``; ``stopped``
-after a fault, the flight duration or Ctrl-C. Every stop sends one safe command and no rate
-setpoint after it (the faults latch: a person re-engages):
+after a fault, the flight duration or Ctrl-C. Every stop sends one safe command (none when no
+vehicle state was ever received: there is no vehicle to command) and no rate setpoint after it
+(the faults latch: a person re-engages). ``stabletracker fly`` exits with the stop's code
+(:data:`EXIT_CODES`, the table of docs/deploy.md):
 
-| fault | safe command |
-|---|---|
-| vehicle state older than ``stale_odometry_ms`` | ``failsafe`` (hold, or land) |
-| a non-finite action (NaN/inf; never sent) | ``failsafe`` |
-| target older than ``stale_target_ms`` | hold |
-| flight duration reached, Ctrl-C | hold |
+| stop | safe command | exit code |
+|---|---|---|
+| vehicle state older than ``stale_odometry_ms`` | ``failsafe`` (hold, or land) | 3 |
+| a non-finite observation (checked before the policy runs) or action (never sent) | ``failsafe`` | 4 |
+| target older than ``stale_target_ms`` | hold | 5 |
+| flight duration reached, Ctrl-C | hold | 0 |
+| no vehicle state or target within ``wait_s`` (then a StableTrackerError) | ``failsafe`` / hold | 2 |
 """
 
 from __future__ import annotations
@@ -37,6 +40,10 @@ from stabletracker.deploy.samples import TargetSample, VehicleSample
 from stabletracker.errors import ConfigError, StableTrackerError
 
 SAFE_COMMANDS = ("hold", "land")
+# The exit code of `stabletracker fly` per kind of stop: 0 for the ends a user asks for, one code
+# per failsafe so that a script supervising the flight can tell them apart; 2 is the CLI's code
+# for a user error, which "nothing received within --wait-s" also raises.
+EXIT_CODES = {"end": 0, "nothing_received": 2, "stale_state": 3, "non_finite": 4, "stale_target": 5}
 
 
 class Link(Protocol):
@@ -83,14 +90,22 @@ class FlyConfig:
 class FlyReport:
     cycles: int
     stop_reason: str
-    safe_command: str
+    safe_command: str  # "" when none was sent (no vehicle state was ever received)
     latency_ms: np.ndarray  # (cycles,) state received -> setpoint sent
+    exit_code: int = 0  # EXIT_CODES of the stop
+
+    def stop_line(self) -> str:
+        sent = f"vehicle sent {self.safe_command.upper()}" if self.safe_command else NOTHING_SENT
+        return f"stopped: {self.stop_reason}; {sent}"
 
     def latency_line(self) -> str:
         if not len(self.latency_ms):
             return "no control cycles"
         p50, p99 = np.percentile(self.latency_ms, [50, 99])
         return f"{self.cycles} cycles, loop latency (state in -> setpoint out) p50 {p50:.2f} ms, p99 {p99:.2f} ms"
+
+
+NOTHING_SENT = "no vehicle state was ever received, so no command was sent"
 
 
 class FlyNode:
@@ -110,7 +125,7 @@ class FlyNode:
         self._tick_s = -math.inf  # the next control tick, node clock s
         self._prestream_start_s: float | None = None
         self._flight_start_usec: int | None = None
-        self.stop_reason, self.safe_command = "", ""
+        self.stop_reason, self.safe_command, self.exit_code = "", "", 0
 
     # ----------------------------------------------------------------- the loop
     def run(self, poll_s: float = 0.002) -> FlyReport:
@@ -124,11 +139,12 @@ class FlyNode:
                         break
                 self.check_faults(start_s)
         except KeyboardInterrupt:
-            self.stop("interrupted (Ctrl-C)", "hold")
+            self.stop("interrupted (Ctrl-C)", "hold", "end")
         return self.report()
 
     def report(self) -> FlyReport:
-        return FlyReport(len(self._latency_ms), self.stop_reason, self.safe_command, np.array(self._latency_ms))
+        return FlyReport(len(self._latency_ms), self.stop_reason, self.safe_command, np.array(self._latency_ms),
+                         self.exit_code)  # fmt: skip
 
     def handle(self, sample: VehicleSample | TargetSample) -> None:
         if self.phase == "stopped":
@@ -160,10 +176,14 @@ class FlyNode:
             self._tick_s = vehicle.recv_s
         self._tick_s += dt_s
         obs = self.controller.observation(vehicle, self.target, self._target_vel)
+        if not np.all(np.isfinite(obs)):  # a NaN/inf in a state or target sample: the policy never sees it
+            bad = np.flatnonzero(~np.isfinite(obs)).tolist()
+            self.stop(f"non-finite observation (entries {bad} of {obs.size}, from the vehicle state or the target)",
+                      self.cfg.failsafe, "non_finite")  # fmt: skip
+            return
         action = self.controller.action(obs)
-        if not np.all(np.isfinite(action)) or not np.all(np.isfinite(obs)):
-            self.stop(f"non-finite {'action' if np.all(np.isfinite(obs)) else 'observation'} {action}",
-                      self.cfg.failsafe)  # fmt: skip
+        if not np.all(np.isfinite(action)):
+            self.stop(f"non-finite action {action.tolist()} (the policy's output)", self.cfg.failsafe, "non_finite")
             return
         thrust, rates_frd = self.controller.thrust_map.setpoint(action)
         self.link.send_rates(vehicle.time_usec, thrust, rates_frd)
@@ -186,7 +206,7 @@ class FlyNode:
                 self.phase, self._flight_start_usec = "flying", vehicle.time_usec
         elif self.cfg.duration_s is not None and self._flight_start_usec is not None:
             if (vehicle.time_usec - self._flight_start_usec) * 1e-6 >= self.cfg.duration_s - 1e-9:
-                self.stop(f"flight duration {self.cfg.duration_s:g} s reached", "hold")
+                self.stop(f"flight duration {self.cfg.duration_s:g} s reached", "hold", "end")
 
     def check_faults(self, start_s: float | None = None) -> None:
         """Stale vehicle state or target (and, given the node's ``start_s``, nothing at all within
@@ -197,22 +217,30 @@ class FlyNode:
         if self.vehicle is None or self.target is None:
             if start_s is not None and now - start_s > c.wait_s:
                 missing = "vehicle state" if self.vehicle is None else "target"
-                self.stop(f"no {missing} within {c.wait_s:g} s", c.failsafe if self.vehicle is None else "hold")
+                self.stop(f"no {missing} within {c.wait_s:g} s", c.failsafe if self.vehicle is None else "hold",
+                          "nothing_received")  # fmt: skip
                 raise StableTrackerError(f"no {missing} received within {c.wait_s:g} s")
             return
         odom_age_ms = (now - self.vehicle.recv_s) * 1e3
         if odom_age_ms > c.stale_odometry_ms:
-            self.stop(f"vehicle state stale ({odom_age_ms:.0f} ms > {c.stale_odometry_ms:g} ms)", c.failsafe)
+            self.stop(f"vehicle state stale ({odom_age_ms:.0f} ms > {c.stale_odometry_ms:g} ms)", c.failsafe,
+                      "stale_state")  # fmt: skip
             return
         target_age_ms = (now - self.target.recv_s) * 1e3
         if target_age_ms > c.stale_target_ms:
-            self.stop(f"target lost ({target_age_ms:.0f} ms > {c.stale_target_ms:g} ms)", "hold")
+            self.stop(f"target lost ({target_age_ms:.0f} ms > {c.stale_target_ms:g} ms)", "hold", "stale_target")
 
-    def stop(self, reason: str, safe_command: str) -> None:
-        """No rate setpoint after this; one safe command, logged."""
+    def stop(self, reason: str, safe_command: str, kind: str) -> None:
+        """No rate setpoint after this; one safe command, logged; ``kind`` of :data:`EXIT_CODES`.
+        Without a vehicle state ever received nothing is sent (a udpin link has no address to send
+        to) and the log says so, rather than claim a command no vehicle got."""
         if self.phase == "stopped":
             return
-        self.phase, self.stop_reason, self.safe_command = "stopped", reason, safe_command
+        self.phase, self.stop_reason, self.exit_code = "stopped", reason, EXIT_CODES[kind]
+        if self.vehicle is None:
+            self.event(f"STOP: {reason}; {NOTHING_SENT}")
+            return
+        self.safe_command = safe_command
         self.link.command(safe_command)
         self.event(f"STOP: {reason}; rate setpoints stopped, sent {safe_command.upper()}")
 

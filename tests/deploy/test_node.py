@@ -102,8 +102,9 @@ def test_stale_odometry_stops_rates_and_sends_the_failsafe(controller, failsafe)
     n.check_faults(0.0)
     n.handle(vehicle(0.3, clock.t))  # a late state after the stop changes nothing
     assert link.sent[-1] == ("command", failsafe) and link.after_stop(failsafe) == []
-    assert n.safe_command == failsafe and "vehicle state stale" in n.stop_reason
-    assert any("STOP: vehicle state stale" in line and failsafe.upper() in line for line in n.lines)
+    assert n.safe_command == failsafe and "vehicle state stale" in n.stop_reason and n.report().exit_code == 3
+    assert n.lines[-1] == f"fly: STOP: vehicle state stale (250 ms > 200 ms); rate setpoints stopped, sent " \
+        f"{failsafe.upper()}"
 
 
 @pytest.mark.parametrize("bad", ["action", "observation"])
@@ -112,13 +113,20 @@ def test_non_finite_action_or_observation_is_never_sent(controller, bad, monkeyp
     n.handle(target(clock.t))
     n.handle(vehicle(0.0, clock.t))
     clock.t += 0.03
+    policy_runs = []
+    action = controller.action
+    monkeypatch.setattr(controller, "action", lambda obs: (policy_runs.append(obs), action(obs))[1])
     if bad == "action":
         monkeypatch.setattr(controller, "action", lambda obs: np.array([0.0, np.nan, 0.0, 0.0], dtype=np.float32))
         n.handle(vehicle(0.03, clock.t))
+        reason = "non-finite action [0.0, nan, 0.0, 0.0] (the policy's output)"
     else:
         n.handle(vehicle(0.03, clock.t, pos_ned=(np.nan, 0.0, -1.0)))
+        assert policy_runs == []  # the policy never ran on the bad observation
+        reason = "non-finite observation (entries [10, 11, 12, 17] of 18, from the vehicle state or the target)"
     assert [s[0] for s in link.sent] == ["rates", "command"] and link.sent[-1] == ("command", "land")
-    assert f"non-finite {bad}" in n.stop_reason
+    assert n.stop_reason == reason and n.report().exit_code == 4  # as docs/deploy.md states them
+    assert n.lines[-1] == f"fly: STOP: {reason}; rate setpoints stopped, sent LAND"
 
 
 def test_lost_target_holds(controller) -> None:
@@ -129,15 +137,18 @@ def test_lost_target_holds(controller) -> None:
         n.check_faults(0.0)
         clock.t += 0.03
     assert link.sent[-1] == ("command", "hold") and link.after_stop("hold") == []
-    assert "target lost" in n.stop_reason
+    assert "target lost" in n.stop_reason and n.report().exit_code == 5
     assert sum(s[0] == "rates" for s in link.sent) == 17  # 0 .. 480 ms, then > 500 ms
 
 
 def test_ctrl_c_and_the_flight_duration_end_in_hold(controller) -> None:
     n, link, clock = node(controller)
-    link.queue = [target(clock.t), vehicle(0.0, clock.t), KeyboardInterrupt()]
+    n.handle(target(clock.t))
+    n.handle(vehicle(0.0, clock.t))
+    link.queue = [KeyboardInterrupt()]
     report = n.run()
     assert link.sent[-1] == ("command", "hold") and report.stop_reason.startswith("interrupted")
+    assert report.exit_code == 0 and report.stop_line() == "stopped: interrupted (Ctrl-C); vehicle sent HOLD"
     assert report.cycles == 0 or len(report.latency_ms) == report.cycles
 
     n, link, clock = node(controller, prestream_s=0.0, lockstep=True, duration_s=0.09)
@@ -145,15 +156,51 @@ def test_ctrl_c_and_the_flight_duration_end_in_hold(controller) -> None:
     for k in range(6):
         n.handle(vehicle(k * 0.03, clock.t))
     assert [s[1] for s in link.sent if s[0] == "rates"] == [0, 30_000, 60_000, 90_000]
-    assert link.sent[-1] == ("command", "hold") and "duration" in n.stop_reason
+    assert link.sent[-1] == ("command", "hold") and "duration" in n.stop_reason and n.report().exit_code == 0
 
 
 def test_nothing_received_is_an_error_after_the_safe_command(controller) -> None:
+    # A vehicle heard, no target: the vehicle is told to hold.
+    n, link, clock = node(controller, wait_s=1.0)
+    n.handle(vehicle(0.0, clock.t))
+    clock.t += 2.0
+    with pytest.raises(StableTrackerError, match="no target received within 1 s"):
+        n.check_faults(100.0)
+    assert link.sent == [("command", "hold")] and n.lines[-1].endswith("sent HOLD")
+    # No vehicle ever heard: there is no one to command, and the log does not claim a HOLD was sent.
     n, link, clock = node(controller, wait_s=1.0)
     clock.t += 2.0
     with pytest.raises(StableTrackerError, match="no vehicle state received within 1 s"):
         n.check_faults(100.0)
-    assert link.sent == [("command", "hold")]
+    assert link.sent == [] and "HOLD" not in n.lines[-1]
+    assert n.lines[-1] == "fly: STOP: no vehicle state within 1 s; no vehicle state was ever received, so no " \
+        "command was sent"
+    assert n.report().stop_line().endswith("; no vehicle state was ever received, so no command was sent")
+
+
+def test_ctrl_c_before_any_vehicle_state_sends_nothing(controller) -> None:
+    n, link, _ = node(controller)
+    link.queue = [target(100.0), KeyboardInterrupt()]
+    report = n.run()
+    assert link.sent == [] and report.exit_code == 0 and report.safe_command == ""
+    assert report.stop_line() == "stopped: interrupted (Ctrl-C); no vehicle state was ever received, so no command " \
+        "was sent"
+
+
+@pytest.mark.parametrize(("kind", "code"), [("end", 0), ("stale_state", 3), ("non_finite", 4), ("stale_target", 5)])
+def test_fly_exits_with_the_code_of_its_stop(kind: str, code: int, shipped, monkeypatch, capsys) -> None:
+    """The table of docs/deploy.md: 0 for a normal end, one code per failsafe."""
+    import stabletracker.deploy.run as deploy_run
+    import stabletracker.runtime as runtime
+    from stabletracker.cli import main
+    from stabletracker.deploy.node import EXIT_CODES, FlyReport
+
+    assert EXIT_CODES[kind] == code
+    report = FlyReport(0, "why", "hold", np.array([]), EXIT_CODES[kind])
+    monkeypatch.setattr(deploy_run, "fly", lambda *args: report)
+    monkeypatch.setattr(runtime, "configure_process", lambda threads: None)  # the test process's threads stay
+    assert main(["fly", "--policy", shipped, "--connect", "udpin:127.0.0.1:14540"]) == code
+    assert capsys.readouterr().out.startswith("stopped: why; vehicle sent HOLD\n")
 
 
 def test_target_velocity_by_finite_differences(controller) -> None:
