@@ -120,3 +120,25 @@ def evaluate_and_report(names: list[str], suites: list[str], out: Path, training
     # Training curves come from run folders (and shipped folders that kept their metrics.csv).
     report = build_report(eval_dirs + [d for d in training_dirs if is_training_run(d)], out / "report")
     print(f"\nreport: {report}  (figures in {report.parent / 'figures'})")
+
+
+def run_condition_suite(args: argparse.Namespace, suite: str, specs, names: list[str], out) -> int:
+    """A suite flown once per robustness condition (evaluation/robust.py): a table per policy."""
+    from stabletracker.errors import StableTrackerError
+    from stabletracker.evaluation.output import results_json
+    from stabletracker.evaluation.robust import evaluate_robust, robust_table
+
+    for flag in ("sensor", "perturb", "sim"):
+        if getattr(args, flag):
+            raise StableTrackerError(f"--suite {suite} sets the sensor and perturbation per condition; drop --{flag}")
+    doc = evaluate_robust(names, specs, suite=suite, seed=args.seed, progress=not args.json and sys.stderr.isatty(),
+                          allow_airframe_change=args.allow_airframe_change, out_dir=out)  # fmt: skip
+    if args.json:
+        print(results_json(doc, indent=2))  # NaN/inf: a one-line error
+        return 0
+    for label, passed in doc["pass"].items():
+        print(f"{label} on {suite} ({len(specs)} runs per condition):")
+        print("\n".join(robust_table(doc, label)))
+        if args.bar:
+            print(f"robustness bar for {label}: {'PASS' if passed else 'FAIL'}")
+    return 0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from stabletracker.cli._common import print_groups, print_table
+from stabletracker.cli._common import print_groups, print_table, run_condition_suite
 from stabletracker.errors import StableTrackerError
 
 
@@ -16,20 +16,11 @@ def add_parser(sub) -> None:
     e.add_argument("--policy", action="append",
                    help="follower, planner, or a trained policy file / run folder of any algorithm; repeat it to "
                    "compare policies on identical runs (default: follower)")
-    e.add_argument(
-        "--suite",
-        choices=tuple(SUITES),
-        help="a named set of runs: paper (216 runs), bar (168: the acceptance bar's grid at 1.5, 3 and 4.5 m), "
-        "quick (12), accel (0.5 -> 4 m/s and back), maneuver, "
-        "validation (256 runs on held-out random loops val0-val15 at 1-4 m/s: for model selection), "
-        "validation_bar (336: the bar's grid on held-out loops turning both ways, never 8/B/D), "
-        "recovery (128 runs of 10 s on those loops from starts banked 45 or 75 deg), "
-        "distance_step (32 runs on those loops: d 3 -> 1.5 m at 10 s -> 5 m at 20 s), "
-        "perception (72: the bar's d = 3 m grid, realistic sensor unless --sensor), "
-        "robust (those 72 under each of 9 real-flight conditions: delay, motor lag, thrust, mass, wind, sensor, "
-        "combined; docs/robustness.md), robust_validation (the same on held-out loops), "
-        "agile (24 runs on held-out drone-like manoeuvres, 5-10 m/s^2)",
-    )
+    e.add_argument("--suite", choices=tuple(SUITES),
+                   help="a named set of runs (docs/evaluation.md): paper (216), bar (168, the acceptance bar), quick "
+                   "(12), accel, maneuver, validation / validation_bar / recovery / distance_step (held-out loops, for "
+                   "choosing models), perception (realistic sensor), robust / robust_validation (9 real-flight "
+                   "conditions, docs/robustness.md), agile (held-out drone-like manoeuvres)")
     e.add_argument("--sensor", help="ideal (privileged target state, the default) or realistic[,KEY=VALUE...]: "
                    "camera detector + Kalman filter + own-state noise (docs/perception.md)")
     e.add_argument("--sim", help="ours (the default) or rotorpy[,aero=on|off][,rates=ours|rotorpy]: fly the runs in "
@@ -105,16 +96,15 @@ def run(args: argparse.Namespace) -> int:
 
     from stabletracker.evaluation.compare import evaluate_policies
     from stabletracker.evaluation.output import results_json
+    from stabletracker.evaluation.suites import CONDITION_SUITES
 
     suite, specs = _specs(args)
     names = args.policy or ["follower"]
     out = Path(args.out) if args.out else None
     if out is not None and out.exists() and not out.is_dir():
         raise StableTrackerError(f"--out {out} exists and is not a folder")
-    from stabletracker.evaluation.suites import CONDITION_SUITES
-
     if suite in CONDITION_SUITES:
-        return _run_conditions(args, suite, specs, names, out)
+        return run_condition_suite(args, suite, specs, names, out)
     doc = evaluate_policies(names, specs, suite=suite, seed=args.seed, out_dir=out,
                             progress=not args.json and sys.stderr.isatty(),
                             allow_airframe_change=args.allow_airframe_change,
@@ -156,22 +146,3 @@ def _print(doc: dict, n_runs: int, n_policies: int, bar: bool) -> None:
         for name, item in entry["bar"]["checks"].items():
             print(f"  [{'pass' if item['pass'] else 'FAIL'}] {name}: {item['value']:.4f} (limit {item['limit']})")
 
-
-def _run_conditions(args: argparse.Namespace, suite: str, specs, names: list[str], out) -> int:
-    """A suite flown once per robustness condition (evaluation/robust.py): a table per policy."""
-    from stabletracker.evaluation.robust import evaluate_robust, robust_table
-
-    for flag in ("sensor", "perturb", "sim"):
-        if getattr(args, flag):
-            raise StableTrackerError(f"--suite {suite} sets the sensor and perturbation per condition; drop --{flag}")
-    doc = evaluate_robust(names, specs, suite=suite, seed=args.seed, progress=not args.json and sys.stderr.isatty(),
-                          allow_airframe_change=args.allow_airframe_change, out_dir=out)  # fmt: skip
-    if args.json:
-        print(json.dumps({k: v for k, v in doc.items()}, indent=2))
-        return 0
-    for label, passed in doc["pass"].items():
-        print(f"{label} on {suite} ({len(specs)} runs per condition):")
-        print("\n".join(robust_table(doc, label)))
-        if args.bar:
-            print(f"robustness bar for {label}: {'PASS' if passed else 'FAIL'}")
-    return 0

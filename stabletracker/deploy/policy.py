@@ -13,10 +13,9 @@ import torch
 from stabletracker.deploy.frames import frd_flu, ned_enu, quat_ned_enu, rotate_wxyz
 from stabletracker.deploy.samples import TargetSample, VehicleSample
 from stabletracker.deploy.thrust import ThrustMap
-from stabletracker.dynamics import Airframe, QuadState
+from stabletracker.dynamics import Airframe, Quadrotor, QuadState
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.policies import load_policy, task_config_for
-from stabletracker.dynamics import Quadrotor
 from stabletracker.task import TaskConfig
 from stabletracker.task import history as hist
 from stabletracker.task.tracking import observation

@@ -100,3 +100,26 @@ def test_shac_with_realistic_perception_resumes_bit_identically(tmp_path: Path) 
         assert torch.equal(a, b)
     params = lambda algo: torch.cat([p.detach().flatten() for p in algo.actor.parameters()])  # noqa: E731
     assert torch.equal(params(resumed), params(straight))
+
+
+def test_resume_of_a_randomised_run_with_memory_and_drone_like_targets_is_bit_identical(tmp_path: Path) -> None:
+    # The drawn vehicles and winds (TaskState.world) and the history must come back from the
+    # checkpoint: a fresh object draws other vehicles at its reset and starts an empty history.
+    from stabletracker.algorithms.shac.config import ROBUST_RANDOMISATION
+
+    base = _cfg()
+    task = dataclasses.replace(base.task, randomisation=ROBUST_RANDOMISATION, obs_distance=True,
+                               obs_history_steps=2, agile_fraction=0.5)  # fmt: skip
+    cfg = dataclasses.replace(base, task=task)
+    straight = SHAC(cfg, seed=5)
+    train(straight, cfg, tmp_path / "a", 4, "test", progress=False)
+    first = SHAC(cfg, seed=5)
+    train(first, cfg, tmp_path / "b", 4, "test", progress=False, stop_at_steps=32)
+    resumed = SHAC(cfg, seed=5)
+    assert not torch.equal(resumed.state.world.plant.mass_scale, first.state.world.plant.mass_scale)
+    train(resumed, cfg, tmp_path / "b", 4, "test", resume=True, progress=False)
+    assert torch.equal(_params(resumed), _params(straight))
+    for a, b in zip(resumed.state.world.plant, straight.state.world.plant, strict=True):
+        assert torch.equal(a, b)
+    assert torch.equal(resumed.state.history, straight.state.history)
+    assert any(n.startswith("agile_train") for n in resumed.task.target.names)

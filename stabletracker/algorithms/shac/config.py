@@ -9,7 +9,9 @@ from stabletracker.config import replace_nested
 from stabletracker.errors import ConfigError
 from stabletracker.targets import RandomPathConfig
 from stabletracker.task import RewardWeights, TaskConfig
+from stabletracker.task.perception import PerceptionConfig
 from stabletracker.task.randomisation import RandomisationConfig
+from stabletracker.task.sensing import SensorConfig
 
 
 @dataclass(frozen=True)
@@ -178,11 +180,17 @@ ROBUST_RANDOMISATION = RandomisationConfig(
 def _robust() -> SHACConfig:
     # The quick recipe trained over what real flight varies (docs/robustness.md, "The robust
     # recipe"): every agent its own vehicle (delay 0-2 steps, motor lag 20-60 ms, thrust x0.8-1.2,
-    # mass x0.85-1.2, inertia x0.7-1.3) in its own wind (0-3 m/s, gusts 0-1.5 m/s), a quarter of
-    # the scenes drone-like manoeuvres (stops, reversals, sharp turns at 5-10 m/s^2), and the
-    # policy's memory: its last 3 commands and own-state observations in the input.
+    # mass x0.85-1.2, inertia x0.7-1.3) in its own wind (0-3 m/s, gusts 0-1.5 m/s); a quarter of
+    # the scenes drone-like manoeuvres (stops, reversals, sharp turns at 5-10 m/s^2); 30 % of the
+    # agents (drawn at every start) observing through the realistic camera sensor and filter.
+    # No memory in the input (obs_history_steps 0): on held-out loops (robust_validation, seed 0,
+    # six conditions) the last 3 steps in the input gave a summed 3 m/s lost fraction of 29.0 %
+    # against 26.3 % without, and 6 steps 251 % (docs/robustness.md, "Memory").
     base = _quick()
-    task = dataclasses.replace(base.task, randomisation=ROBUST_RANDOMISATION, obs_history_steps=3, agile_fraction=0.25)
+    task = dataclasses.replace(
+        base.task, randomisation=ROBUST_RANDOMISATION, agile_fraction=0.25,
+        perception=PerceptionConfig(sensor=SensorConfig(kind="realistic")), perception_fraction=0.3,
+    )  # fmt: skip
     return dataclasses.replace(base, task=task, total_steps=6_000_000)
 
 
