@@ -17,6 +17,7 @@ def add_parser(sub) -> None:
         help="simulator steps/s, SHAC training steps/s per preset, or policy latency",
     )
     b.add_argument("--policy", help="policy file for --what export/all")
+    b.add_argument("--presets", nargs="+", default=["quick", "paper"], help="SHAC presets for --what training")
     b.set_defaults(func=run)
 
 
@@ -30,7 +31,11 @@ def run(args: argparse.Namespace) -> int:
     if args.what in ("sim", "all"):
         run_benchmark(sizes=args.agents, substeps=args.substeps, compile_modes=modes)
     if args.what in ("training", "all"):
-        run_training_benchmark()
+        from stabletracker.algorithms.shac.config import preset
+
+        for name in args.presets:  # a bad name fails before any benchmark runs
+            preset(name)
+        run_training_benchmark(args.presets)
     if args.what in ("export", "all") and args.policy:
         import tempfile
 

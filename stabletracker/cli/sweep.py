@@ -11,7 +11,7 @@ from stabletracker.errors import StableTrackerError
 
 def add_parser(sub) -> None:
     sw = sub.add_parser("sweep", help="train a SHAC recipe under several seeds; per-seed bar table")
-    sw.add_argument("--preset", default="quick", help="quick | paper | tiny")
+    sw.add_argument("--preset", default="quick", help="quick | robust | paper | tiny")
     sw.add_argument("--seeds", default="0-9", help="seeds, e.g. 0-9 or 0,3,5, each once, at most 1000, "
                     "in 0..2**63-1 (default 0-9)")  # fmt: skip
     sw.add_argument("--out", required=True, help="sweep folder: one run folder per trial, sweep.json, SWEEP.md")

@@ -11,7 +11,8 @@ from stabletracker.cli._common import command_line, run_training
 def add_parser(sub) -> None:
     t = sub.add_parser("train", help="train a tracking policy")
     t.add_argument("--algo", default="shac", help="shac (ours) | ppo | sac (Stable-Baselines3 baselines)")
-    t.add_argument("--preset", default="quick", help="quick (this CPU, minutes) | paper (GPU scale) | tiny")
+    t.add_argument("--preset", default="quick",
+                   help="quick (this CPU, minutes) | robust (quick over real-flight variation) | paper (GPU) | tiny")
     t.add_argument("--out", help="run folder (default runs/ALGO_PRESET_sSEED)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--config", help="YAML file of config overrides (strict keys)")

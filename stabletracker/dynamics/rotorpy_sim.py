@@ -41,7 +41,7 @@ from torch import Tensor
 
 from stabletracker.dynamics.params import Airframe
 from stabletracker.dynamics.quadrotor import Quadrotor
-from stabletracker.dynamics.state import QuadState
+from stabletracker.dynamics.state import AgentPlant, QuadState
 from stabletracker.errors import ConfigError
 
 SIM_NAMES = ("ours", "rotorpy")
@@ -208,12 +208,15 @@ class RotorPyQuadrotor:
             raise AttributeError(name)
         return getattr(self.base, name)
 
-    def step_ctbr(self, state: QuadState, action: Tensor, wind_w: Tensor | None = None) -> QuadState:
+    def step_ctbr(
+        self, state: QuadState, action: Tensor, wind_w: Tensor | None = None, plant: AgentPlant | None = None
+    ) -> QuadState:
         """One control step of CTBR actions (N, 4) in [-1, 1]: ``substeps`` RotorPy steps of
         ``physics_dt_s``, the rate loop re-run before each. A non-finite agent is not stepped.
-        Our wind input is not carried over (``--perturb`` is refused with ``--sim rotorpy``)."""
-        if wind_w is not None:
-            raise ConfigError("RotorPy runs take no wind from our task (--perturb is for our simulator)")
+        Our wind and per-agent vehicles are not carried over (``--perturb`` is refused with
+        ``--sim rotorpy``, and evaluation never randomises)."""
+        if wind_w is not None or plant is not None:
+            raise ConfigError("RotorPy runs take no wind or per-agent vehicles from our task (--perturb is for ours)")
         thrust_n, omega_des, queue = self.base.ctbr_command(state, action.to(state.pos_w.dtype))
         s = to_rotorpy(state, self.k_eta)
         thrust_np, omega_np = thrust_n.double().cpu().numpy(), omega_des.double().cpu().numpy()

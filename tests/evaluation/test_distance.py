@@ -69,7 +69,7 @@ def test_a_policy_is_evaluated_on_the_observation_it_was_trained_on(tmp_path, ke
     actor = GaussianActor(width, 4, (16,), action_bias=torch.tensor([-0.3, 0.0, 0.0, 0.0]))
     save_policy(tmp_path / "p.pt", actor, "shac", (16,), True, TaskConfig(**keys))
     policy = LearnedPolicy.load(tmp_path / "p.pt")
-    assert policy.obs_keys == {"obs_distance": False, "obs_attitude": "world", **keys}
+    assert policy.obs_keys == {"obs_distance": False, "obs_attitude": "world", "obs_history_steps": 0, **keys}
     seen = []
     act = policy.act
     policy.act = lambda task, state, obs: (seen.append(obs.shape[-1]), act(task, state, obs))[1]
