@@ -168,6 +168,7 @@ def test_report_on_a_missing_folder_is_one_line(tmp_path, cli) -> None:
     _assert_one_error_line(code, out, err, "nope")
 
 
+@pytest.mark.slow  # end to end, ~30-50 s here; make test-all runs it
 def test_reproduce_tiny_end_to_end(tmp_path) -> None:
     """Train all three methods at the tiny preset, evaluate one short run, write the report; a
     second call finds the trainings finished and only re-evaluates."""

@@ -55,6 +55,7 @@ def test_the_seed_limits_are_accepted() -> None:
     assert parse_seeds("0-999") == list(range(1000)) and parse_seeds(str(2**63 - 1)) == [2**63 - 1]
 
 
+@pytest.mark.slow  # end to end, ~30-50 s here; make test-all runs it
 def test_tiny_sweep_on_two_processes_writes_the_per_seed_table(tmp_path: Path) -> None:
     out = tmp_path / "sweep"
     doc = run_sweep("tiny", [0, 1], out, {"total_steps": 64}, grid=["horizon=8"], jobs=2, threads=1,

@@ -33,6 +33,7 @@ def one_torch_thread():
 
 
 @pytest.mark.timeout(150)
+@pytest.mark.slow  # end to end, ~30-50 s here; make test-all runs it
 def test_closed_loop_circle_agrees_with_eval(tmp_path, port, shipped, capsys, one_torch_thread) -> None:
     out, log = tmp_path / "vehicle.json", tmp_path / "fly.jsonl"
     codes: dict[str, int] = {}

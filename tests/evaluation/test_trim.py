@@ -119,6 +119,7 @@ def test_a_resumed_run_is_trimmed_again_from_the_new_policy(tiny_run: Path) -> N
     assert "trim" in load_checkpoint(tiny_run / "policy.pt", expect_kind="policy")
 
 
+@pytest.mark.slow  # end to end, ~30-50 s here; make test-all runs it
 def test_a_sweep_of_a_trimming_recipe_checks_trimmed_snapshots(tmp_path: Path) -> None:
     doc = run_sweep("tiny", [0], tmp_path / "sweep", {"total_steps": 64, "trim": True}, snapshots=True,
                     bar_duration_s=0.6)  # fmt: skip

@@ -146,6 +146,7 @@ def _assert_drawn_png(path: Path) -> None:
     assert (pixels < 128).any() and (pixels > 200).any(), path  # dark ink on a light background
 
 
+@pytest.mark.slow  # end to end, ~30-50 s here; make test-all runs it
 def test_every_figure_written(report, capsys) -> None:
     path, out = report
     for name in FIGURES:
