@@ -21,6 +21,12 @@ own state of the observation come from the detector and the estimators instead (
 extra numbers), whose state is carried in ``TaskState.perception``; reward, termination and
 metrics keep reading the true state. The default, "ideal", is the privileged observation above.
 
+Real flight (training only): with ``TaskConfig.randomisation`` each agent flies its own vehicle
+and wind (task/randomisation.py, ``TaskState.world``, re-drawn at every restart); with
+``obs_history_steps`` the observation carries the policy's recent commands and own states
+(task/history.py, ``TaskState.history``); ``agile_fraction`` of the random scenes are drone-like
+manoeuvres (targets/agile.py). Evaluation turns the first and the last off.
+
 Desired distance: part of :class:`TaskState` (``distance_m``, per agent). Training may draw it
 per agent at every (re)start from ``distance_range_m`` and change it mid-episode at random
 (``distance_changes_per_s``); evaluation sets it per run and may schedule changes.
