@@ -11,7 +11,7 @@ from stabletracker.bench import actor_flops_per_agent_step, network_flops_per_ag
 
 def test_flop_counts_by_hand():
     # 16 -> 512 -> 512 -> 512 -> 4: 2 * (8192 + 262144 + 262144 + 2048) = 1,069,056 forward,
-    # x3 with the backward: the ~1.1 MFLOP per forward of REFERENCE.md section 6.
+    # x3 with the backward: the ~1.1 MFLOP per forward of a 3 x 512 MLP (docs/sources.md).
     assert actor_flops_per_agent_step((512, 512, 512)) == 3 * 1_069_056
     cfg = dataclasses.replace(preset("paper"), critic_hidden=(256, 256), critic_iterations=4)
     critic = 2 * (16 * 256 + 256 * 256 + 256)  # 16 -> 256 -> 256 -> 1, 4 regression passes

@@ -3,7 +3,8 @@ validation suite of held-out random loops (for model selection without the test 
 recovery suite on the same loops from banked starts.
 
 Each suite is a list of :class:`RunSpec` of one duration, so that it runs as one batch (one agent
-per run). The paper's grid follows its Experiments section (REFERENCE.md §1): trajectories D, B, 8
+per run). The paper's grid follows its Experiments section
+(Table "Experimental Configuration"; docs/sources.md): trajectories D, B, 8
 x speeds 0.5 ... 3.0 m/s x start perspectives 0/90/180/270 deg x distances 1.5/3.0/4.5 m, 30 s.
 """
 

@@ -1,4 +1,4 @@
-"""Airframe / SimConfig: VisFly defaults (REFERENCE.md §2), YAML loading, validation errors."""
+"""Airframe / SimConfig: VisFly defaults (docs/sources.md), YAML loading, validation errors."""
 
 import math
 from pathlib import Path
@@ -22,7 +22,7 @@ def test_defaults_are_the_visfly_airframe() -> None:
     assert af.drag_lin_nspm == (0.005, 0.005, 0.00575)
     assert af.drag_quad_ns2pm2 == (0.0031, 0.0031, 0.0092)
     assert af.rate_kp_per_s == (60.0, 50.0, 55.0)
-    assert 2.0 <= af.ctbr_max_acc_g <= 3.0  # REFERENCE: max_acc 2-3 g
+    assert 2.0 <= af.ctbr_max_acc_g <= 3.0  # VisFly: max_acc 2-3 g (docs/sources.md)
     assert all(2.0 <= r <= 3.0 for r in af.ctbr_max_rate_radps)  # max_rate 2-3 rad/s
     # thrust-to-weight 4 * 5.0 / (0.46 * 9.81) = 20 / 4.5126 = 4.432 ("about 4.45")
     assert af.thrust_to_weight() == pytest.approx(20.0 / 4.5126, rel=1e-12)

@@ -1,7 +1,7 @@
 """Quadrotor step against analytic physics: hover, free fall, rate loop, torque-free spin, drag,
 motor lag, command delay, allocation, saturation, batching, torch.compile.
 
-Numbers used below (VisFly airframe, REFERENCE.md §2): m = 0.46 kg, g = 9.81 m/s^2, so hover
+Numbers used below (VisFly airframe, docs/sources.md): m = 0.46 kg, g = 9.81 m/s^2, so hover
 thrust m g = 4.5126 N (1.12815 N per rotor); J = diag(1.01, 1.53, 2.03) e-3 kg m^2; arm 0.075 m
 (rotor offset a = 0.075 / sqrt(2) = 0.0530330 m per axis); yaw coefficient k = 0.016 m; motor lag
 tau_m = 0.033 s; sub-step dt = 5 ms, 6 sub-steps per 30 ms control step.

@@ -1,7 +1,7 @@
 """The paper's reward, term by term, on hand-computed examples (float64).
 
 R = c0 R_per + c1 R_dis + R_sta + c, R_per = x_B . (p_t - p)/|p_t - p|, R_dis = -||p_t - p| - d|,
-R_sta = -c2 |v_W| - c3 |Omega| - c4 |a_k - a_{k-1}|; default weights (REFERENCE.md §2):
+R_sta = -c2 |v_W| - c3 |Omega| - c4 |a_k - a_{k-1}|; default weights (VisFly's tracking code, docs/sources.md):
 c = 0.1, c0 = 0.05, c1 = 0.02, c2 = 0.002, c3 = 0.004, c4 = 0.001.
 """
 
