@@ -101,12 +101,6 @@ class AgentWorld(NamedTuple):
             *(torch.where(mask, b, a) for a, b in zip(self[1:], other[1:], strict=True)),
         )
 
-    def features(self) -> Tensor:
-        """(N, 7) the drawn quantities as numbers (for a critic that may see them)."""
-        p = self.plant
-        return torch.stack((p.mass_scale, p.inertia_scale, p.thrust_scale, p.motor_time_constant_s,
-                            p.delay_steps.to(p.mass_scale.dtype), self.wind_mps, self.gust_mps), -1)  # fmt: skip
-
 
 def draw_world(
     cfg: RandomisationConfig, airframe_motor_time_constant_s: float, key: Tensor, step: Tensor, dtype: torch.dtype

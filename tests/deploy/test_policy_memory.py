@@ -81,7 +81,8 @@ def test_the_node_restarts_the_memory_on_engage(memory_policy: Path) -> None:
                                   np.array([1.0, 0, 0, 0]), np.zeros(3)))  # fmt: skip
         clock[0] += 0.03
     assert node.phase == "flying" and resets == [True]
-    assert ctl._history is None or torch.equal(ctl._history[:, 1:, 6:], ctl._hover_action.expand(1, 2, 4))
+    # One cycle after the engage: the history was begun afresh (hover rows), not carried on.
+    assert ctl._history is not None and torch.equal(ctl._history[:, 1:, 6:], ctl._hover_action.expand(1, 2, 4))
 
 
 def test_onnx_matches_torch_for_a_policy_with_memory(memory_policy: Path, tmp_path: Path) -> None:

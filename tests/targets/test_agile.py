@@ -24,7 +24,7 @@ def test_paths_keep_their_acceleration_and_jerk_limits_and_close_smoothly() -> N
     for k in range(2):
         st = path.state(t[:, k])
         assert torch.allclose(st.pos_w, path.pos_w[:, 0], atol=1e-9)
-    # Stops and reversals: somewhere the target stands still and somewhere it moves opposite its earlier motion.
+    # Stops: somewhere the target stands still.
     assert (speed < 0.05).mean() > 0.02
 
 
