@@ -151,7 +151,7 @@ def _window_phases(algo) -> dict[str, float]:
 
 def run_training_benchmark(presets: Iterable[str] = ("quick", "paper"), windows: int = 3) -> list[dict]:
     """Agent-steps/s of SHAC training per preset, the fraction of the actor's matmul bound
-    (REFERENCE.md section 6) and of all networks' matmul bound, and where a window's time goes."""
+    (docs/sources.md, our own early measurements) and of all networks' matmul bound, and where a window's time goes."""
     from stabletracker.algorithms.shac import SHAC, preset
 
     gflops = matmul_gflops()

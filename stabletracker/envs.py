@@ -25,7 +25,9 @@ from gymnasium.vector import AutoresetMode
 from torch import Tensor
 
 from stabletracker import ENV_ID
+from stabletracker.config import replace_nested
 from stabletracker.task import ACT_DIM, RewardTerms, StepResult, TaskConfig, TaskState, TrackingTask
+from stabletracker.task.presets import quick_task
 
 __all__ = ["ACT_SPACE", "ENV_ID", "StepStats", "TrackingEnv", "TrackingVectorEnv", "default_task", "make_vector_env",
            "obs_space"]
@@ -65,7 +67,7 @@ class StepStats:
         return out
 
 
-class _TaskStepper:
+class TaskStepper:
     """The shared core: current task state, numpy <-> torch conversion, clipping, statistics."""
 
     def __init__(self, task: TrackingTask) -> None:
@@ -96,10 +98,10 @@ class _TaskStepper:
         return x.detach().cpu().numpy().astype(np.float32, copy=False)
 
 
-class _TaskBacked:
+class TaskBacked:
     """What both adapters expose of the stepper behind them."""
 
-    _core: _TaskStepper
+    _core: TaskStepper
 
     @property
     def task(self) -> TrackingTask:
@@ -124,14 +126,11 @@ def default_task(num_agents: int = 1, task: TaskConfig | dict[str, Any] | None =
     the overrides in ``task`` (nested dict), laid out as ``num_agents`` scenes of one agent."""
     if isinstance(task, TaskConfig):
         return task
-    from stabletracker.algorithms.shac.config import preset
-    from stabletracker.config import replace_nested
-
-    cfg = dataclasses.replace(preset("quick").task, num_scenes=num_agents, agents_per_scene=1)
+    cfg = dataclasses.replace(quick_task(), num_scenes=num_agents, agents_per_scene=1)
     return replace_nested(cfg, task) if task else cfg
 
 
-class TrackingEnv(_TaskBacked, gymnasium.Env):
+class TrackingEnv(TaskBacked, gymnasium.Env):
     """One agent of the tracking task as a ``gymnasium.Env`` (``gymnasium.make(ENV_ID)``).
 
     ``reset(seed=s)`` re-seeds the task (a new random target path, start and noise stream);
@@ -145,7 +144,7 @@ class TrackingEnv(_TaskBacked, gymnasium.Env):
         cfg = default_task(1, task)
         if cfg.num_agents != 1:
             raise ValueError(f"TrackingEnv is one agent; the task has {cfg.num_agents} (use make_vec)")
-        self._core = _TaskStepper(TrackingTask(cfg, device=device))
+        self._core = TaskStepper(TrackingTask(cfg, device=device))
         self.observation_space = obs_space(self._core.task)
         self.action_space = ACT_SPACE
 
@@ -161,7 +160,7 @@ class TrackingEnv(_TaskBacked, gymnasium.Env):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         res = self._core.step(action, auto_reset=False)
         terms = {k: float(v[0]) for k, v in zip(RewardTerms._fields, res.terms, strict=True)}
-        return (_TaskStepper._np(res.obs)[0], float(res.reward[0]), bool(res.terminated[0]),
+        return (TaskStepper._np(res.obs)[0], float(res.reward[0]), bool(res.terminated[0]),
                 bool(res.truncated[0]), {"terms": terms})
 
 
@@ -171,7 +170,7 @@ def make_vector_env(num_envs: int = 8, task: TaskConfig | dict[str, Any] | None 
     return TrackingVectorEnv(TrackingTask(default_task(num_envs, task), device=device))
 
 
-class TrackingVectorEnv(_TaskBacked, gymnasium.vector.VectorEnv):
+class TrackingVectorEnv(TaskBacked, gymnasium.vector.VectorEnv):
     """Gymnasium 1.x ``VectorEnv`` over one :class:`TrackingTask`, **same-step** autoreset.
 
     Gymnasium's default is next-step autoreset (an extra no-op step after each episode end);
@@ -184,7 +183,7 @@ class TrackingVectorEnv(_TaskBacked, gymnasium.vector.VectorEnv):
 
     def __init__(self, task: TrackingTask) -> None:
         self.metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
-        self._core = _TaskStepper(task)
+        self._core = TaskStepper(task)
         self.num_envs = task.num_agents
         self.single_observation_space = obs_space(task)
         self.single_action_space = ACT_SPACE
@@ -209,11 +208,11 @@ class TrackingVectorEnv(_TaskBacked, gymnasium.vector.VectorEnv):
         infos: dict[str, Any] = {}
         if done.any():
             final = np.full(self.num_envs, None, dtype=object)
-            final_np = _TaskStepper._np(res.final_obs)
+            final_np = TaskStepper._np(res.final_obs)
             for i in np.flatnonzero(done).tolist():
                 final[i] = final_np[i]
             infos = {"final_obs": final, "_final_obs": done.copy(), "final_info": {},
                      "_final_info": done.copy()}
         rewards = res.reward.detach().cpu().numpy().astype(np.float32)
-        return _TaskStepper._np(res.obs), rewards, terminated, truncated, infos
+        return TaskStepper._np(res.obs), rewards, terminated, truncated, infos
 

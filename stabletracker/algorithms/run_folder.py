@@ -77,7 +77,7 @@ class RunFolder:
             raise StableTrackerError(f"{self.path} is not a '{algo}' run")
         seed = int(saved.pop("seed"))
         first_command = str(saved.pop("command", "?")).split(" [resumed: ")[0]
-        vehicle = saved.pop("airframe_record", None)  # absent in runs written before 2026-12-15
+        vehicle = saved.pop("airframe_record", None)  # absent in runs of older versions
         cfg = from_dict(config_cls, saved)
         changed = vehicle and Airframe.builtin(cfg.task.airframe).changes_since(vehicle)
         if changed:

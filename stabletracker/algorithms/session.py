@@ -17,6 +17,7 @@ import torch
 
 from stabletracker.algorithms.common.logger import ScalarLogger
 from stabletracker.algorithms.run_folder import RunFolder
+from stabletracker.progress import Progress
 
 
 def git_commit() -> str:
@@ -90,10 +91,7 @@ class Session:
         self.logger = ScalarLogger(folder.path) if lead else None
         self.bar = None
         if progress and lead:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=cfg.total_steps, initial=start_steps, unit="step", unit_scale=True,
-                            dynamic_ncols=True, file=sys.stderr, mininterval=2.0)  # fmt: skip
+            self.bar = Progress("train", cfg.total_steps, initial=start_steps)
         self._bar_steps = start_steps
         self.scalars: dict[str, float] = {}
         self._last_test = float("nan")  # shown until the next test
@@ -125,7 +123,7 @@ class Session:
         self.log.done(steps)
         self.scalars = scalars
         if self.bar is not None and "reward/mean_per_step" in scalars:
-            self.bar.set_postfix(reward=f"{scalars['reward/mean_per_step']:.4f}", test=f"{self._last_test:.4f}")
+            self.bar.note(reward=f"{scalars['reward/mean_per_step']:.4f}", test=f"{self._last_test:.4f}")
 
     def close(self) -> None:
         if self.bar is not None:

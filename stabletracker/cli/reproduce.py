@@ -55,7 +55,7 @@ def _train(algo: str, run_dir: Path, args: argparse.Namespace) -> None:
 def run(args: argparse.Namespace) -> int:
     """Train SHAC, PPO and SAC at one preset, evaluate them with the planner and follower on the
     paper's suites, and write the report. Each training resumes if its folder holds a checkpoint.
-    SHAC is evaluated as it is shipped since 2026-12-15: its final policy (``--select``: its best
+    SHAC is evaluated as it is shipped: its final policy (``--select``: its best
     snapshot on the selection suites, as the policies shipped before were chosen)."""
     out = Path(args.out)
     train_dirs = []

@@ -18,7 +18,7 @@ from stabletracker.errors import ConfigError
 from stabletracker.evaluation.policies import load_policy, task_config_for
 from stabletracker.task import TaskConfig
 from stabletracker.task import history as hist
-from stabletracker.task.tracking import observation
+from stabletracker.task.observation import observation
 
 RUNTIMES = ("torch", "onnx")
 
@@ -84,7 +84,7 @@ class PolicyController:
         return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
 
     def observation(self, vehicle: VehicleSample, target: TargetSample, target_vel_ned_mps: np.ndarray) -> np.ndarray:
-        """(obs_dim,) float32: :func:`stabletracker.task.tracking.observation` without noise, and
+        """(obs_dim,) float32: :func:`stabletracker.task.observation.observation` without noise, and
         for a policy with memory its history (task/history.py): begun afresh on the first call
         after :meth:`reset_memory`, then the last action sent and this own state pushed in."""
         quad = quad_state_enu(vehicle)

@@ -38,7 +38,7 @@ def _non_negative(name: str, values: float | tuple[float, ...]) -> None:
 
 @dataclass(frozen=True)
 class Airframe:
-    """A quadrotor in X layout. Defaults: the VisFly airframe (REFERENCE.md §2).
+    """A quadrotor in X layout. Defaults: the VisFly airframe (docs/sources.md, VisFly).
 
     Rotor order (body FLU): 0 front-left, 1 rear-left, 2 rear-right, 3 front-right; rotors 0 and 2
     spin so that their reaction torque is +z, rotors 1 and 3 give -z.

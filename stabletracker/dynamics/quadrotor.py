@@ -35,6 +35,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from stabletracker.dynamics.columns import clamp_straight_through, columns, const_matvec
 from stabletracker.dynamics.params import Airframe, Plant, SimConfig
 from stabletracker.dynamics.rotations import (
     Parts,
@@ -45,31 +46,6 @@ from stabletracker.dynamics.rotations import (
     rotmat_parts,
 )
 from stabletracker.dynamics.state import AgentPlant, QuadState
-
-
-def clamp_straight_through(x: Tensor, lo: Tensor | float, hi: Tensor | float) -> Tensor:
-    """Clamp in the forward pass, identity in the backward pass.
-
-    Written as clamp + (x - x.detach()) rather than x + (clamp - x).detach(): the latter rounds
-    for large |x| (float32 1e9 clamped to [0, 5] gave 0.0); here the forward value is exact.
-    """
-    return torch.clamp(x.detach(), lo, hi) + (x - x.detach())
-
-
-def const_matvec(matrix: list[list[float]], cols: Parts) -> Parts:
-    """``matrix @ vec`` for a small constant matrix (Python floats) and a vector given as parts.
-
-    Written as explicit weighted sums rather than a matmul so that torch.compile fuses the
-    whole control step into one loop (a matmul is an opaque library call that splits fusion).
-    """
-    out = []
-    for row in matrix:
-        acc = None
-        for w, c in zip(row, cols, strict=True):
-            if w != 0.0:
-                acc = c * w if acc is None else acc + c * w
-        out.append(acc if acc is not None else torch.zeros_like(cols[0]))
-    return tuple(out)
 
 
 def allocation_matrix(airframe: Airframe) -> Tensor:
@@ -128,16 +104,6 @@ class _Body(NamedTuple):
     inertia_kgm2: tuple[Tensor | float, ...]
     thrust_gain: Tensor | float
     motor_alpha: Tensor | float
-
-
-def columns(parts: Parts) -> Tensor:
-    """Stack (N,) parts into an (N, k) tensor stored column-major (strides (1, N)).
-
-    Why: the step reads each component as a contiguous (N,) column, which lets the compiled
-    kernel use SIMD loads; with row-major (N, 3) storage every load is strided and the loop
-    stays scalar (measured 2-3x slower). To callers it is an ordinary (N, k) tensor.
-    """
-    return torch.stack(parts, dim=0).transpose(0, 1)
 
 
 class Quadrotor:

@@ -7,6 +7,8 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from stabletracker import records
+
 
 class QuadState(NamedTuple):
     """State of N quadrotors. Functions return new records; nothing mutates one in place.
@@ -31,21 +33,17 @@ class QuadState(NamedTuple):
 
     def detach(self) -> QuadState:
         """Cut the autograd graph (between BPTT windows); values are unchanged."""
-        return QuadState(*(t.detach() for t in self))
+        return records.detach(self)
 
     def where(self, mask: Tensor, other: QuadState) -> QuadState:
         """Per agent: ``other`` where ``mask`` (N,) is true, else self. Differentiable, no in-place."""
-        out = []
-        for a, b in zip(self, other, strict=True):
-            m = mask.reshape(-1, *([1] * (a.dim() - 1)))
-            out.append(torch.where(m, b, a))
-        return QuadState(*out)
+        return records.select_rows(mask, other, self)
 
     def index(self, idx: Tensor | slice) -> QuadState:
         return QuadState(*(t[idx] for t in self))
 
     def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> QuadState:
-        return QuadState(*(t.to(device=device, dtype=dtype) for t in self))
+        return records.to(self, device, dtype)
 
     def is_finite(self) -> Tensor:
         """(N,) bool: every entry of the agent's state is finite."""
@@ -76,7 +74,7 @@ class AgentPlant(NamedTuple):
 
     def where(self, mask: Tensor, other: AgentPlant) -> AgentPlant:
         """Per agent: ``other`` where ``mask`` (N,) is true, else self."""
-        return AgentPlant(*(torch.where(mask, b, a) for a, b in zip(self, other, strict=True)))
+        return records.select_rows(mask, other, self)
 
     def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> AgentPlant:
-        return AgentPlant(*(t.to(device=device, dtype=dtype if t.is_floating_point() else None) for t in self))
+        return records.to(self, device, dtype)

@@ -8,7 +8,7 @@ drone record and distance error stay at the terminal state.
 Sensing: by default (and with ``PerceptionConfig`` kind "ideal") the policy observes the task's
 privileged observation. With the realistic sensor the target part and the own state of the
 observation come from the detector and the estimators (task/perception.py), built by the same
-:func:`~stabletracker.task.tracking.observation`, so the layout is the training one; the
+:func:`~stabletracker.task.observation.observation`, so the layout is the training one; the
 perception series (detections, estimate) are recorded too. Policies that read the true state
 rather than the observation (the follower, the planner) are not affected by it.
 """
@@ -17,10 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
-import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -31,24 +28,13 @@ from stabletracker.dynamics.rotorpy_sim import RotorPyConfig, RotorPyQuadrotor
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.metrics import distance_responses, summarize
 from stabletracker.evaluation.perturb import Perturbation
-from stabletracker.targets import (
-    SHAPE_NAMES,
-    TIGHT_PREFIX,
-    VALIDATION_PREFIX,
-    SampledTrajectory,
-    accel_decel,
-    builtin_shape,
-    load_csv_path,
-    maneuver_sequence,
-    validation_loop,
-)
-from stabletracker.targets.agile import AGILE_PREFIX, heldout_agile_path
+from stabletracker.progress import Progress
+from stabletracker.targets import SampledTrajectory
+from stabletracker.targets.names import trajectory_by_name
 from stabletracker.task import StepResult, TaskConfig, TaskState, TrackingTask, target_in_camera
 from stabletracker.task.noise import key_of
 from stabletracker.task.perception import Perceived, PerceptionConfig
 from stabletracker.task.randomisation import RandomisationConfig
-
-SCENARIOS = {"accel": accel_decel, "maneuver": maneuver_sequence}
 
 
 class Policy(Protocol):
@@ -61,36 +47,6 @@ class Policy(Protocol):
     def reset(self, task: TrackingTask, state: TaskState) -> None: ...
 
     def act(self, task: TrackingTask, state: TaskState, obs: Tensor) -> Tensor: ...
-
-
-class _Progress:
-    """A tqdm bar in a terminal; in a log file a flushed line every 30 s (a bar's carriage
-    returns would sit in the line buffer until the end)."""
-
-    def __init__(self, desc: str, total: int) -> None:
-        self.desc, self.total, self.done = desc, total, 0
-        self.t0 = self.last = time.perf_counter()
-        self.bar = None
-        if sys.stderr.isatty():
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, desc=desc, unit="step", leave=False, file=sys.stderr)
-
-    def update(self, k: int) -> None:
-        self.done += k
-        if self.bar is not None:
-            self.bar.update(k)
-            return
-        now = time.perf_counter()
-        if now - self.last >= 30.0:
-            self.last = now
-            eta = (now - self.t0) / self.done * (self.total - self.done)
-            print(f"{self.desc}: {self.done}/{self.total} steps, {now - self.t0:.0f} s, ETA {eta:.0f} s",
-                  file=sys.stderr, flush=True)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
 
 
 @dataclass(frozen=True)
@@ -126,34 +82,10 @@ class RunSpec:
             raise ConfigError("distance schedule distances must be > 0 m and finite")
 
 
-def _held_out_index(name: str, prefix: str) -> int | None:
-    """K for a held-out loop name "<prefix>K" ("valK", "tightK"), else None."""
-    digits = name[len(prefix) :]
-    return int(digits) if name.startswith(prefix) and digits.isdigit() else None
-
-
 def build_target(spec: RunSpec) -> SampledTrajectory:
-    """One-scene target of a run: a built-in shape at the run's speed, or a recorded CSV path
-    (flown as recorded; its speed comes from the file)."""
-    if spec.trajectory in SHAPE_NAMES:
-        return builtin_shape(spec.trajectory, spec.speed_mps)
-    if spec.trajectory in SCENARIOS:  # fixed speed profiles; the spec's speed is nominal
-        return SCENARIOS[spec.trajectory]()
-    for prefix in (VALIDATION_PREFIX, TIGHT_PREFIX):
-        index = _held_out_index(spec.trajectory, prefix)
-        if index is not None:
-            return validation_loop(index, spec.speed_mps, tight=prefix == TIGHT_PREFIX)
-    agile = _held_out_index(spec.trajectory, AGILE_PREFIX)
-    if agile is not None:  # drone-like manoeuvres, commanded speeds up to the spec's
-        return heldout_agile_path(agile, spec.speed_mps)
-    if spec.trajectory.lower().endswith(".csv") or Path(spec.trajectory).exists():
-        return load_csv_path(spec.trajectory)
-    raise ConfigError(
-        f"unknown trajectory '{spec.trajectory}' (built-in: {', '.join(SHAPE_NAMES + tuple(SCENARIOS))}, "
-        f"{VALIDATION_PREFIX}0, {VALIDATION_PREFIX}1, ..., {TIGHT_PREFIX}0, ... (held-out random loops), "
-        f"{AGILE_PREFIX}0, ... (held-out drone-like manoeuvres) "
-        "or a .csv path)"
-    )
+    """One-scene target of a run: the trajectory its name resolves to (targets/names.py) at the
+    run's speed."""
+    return trajectory_by_name(spec.trajectory, spec.speed_mps)
 
 
 @dataclass
@@ -418,7 +350,7 @@ def evaluate(
     prec = _PerceptionRecorder() if task.perception is not None else None
     policy.reset(task, state)
     rec = _Recorder(len(batch), task.device)
-    bar = _Progress(f"eval {getattr(policy, 'name', '?')} ({len(specs)} runs)", steps) if progress else None
+    bar = Progress(f"eval {getattr(policy, 'name', '?')} ({len(specs)} runs)", steps) if progress else None
     with torch.no_grad():
         for k in range(steps):
             if k and not torch.equal(desired[k], desired[k - 1]):  # a scheduled change: observed next

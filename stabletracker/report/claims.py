@@ -1,4 +1,4 @@
-"""The paper's claims (REFERENCE.md section 1) as small pure rules on measured numbers.
+"""The paper's claims (the paper's Sec. IV-V; docs/sources.md) as small pure rules on measured numbers.
 
 Each rule takes plain numbers (measured by :mod:`stabletracker.report.evidence`) and returns a
 :class:`Verdict` whose ``detail`` states the numbers it was based on. The rule itself is in the

@@ -19,22 +19,10 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from stabletracker.report.load import METRICS, EvalInput, TrainingRun  # noqa: E402
 from stabletracker.report.stats import GRID_SUITES, filter_runs, gather, group, mean_stat, speed_runs  # noqa: E402
+from stabletracker.report.style import METRIC_LABEL, color_of  # noqa: E402
 
 FigureFn = Callable[[list[EvalInput], list[TrainingRun]], "Figure | str"]
-BASE_COLORS = {"shac": "tab:blue", "ppo": "tab:orange", "sac": "tab:green", "planner": "tab:red",
-               "follower": "tab:purple"}  # fmt: skip
-EXTRA_COLORS = ("tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
-METRIC_LABEL = {"e_H": "$e_H$", "e_V": "$e_V$", "e_d": "$e_d$ [m]"}
 MAX_REDRAW_LINES = 200
-
-
-def color_of(label: str, index: int = 0) -> str:
-    """A fixed colour per known policy/algorithm name (by prefix), others cycle."""
-    low = label.lower()
-    for name, color in BASE_COLORS.items():
-        if low.startswith(name):
-            return color
-    return EXTRA_COLORS[index % len(EXTRA_COLORS)]
 
 
 def save(fig: Figure, base: Path, formats: tuple[str, ...]) -> list[Path]:

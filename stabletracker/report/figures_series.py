@@ -12,7 +12,6 @@ from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Circle, Rectangle  # noqa: E402
 
-from stabletracker.report.figures import METRIC_LABEL, color_of  # noqa: E402
 from stabletracker.report.load import EvalInput, TrainingRun  # noqa: E402
 from stabletracker.report.stats import (  # noqa: E402
     GRID_SUITES,
@@ -23,6 +22,7 @@ from stabletracker.report.stats import (  # noqa: E402
     pitch_up_deg,
     runs_named,
 )
+from stabletracker.report.style import METRIC_LABEL, color_of  # noqa: E402
 
 SERIES_KEY = {"e_H": "e_h", "e_V": "e_v", "e_d": "e_d"}
 ERROR_COLUMNS = (("D", 1.5), ("D", 3.0), ("B", 1.5), ("B", 3.0), ("8", 1.5), ("8", 3.0))

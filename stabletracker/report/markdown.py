@@ -104,7 +104,7 @@ def training_section(trainings: list[TrainingRun], out_dir: Path) -> list[str]:
 
 
 def claims_section(verdicts: list[Verdict]) -> list[str]:
-    lines = ["## Claims", "", "Claims of the paper (REFERENCE.md section 1), judged on these inputs. "
+    lines = ["## Claims", "", "Claims of the paper (its Sec. IV-V, listed in docs/sources.md), judged on these inputs. "
              "Rules: `stabletracker/report/claims.py`.", ""]  # fmt: skip
     for v in verdicts:
         lines += [f"- **{v.claim}** {v.title}: **{v.verdict}**. {v.detail}."]

@@ -10,7 +10,7 @@ control point and interpolated periodically along the arc (monotone PCHIP, so it
 
 The ranges deliberately include tight turns (radii from 1.5 m next to 6 m make dents of ~1 m
 turn radius) and fast speed changes: a prototype trained on gentle paths failed at 3 m/s
-(REFERENCE.md section 6).
+(docs/sources.md, our own early measurements).
 """
 
 from __future__ import annotations

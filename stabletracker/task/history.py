@@ -11,7 +11,7 @@ before it. From how its rates and velocity answered its commands, the policy can
 the motor lag and the thrust per command it actually flies with (row 0's own state repeats the
 current one, so that every row is one (state, command) pair).
 
-The history lives in :class:`~stabletracker.task.tracking.TaskState` (``history`` (N, k, 10)),
+The history lives in :class:`~stabletracker.task.state.TaskState` (``history`` (N, k, 10)),
 is rebuilt from the observation by the pure :func:`push`, and restarts with :func:`fresh` at
 every reset (the own state then, the hover command). ``stabletracker fly`` keeps the same record
 with the same two functions (deploy/policy.py), so the flown input is the trained one.

@@ -3,7 +3,7 @@
 
 ``perception_step(cfg, cam, dt_s, state, quad, tgt_pos_w, key, step)`` takes the true drone and
 target, returns a new :class:`PerceptionState` and what the drone believes (:class:`Perceived`),
-from which :func:`stabletracker.task.tracking.observation` builds the policy's usual observation
+from which :func:`stabletracker.task.observation.observation` builds the policy's usual observation
 (same layout as in training). Evaluation drives it next to the task (evaluation/rollout.py); the
 task step can carry a :class:`PerceptionState` in ``TaskState`` the same way (docs/perception.md).
 
@@ -146,35 +146,6 @@ def perceived_now(
     can observe any state it holds (pure)."""
     now = _now(cfg, dt_s, state.kalman)
     return own_state_estimate(cfg.estimator, quad, key, step), now.x[:, :3], now.x[:, 3:]
-
-
-def select_rows(mask: Tensor, a: PerceptionState, b: PerceptionState) -> PerceptionState:
-    """``a``'s rows where ``mask`` (N,) bool, else ``b``'s, over every field (masked selects)."""
-
-    def pick(x: Tensor, y: Tensor) -> Tensor:
-        return torch.where(mask.reshape(-1, *([1] * (x.dim() - 1))), x, y)
-
-    return unflatten([pick(x, y) for x, y in zip(flatten(a), flatten(b), strict=True)])
-
-
-def detach(state: PerceptionState) -> PerceptionState:
-    """The state cut from the autograd graph (the filter and the frames in flight carry the
-    graph of the poses they were taken from)."""
-    return unflatten([t.detach() for t in flatten(state)])
-
-
-def flatten(state: PerceptionState) -> list[Tensor]:
-    """The state's tensors in a fixed order (checkpoints); :func:`unflatten` inverts it."""
-    return [*state.sensor.pending, state.sensor.burst_left, *state.kalman, state.active]
-
-
-def unflatten(tensors: list[Tensor]) -> PerceptionState:
-    n, k = len(Detection._fields), len(KalmanState._fields)
-    if len(tensors) != n + k + 2:
-        raise ConfigError(f"a perception state has {n + k + 2} tensors, got {len(tensors)}")
-    return PerceptionState(
-        SensorState(Detection(*tensors[:n]), tensors[n]), KalmanState(*tensors[n + 1 : n + 1 + k]), tensors[-1]
-    )
 
 
 def perception_step(

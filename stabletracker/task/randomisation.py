@@ -28,6 +28,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from stabletracker import records
 from stabletracker.dynamics import AgentPlant
 from stabletracker.errors import ConfigError
 from stabletracker.task import noise
@@ -96,10 +97,7 @@ class AgentWorld(NamedTuple):
 
     def where(self, mask: Tensor, other: AgentWorld) -> AgentWorld:
         """Per agent: ``other`` where ``mask`` (N,) is true, else self."""
-        return AgentWorld(
-            self.plant.where(mask, other.plant),
-            *(torch.where(mask, b, a) for a, b in zip(self[1:], other[1:], strict=True)),
-        )
+        return records.select_rows(mask, other, self)
 
 
 def draw_world(
@@ -119,12 +117,3 @@ def draw_world(
                        span(tau, 4), delay)  # fmt: skip
     return AgentWorld(plant, span(cfg.wind_mps, 5), span((0.0, 2 * math.pi), 6), span(cfg.gust_mps, 7))
 
-
-def flatten(world: AgentWorld) -> list[Tensor]:
-    """The world's tensors in a fixed order (checkpoints); :func:`unflatten` inverts it."""
-    return [*world.plant, *world[1:]]
-
-
-def unflatten(tensors: list[Tensor]) -> AgentWorld:
-    k = len(AgentPlant._fields)
-    return AgentWorld(AgentPlant(*tensors[:k]), *tensors[k:])

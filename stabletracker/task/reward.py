@@ -3,7 +3,7 @@
 R = c0 R_per + c1 R_dis + R_sta + c with
 R_per = x_B . (p_t - p) / |p_t - p|,  R_dis = -| |p_t - p| - d |,
 R_sta = -c2 |v_W| - c3 |Omega| - c4 |a_k - a_{k-1}|.
-Default weights are the VisFly tracking set-up's (REFERENCE.md §2). Two terms are ours and off by
+Default weights are the VisFly tracking set-up's (docs/sources.md, VisFly). Two terms are ours and off by
 default: a tilt penalty -c_tilt max(0, cos(tilt_free) - cos(tilt)) on the angle between body z
 and world z, zero up to ``tilt_free_deg``; and an image-centring penalty
 -c_img (s(theta_H) + s(theta_V)) on the target's angular offsets from the optical axis, with
@@ -38,7 +38,7 @@ def safe_norm(x: Tensor) -> Tensor:
 
 @dataclass(frozen=True)
 class RewardWeights:
-    """Weights of the paper's reward; defaults from REFERENCE.md §2."""
+    """Weights of the paper's reward; defaults from VisFly's tracking code (docs/sources.md)."""
 
     alive: float = 0.1  # c
     perception: float = 0.05  # c0

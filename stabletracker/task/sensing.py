@@ -1,7 +1,7 @@
 """The target sensor: a camera-based detector (YOLO-like) as the policy would meet it on a real drone.
 
 Two kinds. ``ideal`` is the privileged observation the task has always given (the exact relative
-target state plus the task's small Gaussian noise, :func:`stabletracker.task.tracking.observation`);
+target state plus the task's small Gaussian noise, :func:`stabletracker.task.observation.observation`);
 it needs nothing from this module. ``realistic`` is a detector on the forward camera
 (:mod:`stabletracker.task.camera`) at the control rate (33 Hz, the paper's 30 Hz camera to within
 a frame):

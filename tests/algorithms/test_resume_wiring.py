@@ -21,7 +21,8 @@ import torch
 
 from stabletracker.algorithms.runner import train
 from stabletracker.algorithms.shac import SHAC, preset
-from stabletracker.task.perception import PerceptionConfig, flatten
+from stabletracker.records import tensors
+from stabletracker.task.perception import PerceptionConfig
 
 
 def _cfg():
@@ -96,7 +97,7 @@ def test_shac_with_realistic_perception_resumes_bit_identically(tmp_path: Path) 
     assert first.state.perception is not None
     resumed = SHAC(cfg, seed=3)
     train(resumed, cfg, tmp_path / "b", 4, "test", resume=True, progress=False)
-    for a, b in zip(flatten(resumed.state.perception), flatten(straight.state.perception), strict=True):
+    for a, b in zip(tensors(resumed.state.perception), tensors(straight.state.perception), strict=True):
         assert torch.equal(a, b)
     params = lambda algo: torch.cat([p.detach().flatten() for p in algo.actor.parameters()])  # noqa: E731
     assert torch.equal(params(resumed), params(straight))

@@ -217,7 +217,7 @@ def test_fresh_policy_starts_at_hover(algo: str) -> None:
 def test_quick_presets_train_on_the_paper_faithful_quick_task() -> None:
     # SHAC's quick task of 2026-12-14: the paper's observation at d = 3 m. SHAC's own quick preset
     # adds the desired distance and the heading-frame attitude on top of the same task.
-    from stabletracker.algorithms.shac.config import quick_task_d3
+    from stabletracker.task.presets import quick_task_d3
 
     sq = shac_preset("quick")
     ppo, sac = preset("ppo", "quick"), preset("sac", "quick")

@@ -15,7 +15,7 @@ from stabletracker.algorithms.common.policy import LearnedPolicy, save_policy
 from stabletracker.dynamics import QuadState
 from stabletracker.errors import ConfigError, StableTrackerError
 from stabletracker.task import ACT_DIM, TaskConfig
-from stabletracker.task.tracking import observation
+from stabletracker.task.observation import observation
 
 OBS18 = 18
 

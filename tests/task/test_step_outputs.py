@@ -12,11 +12,12 @@ import pytest
 import torch
 from line_paths import line_target
 
+from stabletracker.records import map_tensors, tensors
 from stabletracker.task import RewardWeights, TaskConfig, TrackingTask
 from stabletracker.task.camera import CameraConfig, project, target_in_camera
-from stabletracker.task.perception import PerceptionConfig, flatten, unflatten
+from stabletracker.task.observation import observation
+from stabletracker.task.perception import PerceptionConfig
 from stabletracker.task.reward import reward_terms
-from stabletracker.task.tracking import observation
 from stabletracker.task.wind import WindConfig, wind_velocity
 
 H = 1.5
@@ -120,9 +121,9 @@ def test_a_failed_agent_sends_no_gradient_into_any_input(perception: PerceptionC
         (quad["vel_w"] if poisoned == "vel_w" else leaves["action"])[1] = float("nan")
     state = state._replace(quad=state.quad._replace(**quad), prev_action=leaves["prev_action"])
     if state.perception is not None:
-        ptensors = [t.clone().requires_grad_() if t.is_floating_point() else t for t in flatten(state.perception)]
-        state = state._replace(perception=unflatten(ptensors))
-        leaves.update({f"perception{i}": t for i, t in enumerate(ptensors) if t.requires_grad})
+        leaf = lambda t: t.clone().requires_grad_() if t.is_floating_point() else t  # noqa: E731
+        state = state._replace(perception=map_tensors(leaf, state.perception))
+        leaves.update({f"perception{i}": t for i, t in enumerate(tensors(state.perception)) if t.requires_grad})
     leaves.update(quad)
     res = task.step(state, leaves["action"])
     loss = res.reward.sum() + res.obs[[0, 2]].sum() + res.final_obs.sum()

@@ -16,7 +16,8 @@ from stabletracker.dynamics import Plant
 from stabletracker.errors import ConfigError
 from stabletracker.task import RewardWeights, TaskConfig, TrackingTask
 from stabletracker.task.camera import CameraConfig
-from stabletracker.task.tracking import observation
+from stabletracker.task.observation import observation
+from stabletracker.task.starts import random_start
 from stabletracker.task.wind import WindConfig
 
 
@@ -153,7 +154,7 @@ def test_a_float64_task_starts_and_draws_in_float64() -> None:
                         dtype=torch.float64)  # fmt: skip
     state, _ = task.reset()
     assert state.time_s.dtype == torch.float64 and state.distance_m.dtype == torch.float64
-    assert task._uniform(4, 0.0, 1.0).dtype == torch.float64
+    assert all(v.dtype == torch.float64 for v in random_start(task.cfg, task.generator, task.dtype))
 
 
 @pytest.mark.parametrize(("pos_m", "vel_mps"), [(0.02, 0.0), (0.0, 0.05), (0.0, 0.0)])

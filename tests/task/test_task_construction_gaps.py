@@ -13,8 +13,8 @@ from stabletracker.dynamics import Airframe, SimConfig
 from stabletracker.dynamics.params import builtin_airframes
 from stabletracker.targets import RandomPathConfig
 from stabletracker.task import TaskConfig, TrackingTask
+from stabletracker.task.observation import observation
 from stabletracker.task.perception import PerceptionConfig
-from stabletracker.task.tracking import observation
 
 
 def test_the_configured_airframe_and_simulator_reach_the_dynamics() -> None:

@@ -12,9 +12,10 @@ import torch
 
 from stabletracker.algorithms.shac.run import resolve_config
 from stabletracker.errors import ConfigError
+from stabletracker.records import tensors
 from stabletracker.task import TaskConfig, TrackingTask
-from stabletracker.task.perception import PerceptionConfig, flatten, perception_reset, perception_step
-from stabletracker.task.tracking import observation
+from stabletracker.task.observation import observation
+from stabletracker.task.perception import PerceptionConfig, perception_reset, perception_step
 
 REAL = PerceptionConfig.from_spec("realistic")
 
@@ -90,7 +91,7 @@ def test_a_reset_agent_restarts_a_locked_track_and_the_others_keep_theirs() -> N
     fresh, seen = perception_reset(
         REAL, task.dt_s, res.state.quad, tgt.pos_w, tgt.vel_w, res.state.noise_key, res.state.noise_step
     )
-    assert all(torch.equal(a, b) for a, b in zip(flatten(p), flatten(fresh), strict=True))
+    assert all(torch.equal(a, b) for a, b in zip(tensors(p), tensors(fresh), strict=True))
     assert torch.equal(res.obs, observation(seen.quad, seen.tgt_pos_w, seen.tgt_vel_w))
     # A restart in the middle of a run draws a new filter start (not the run's first one again).
     first, _ = perception_reset(REAL, task.dt_s, res.state.quad, tgt.pos_w, tgt.vel_w, res.state.noise_key)
@@ -121,8 +122,8 @@ def test_gradients_pass_through_the_filter_and_cut_detaches_it() -> None:
     (grad,) = torch.autograd.grad(est, a0)
     assert torch.isfinite(grad).all() and grad.abs().sum() > 0
     cut = task.cut(state)
-    assert not any(t.requires_grad for t in flatten(cut.perception))
-    assert all(torch.equal(a, b) for a, b in zip(flatten(cut.perception), flatten(state.perception), strict=True))
+    assert not any(t.requires_grad for t in tensors(cut.perception))
+    assert all(torch.equal(a, b) for a, b in zip(tensors(cut.perception), tensors(state.perception), strict=True))
 
 
 def test_a_perception_fraction_mixes_believing_and_true_observers_per_agent_and_episode() -> None:

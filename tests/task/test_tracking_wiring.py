@@ -14,7 +14,7 @@ from scipy.spatial.transform import Rotation
 
 from stabletracker.errors import ConfigError
 from stabletracker.task import RewardWeights, TaskConfig, TrackingTask
-from stabletracker.task.tracking import observation
+from stabletracker.task.observation import observation
 
 H = HEIGHT_M  # target height, m
 

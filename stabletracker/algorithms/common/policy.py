@@ -71,7 +71,7 @@ def trim_record(actor: GaussianActor) -> dict[str, list[float]]:
 def check_airframe(path: str | Path, data: dict[str, Any], allow_change: bool = False) -> bool:
     """Compare the airframe a policy file was trained on with what its name resolves to now.
     Returns True when they are the same vehicle, False for files without the record (written
-    before 2026-12-15: nothing to compare). A different vehicle is a ConfigError naming the
+    by versions without it: nothing to compare). A different vehicle is a ConfigError naming the
     changed parameters, or with ``allow_change`` a warning (and False)."""
     stored = data.get("airframe")
     if not stored:
@@ -138,7 +138,7 @@ class LearnedPolicy:
         self.actor = actor
         self.name = name
         self.task = task or {}
-        # Files written before 2026-12-15 lack the keys: the paper's observation.
+        # Files of older versions lack the keys: the paper's observation.
         self.obs_keys = {k: self.task.get(k, d) for k, d in OBSERVATION_KEYS.items()}
         # True when the file's stored airframe matched what its name resolves to at load time.
         self.same_airframe = False

@@ -1,13 +1,13 @@
 """PPO and SAC (Stable-Baselines3) hyperparameters: one frozen dataclass each, presets quick/paper/tiny.
 
-Both baselines see SHAC's task of 2026-12-14 (``quick_task_d3``: the paper's 16-number
+Both baselines see SHAC's earlier quick task (``task/presets.quick_task_d3``: the paper's 16-number
 observation at d = 3 m, 256 agents in 32 scenes, targets re-drawn every 1000 control steps) and
 its 6 M agent-step budget; SHAC's own quick preset has since become distance-conditioned. The
 networks are the paper's 3 x 512 ELU MLPs for the actor and for the value / Q networks, without
 SHAC's LayerNorm: SB3's ``MlpPolicy`` has no LayerNorm option (a custom policy class would make
 the baselines no longer "SB3 as shipped"). Observations are always normalised by SB3's
 ``VecNormalize`` (running mean/std, clip 10, eps 1e-8: the formula of our ``RunningNorm``, so the
-exported policy file carries it exactly). Settings follow REFERENCE.md §5.
+exported policy file carries it exactly). Settings follow the published drone set-ups (docs/sources.md, PPO and SAC).
 
 Steps are agent-steps (SB3's ``num_timesteps``: one vector step of N agents counts N).
 """
@@ -18,10 +18,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from stabletracker.algorithms.shac.config import preset as shac_preset
-from stabletracker.algorithms.shac.config import quick_task_d3
 from stabletracker.config import replace_nested  # noqa: F401 - re-exported
 from stabletracker.errors import ConfigError
 from stabletracker.task import TaskConfig
+from stabletracker.task.presets import quick_task_d3
 
 
 @dataclass(frozen=True)
@@ -125,7 +125,7 @@ CONFIGS: dict[str, type[PPOConfig] | type[SACConfig]] = {"ppo": PPOConfig, "sac"
 
 
 def _quick(algo: str) -> PPOConfig | SACConfig:
-    # SHAC's quick task of 2026-12-14 (the paper's observation at d = 3 m, 256 agents in 32 scenes,
+    # SHAC's earlier quick task (the paper's observation at d = 3 m, 256 agents in 32 scenes,
     # re-draw every 1000 steps) and its budget of 6 M agent-steps, so the shipped PPO and SAC
     # policies stay reproducible by their recorded commands; SHAC's quick preset has since moved
     # to the distance-conditioned task (docs/training.md).

@@ -24,13 +24,13 @@ import numpy as np
 import torch
 from stable_baselines3.common.vec_env import VecEnv
 
-from stabletracker.envs import ACT_SPACE, StepStats, TrackingVectorEnv, _TaskBacked, _TaskStepper, obs_space
+from stabletracker.envs import ACT_SPACE, StepStats, TaskBacked, TaskStepper, TrackingVectorEnv, obs_space
 from stabletracker.task import TrackingTask
 
 __all__ = ["StepStats", "TrackingVecEnv", "TrackingVectorEnv"]
 
 
-class TrackingVecEnv(_TaskBacked, VecEnv):
+class TrackingVecEnv(TaskBacked, VecEnv):
     """SB3 ``VecEnv`` over one :class:`TrackingTask`: N = ``task.num_agents`` sub-environments.
 
     ``step_wait`` returns obs (N, 16) float32 (already reset where done), rewards (N,) float32,
@@ -45,7 +45,7 @@ class TrackingVecEnv(_TaskBacked, VecEnv):
     render_mode = None  # read by VecEnv.__init__ through get_attr
 
     def __init__(self, task: TrackingTask) -> None:
-        self._core = _TaskStepper(task)
+        self._core = TaskStepper(task)
         self._actions: np.ndarray | None = None
         self._pending_seed: int | None = None
         super().__init__(task.num_agents, obs_space(task), ACT_SPACE)
@@ -73,13 +73,13 @@ class TrackingVecEnv(_TaskBacked, VecEnv):
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         idx = np.flatnonzero(done)
         if idx.size:  # only the few done agents pay for the per-agent dicts
-            final = _TaskStepper._np(res.final_obs[torch.as_tensor(idx, device=self.task.device)])
+            final = TaskStepper._np(res.final_obs[torch.as_tensor(idx, device=self.task.device)])
             timeout = (res.truncated & ~res.terminated).cpu().numpy()[idx]
             for k, i in enumerate(idx.tolist()):
                 infos[i]["terminal_observation"] = final[k]
                 infos[i]["TimeLimit.truncated"] = bool(timeout[k])
         rewards = res.reward.detach().cpu().numpy().astype(np.float32)
-        return _TaskStepper._np(res.obs), rewards, done, infos
+        return TaskStepper._np(res.obs), rewards, done, infos
 
     def close(self) -> None:
         return None

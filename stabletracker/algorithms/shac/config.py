@@ -7,16 +7,17 @@ from dataclasses import dataclass, field
 
 from stabletracker.config import replace_nested
 from stabletracker.errors import ConfigError
-from stabletracker.targets import RandomPathConfig
-from stabletracker.task import RewardWeights, TaskConfig
+from stabletracker.task import TaskConfig
 from stabletracker.task.perception import PerceptionConfig
+from stabletracker.task.presets import quick_task
 from stabletracker.task.randomisation import RandomisationConfig
 from stabletracker.task.sensing import SensorConfig
 
 
 @dataclass(frozen=True)
 class SHACConfig:
-    """Short-Horizon Actor-Critic (Xu et al. 2022) as used for StableTracker (REFERENCE.md §3)."""
+    """Short-Horizon Actor-Critic (Xu et al., ICLR 2022; docs/sources.md) as used for StableTracker
+    (the paper Sec. III-C; docs/training.md)."""
 
     task: TaskConfig = field(default_factory=TaskConfig)
     total_steps: int = 100_000_000  # agent-steps (env steps x agents)
@@ -76,46 +77,10 @@ class SHACConfig:
         return self.horizon * self.task.num_agents
 
 
-def quick_task_d3() -> TaskConfig:
-    """The quick preset's task until 2026-12-15, which PPO and SAC still train on: the paper's
-    16-number observation at a fixed d = 3 m, 256 agents in 32 scenes."""
-    # Perception weight c0 = 0.25 instead of VisFly's 0.05: with 0.05 the drone settled 0.23 m
-    # above the target (|e_V| 0.13-0.38 on the test shapes), because cos-shaped R_per is flat near
-    # its optimum; 0.25 brought |e_V| to 0.02-0.10 up to 2 m/s (docs/training.md, same seed).
-    # Path speeds 0.5-5 m/s per control point instead of 0-4: a loop spends its time on its slow
-    # parts, so with 0-4 m/s only 10 % of the training time was at >= 3 m/s (the bar's top speed)
-    # and 2.4 % at >= 5 m/s^2 of turning acceleration; with 0.5-5 m/s 29 % and 7.8 %
-    # (SampledTrajectory.time_share). Over seeds 0-5 the median lost fraction on the validation
-    # suite went from 5.2 % to 2.2 %, at 4 m/s from 18.9 % to 8.8 % (docs/training.md).
-    # Random starts banked up to 90 deg (the paper starts level): the policies trained from level
-    # starts flipped over after levelling out from a 75 deg bank (recovery suite, 31 % lost, median
-    # of seeds 0-3) and on one test shape at a tight corner. With banked starts 6.9 %, and the
-    # validation medians fell too (2.2 -> 1.2 % overall, 8.8 -> 4.7 % at 4 m/s; docs/training.md).
-    # Targets re-drawn every 1000 control steps (one 30 s episode) so that ~6 M steps still see
-    # hundreds of different paths.
-    # Unmirrored loops (all turning left), as the shipped PPO/SAC policies were trained, so that
-    # their recorded commands still reproduce them; SHAC's quick preset mirrors half (below).
-    return TaskConfig(num_scenes=32, agents_per_scene=8, redraw_every_steps=1000,
-                      reward=RewardWeights(perception=0.25),
-                      paths=RandomPathConfig(speed_min_mps=0.5, speed_max_mps=5.0, mirror_fraction=0.0),
-                      start_tilt_max_deg=90.0)
-
-
 def _quick() -> SHACConfig:
-    # The recipe of 2026-12-15 (docs/training.md, "The distance-conditioned recipe"), on the task above
-    # plus what the distance-conditioned tracker needs. Each choice was measured on the held-out
-    # validation loops, never on 8/B/D:
-    # * d drawn per agent from 1-6 m at every start and re-drawn mid-flight 0.1 times per s, and
-    #   observed (18 numbers): the policy holds any d instead of the 3 m it was trained at.
-    # * The attitude observed in the heading frame (yaw removed, w >= 0). With the paper's q_W the
-    #   policies failed from the front on half the validation loops (15 % lost at 1 m/s, 80-90 %
-    #   on the loops heading south/west): every training start had yaw in [pi, 3 pi), i.e. w <= 0,
-    #   so evaluation starts with w > 0 were unfamiliar inputs. Heading-frame: 0 % lost.
-    # * An image-centring term (c_img 0.3 per rad), c1 = 0.1 per m of distance error and a
-    #   penalty on the velocity relative to the target (0.02 per m/s): with c1 = 0.02 the range
-    #   error was 0.17-0.53 m at 1-2 m/s at 1.5 and 4.5 m; the image term alone taught the policy to
-    #   orbit the target at ~1 rad/s, 0.6-0.8 m above it, nose tilted at it (the relative-velocity
-    #   term stops that).
+    # The distance-conditioned recipe (docs/training.md) on task/presets.quick_task (the task's
+    # choices are explained there). Each choice was measured on held-out validation loops, never
+    # on 8/B/D:
     # * The policy std scheduled from 0.2 to 0.05 instead of learned (~0.18 at the end): the
     #   steady vertical offset was a train/flight mismatch. Sampling actions with the training
     #   std, a policy centred the target (signed e_V -0.004); flying its mean it sat 4 cm low
@@ -123,36 +88,14 @@ def _quick() -> SHACConfig:
     # * 1024 agents (128 scenes) per window, a 2 x 256 actor and critic, 2 critic passes, actor
     #   learning rate 1e-3: the window costs the simulator's per-step overhead more than its
     #   width, so 4x the agents cost 1.5-2x the window time, and the larger batch allows the
-    #   larger learning rate. Whole trainings, alone with 2 threads: 3.4e4 agent-steps/s (the
-    #   previous preset 1.7e4).
-    # * Since the second iteration (docs/training.md, "Both senses of turning"): half the training
-    #   loops mirrored (RandomPathConfig.mirror_fraction, the default now). Every loop used to go
-    #   round by increasing angle, i.e. turn left; the policies held the distance in left turns
-    #   only (seed 0 of the first recipe: |e_d| 0.14 m on a validation loop at 3 m/s, 0.90 m on its
-    #   mirror image). Judged on the `validation_bar` suite (the bar's checks on held-out loops
-    #   turning both ways, never 8/B/D), then: image 0.45 per rad with a 0.005 rad smoothing
-    #   (a steeper pull in the last few mrad: slow |e_V| 0.063 -> 0.044 on seed 0), c1 = 0.15 per m,
-    #   and 4 M agent-steps so that the recipe fits two minutes. Image 0.5-0.6 centred better
-    #   but lost the target in tight turns at 3 m/s (4.6-68 %); 0.45 with c1 0.15 and the default
-    #   0.02 rad smoothing left slow |e_V| at 0.063 on two of three seeds.
-    # * Not (yet) the slow-target vertical pull of the third iteration (docs/training.md,
-    #   `task.reward.image_slow_vertical=0.45`): it centres every seed (slow |e_V| 0.018-0.027) but
-    #   its 10-seed sweep passed the bar on 6 (4 lost 7-18 % at 3 m/s), against 8 for this recipe,
-    #   which the shipped policy was trained with.
-    # * Since 2026-12-15, afternoon (docs/training.md, "The vertical trim"): after training, the final
+    #   larger learning rate. 4 M agent-steps so that the recipe fits two minutes on a fast CPU.
+    # * The vertical trim (docs/training.md, "The vertical trim"): after training, the final
     #   policy's steady vertical offset is measured on held-out slow loops and trimmed out of its
     #   input (evaluation/trim.py, ~5 s). The height a policy settles at differs between seeds
     #   (slow |e_V| at 3 m 0.026-0.056 over 10 seeds); every way of pinning it in training lost
     #   the target in fast turns. On validation_bar the trim took the 10 seeds' slow |e_V| to
     #   0.033-0.042 (from 0.033-0.064) and left their 3 m/s losses as they were.
-    base = quick_task_d3()
-    task = dataclasses.replace(
-        base, num_scenes=128, distance_range_m=(1.0, 6.0), distance_changes_per_s=0.1, obs_distance=True,
-        obs_attitude="heading", paths=dataclasses.replace(base.paths, mirror_fraction=0.5),
-        reward=dataclasses.replace(
-            base.reward, image=0.45, image_smooth_rad=0.005, distance=0.15, relative_velocity=0.02
-        ),
-    )  # fmt: skip
+    task = quick_task()
     return SHACConfig(
         task=task,
         total_steps=4_000_000,
@@ -227,4 +170,4 @@ def preset(name: str) -> SHACConfig:
     return PRESETS[name]()
 
 
-__all__ = ["PRESETS", "SHACConfig", "dataclasses", "preset", "quick_task_d3", "replace_nested"]
+__all__ = ["PRESETS", "SHACConfig", "dataclasses", "preset", "replace_nested"]

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import math
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from stabletracker import records
 from stabletracker.algorithms.common import distributed as ddp
 from stabletracker.algorithms.common.checkpoint import save_atomic
 from stabletracker.algorithms.common.networks import Critic, GaussianActor
@@ -29,10 +31,6 @@ from stabletracker.config import to_dict
 from stabletracker.dynamics import QuadState
 from stabletracker.errors import NonFiniteError
 from stabletracker.task import ACT_DIM, TaskState, TrackingTask
-from stabletracker.task.perception import flatten as perception_tensors
-from stabletracker.task.perception import unflatten as perception_state
-from stabletracker.task.randomisation import flatten as world_tensors
-from stabletracker.task.randomisation import unflatten as world_state
 from stabletracker.task.reward import RewardTerms
 
 
@@ -273,21 +271,8 @@ class SHAC:
                 "shuffle": self.shuffle_gen.get_state(),
                 "torch": torch.get_rng_state(),
             },
-            "task_state": {
-                "quad": list(self.state.quad),
-                "time_s": self.state.time_s,
-                "prev_action": self.state.prev_action,
-                "episode_step": self.state.episode_step,
-                "distance_m": self.state.distance_m,
-                "noise_key": self.state.noise_key,
-                "noise_step": self.state.noise_step,
-                "redraw_step": self.state.redraw_step,
-                # Realistic perception only: the frames in flight and the target filter.
-                "perception": None if self.state.perception is None else perception_tensors(self.state.perception),
-                # Randomised training only: each agent's drawn vehicle and wind; with memory, the history.
-                "world": None if self.state.world is None else world_tensors(self.state.world),
-                "history": self.state.history,
-            },
+            # Every field of the state record, nested records as dicts (stabletracker/records.py).
+            "task_state": records.to_tree(self.state),
             "obs": self.obs,
             "target": {
                 "pos_w": tgt.pos_w,
@@ -322,15 +307,7 @@ class SHAC:
         self.shuffle_gen.set_state(g["shuffle"])
         torch.set_rng_state(g["torch"])
         ts, c = data["task_state"], data["counters"]
-        # Checkpoints from before 2026-12-15 (afternoon) kept the re-draw counter on the task.
-        redraw_step = int(ts.get("redraw_step", c.get("steps_since_redraw", 0)))
-        self.state = TaskState(
-            QuadState(*ts["quad"]), ts["time_s"], ts["prev_action"], ts["episode_step"], ts["distance_m"],
-            ts["noise_key"], ts["noise_step"], redraw_step,
-            None if ts.get("perception") is None else perception_state(ts["perception"]),
-            None if ts.get("world") is None else world_state(ts["world"]),
-            ts.get("history"),
-        )
+        self.state = records.from_tree(TaskState, ts if isinstance(ts["quad"], dict) else _listed_task_state(ts, c))
         self.task.agent_keys = self.state.noise_key
         self.obs = data["obs"]
         t = dict(data["target"])
@@ -356,3 +333,34 @@ class SHAC:
             {**meta, "global_steps": self.global_steps},
         )
 
+
+
+def _listed_task_state(ts: dict[str, Any], counters: dict[str, Any]) -> dict[str, Any]:
+    """A checkpoint written before the state was saved as a tree (its records as tensor lists,
+    in field order) as the tree :func:`stabletracker.records.from_tree` reads, so older runs resume."""
+    from stabletracker.task.perception import PerceptionState
+    from stabletracker.task.randomisation import AgentWorld
+
+    def tree(cls: type, flat: list[Any]) -> dict[str, Any]:
+        out, rest = {}, list(flat)
+        hints = typing.get_type_hints(cls)
+        for name in cls._fields:
+            sub = records.record_type(hints[name])
+            if sub is None:
+                out[name] = rest.pop(0)
+            else:
+                n = _leaf_count(sub)
+                out[name], rest = tree(sub, rest[:n]), rest[n:]
+        return out
+
+    def _leaf_count(cls: type) -> int:
+        hints = typing.get_type_hints(cls)
+        return sum(_leaf_count(sub) if (sub := records.record_type(hints[name])) else 1 for name in cls._fields)
+
+    old = dict(ts)
+    old["quad"] = tree(QuadState, ts["quad"])
+    # The oldest checkpoints kept the re-draw counter on the task.
+    old["redraw_step"] = int(ts.get("redraw_step", counters.get("steps_since_redraw", 0)))
+    for name, cls in (("perception", PerceptionState), ("world", AgentWorld)):
+        old[name] = None if ts.get(name) is None else tree(cls, ts[name])
+    return old

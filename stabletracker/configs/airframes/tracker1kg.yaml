@@ -1,4 +1,4 @@
-# A 1 kg class tracking quadrotor like the one Elastic Tracker flew (0.98 kg, REFERENCE.md §4).
+# A 1 kg class tracking quadrotor like the one Elastic Tracker flew (0.98 kg; docs/sources.md, Elastic Tracker).
 # Inertia and drag scaled from the VisFly frame by mass and arm length (our estimate, not measured).
 name: tracker1kg
 mass_kg: 0.98

@@ -1,4 +1,4 @@
-# VisFly default quadrotor ("drone_state"), the paper's simulator (REFERENCE.md §2).
+# VisFly default quadrotor ("drone_state"), the paper's simulator (docs/sources.md, VisFly).
 name: visfly
 mass_kg: 0.46
 inertia_kgm2: [1.01e-3, 1.53e-3, 2.03e-3]

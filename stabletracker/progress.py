@@ -1,0 +1,48 @@
+"""One progress display for long work (training, evaluation): a tqdm bar in a terminal; in a log
+file (no terminal) a flushed line every 30 s instead, because a bar's carriage returns would sit
+in the line buffer until the end."""
+
+from __future__ import annotations
+
+import sys
+import time
+
+LOG_EVERY_S = 30.0
+
+
+class Progress:
+    """``update(k)`` after k more of ``total`` units; ``note(**values)`` shows values beside it."""
+
+    def __init__(self, desc: str, total: int, initial: int = 0, unit: str = "step") -> None:
+        self.desc, self.total, self.done, self.unit = desc, total, initial, unit
+        self.initial = initial
+        self.t0 = self.last = time.perf_counter()
+        self.notes: dict[str, str] = {}
+        self.bar = None
+        if sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=initial, desc=desc, unit=unit, unit_scale=True, leave=False,
+                            dynamic_ncols=True, file=sys.stderr, mininterval=2.0)  # fmt: skip
+
+    def update(self, k: int) -> None:
+        self.done += k
+        if self.bar is not None:
+            self.bar.update(k)
+            return
+        now = time.perf_counter()
+        if now - self.last >= LOG_EVERY_S and self.done > self.initial:
+            self.last = now
+            eta = (now - self.t0) / (self.done - self.initial) * (self.total - self.done)
+            notes = "".join(f", {k} {v}" for k, v in self.notes.items())
+            print(f"{self.desc}: {self.done}/{self.total} {self.unit}s, {now - self.t0:.0f} s, ETA {eta:.0f} s{notes}",
+                  file=sys.stderr, flush=True)  # fmt: skip
+
+    def note(self, **values: str) -> None:
+        self.notes.update(values)
+        if self.bar is not None:
+            self.bar.set_postfix(self.notes)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
