@@ -72,11 +72,13 @@ def test_resume_across_target_redraws_and_truncations_is_bit_identical(tmp_path:
 
 
 def test_a_checkpoint_from_before_the_counter_moved_into_the_state_resumes_its_count() -> None:
-    """Checkpoints written before 2026-12-15 (afternoon) kept the re-draw counter with the task
-    (``counters.steps_since_redraw``); loading one puts it into ``TaskState.redraw_step``."""
+    """The oldest checkpoints kept the re-draw counter with the task (``counters.steps_since_redraw``)
+    and each record as a tensor list; loading one puts the counter into ``TaskState.redraw_step``."""
     cfg = _cfg()
     old = SHAC(cfg, seed=4).state_dict()
-    del old["task_state"]["redraw_step"]
+    ts = old["task_state"]
+    old["task_state"] = {**{k: ts[k] for k in ("time_s", "prev_action", "episode_step", "distance_m", "noise_key",
+                                               "noise_step")}, "quad": list(ts["quad"].values())}  # fmt: skip
     old["counters"]["steps_since_redraw"] = 3
     algo = SHAC(cfg, seed=4)
     algo.load_state_dict(old)
