@@ -9,7 +9,10 @@ paper's baselines do (the target position is assumed known).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -27,6 +30,8 @@ class FollowerPolicy:
     """``act(task, state, obs) -> (N, 4)`` CTBR action; stateless."""
 
     name = "follower"
+    obs_keys: Mapping[str, Any] = MappingProxyType({})  # reads the true state, not the observation
+    batch_block = 1  # not padded: the runs agree alone and batched to round-off (evaluation/rollout.py)
 
     def __init__(self, cfg: FollowerConfig | None = None) -> None:
         self.cfg = cfg or FollowerConfig()

@@ -1,7 +1,7 @@
 """The policy's CTBR action <-> PX4's SET_ATTITUDE_TARGET (normalised thrust, body rates).
 
 The policy's collective command u0 in [-1, 1] means a thrust of ``(u0 + 1) / 2 * m * a_max`` N
-with a_max = ``ctbr_max_acc_g * g`` (dynamics/quadrotor.py); u1..3 mean body rates (FLU)
+with a_max = ``ctbr_max_acc_g * g`` (dynamics/actuation.py, the simulator's own map); u1..3 mean body rates (FLU)
 ``u * ctbr_max_rate_radps``. PX4 takes thrust normalised to [0, 1] of its full throttle, which
 on a real vehicle is not known in newtons. We calibrate the map at one point, hover, and assume
 it linear through zero (PX4 linearises its own thrust curve with THR_MDL_FAC):
@@ -22,6 +22,7 @@ import numpy as np
 
 from stabletracker.deploy.frames import frd_flu
 from stabletracker.dynamics import Airframe
+from stabletracker.dynamics.actuation import collective_command, collective_thrust_n
 from stabletracker.errors import ConfigError
 
 
@@ -49,7 +50,7 @@ class ThrustMap:
     def setpoint(self, action: np.ndarray) -> tuple[float, np.ndarray]:
         """CTBR action (4,) -> (normalised thrust in [0, 1], FRD body rates (3,) rad/s)."""
         u = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-        thrust_n = (u[0] + 1.0) * 0.5 * self.mass_kg * self.max_acc_mps2
+        thrust_n = collective_thrust_n(u[0], self.mass_kg, self.max_acc_mps2)
         thrust = min(max(self.hover_throttle * thrust_n / (self.mass_kg * self.gravity_mps2), 0.0), 1.0)
         return thrust, frd_flu(u[1:] * np.asarray(self.max_rate_radps))
 
@@ -57,7 +58,7 @@ class ThrustMap:
         """The inverse (what our stand-in vehicle flies): (normalised thrust, FRD rates) -> (4,)
         CTBR action, clipped to [-1, 1] (NaN stays NaN)."""
         thrust_n = thrust / self.hover_throttle * self.mass_kg * self.gravity_mps2
-        u0 = 2.0 * thrust_n / (self.mass_kg * self.max_acc_mps2) - 1.0
+        u0 = collective_command(thrust_n, self.mass_kg, self.max_acc_mps2)
         rates = frd_flu(np.asarray(rates_frd_radps, dtype=np.float64)) / np.asarray(self.max_rate_radps)
         return np.clip(np.concatenate(([u0], rates)), -1.0, 1.0)
 

@@ -35,6 +35,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from stabletracker.dynamics.actuation import allocation_matrix, collective_thrust_n, hover_command
 from stabletracker.dynamics.columns import clamp_straight_through, columns, const_matvec
 from stabletracker.dynamics.params import Airframe, Plant, SimConfig
 from stabletracker.dynamics.rotations import (
@@ -46,19 +47,6 @@ from stabletracker.dynamics.rotations import (
     rotmat_parts,
 )
 from stabletracker.dynamics.state import AgentPlant, QuadState
-
-
-def allocation_matrix(airframe: Airframe) -> Tensor:
-    """(4, 4) float64 map from rotor thrusts (N) to [collective thrust N, tau_x, tau_y, tau_z N m].
-
-    Rotor i at body (x_i, y_i, 0) pushing +z gives torque r x F = (y_i T_i, -x_i T_i, 0), plus the
-    reaction torque s_i k T_i about z with spin signs s = (+1, -1, +1, -1).
-    """
-    a = airframe.arm_length_m / math.sqrt(2.0)
-    x = torch.tensor([a, -a, -a, a], dtype=torch.float64)
-    y = torch.tensor([a, a, -a, -a], dtype=torch.float64)
-    s = torch.tensor([1.0, -1.0, 1.0, -1.0], dtype=torch.float64)
-    return torch.stack((torch.ones(4, dtype=torch.float64), y, -x, s * airframe.yaw_torque_coeff_m))
 
 
 class _Parts(NamedTuple):
@@ -165,7 +153,7 @@ class Quadrotor:
     @property
     def hover_action(self) -> Tensor:
         """(4,) CTBR action that hovers: u0 = 2 m g / (m a_max) - 1, zero rates."""
-        u0 = 2.0 * self.sim.gravity_mps2 / self.max_acc_mps2 - 1.0
+        u0 = hover_command(self.sim.gravity_mps2, self.max_acc_mps2)
         return torch.tensor([u0, 0.0, 0.0, 0.0], dtype=self.dtype, device=self.device)
 
     @property
@@ -215,7 +203,7 @@ class Quadrotor:
     def _ctbr_setpoint(self, action: Tensor) -> tuple[Tensor, Parts]:
         """CTBR action (N, 4) in [-1, 1] -> (collective thrust (N,) N, body-rate setpoint parts rad/s)."""
         u = self._clamp(action, -1.0, 1.0).unbind(-1)
-        thrust_n = (u[0] + 1.0) * (0.5 * self.mass_kg * self.max_acc_mps2)
+        thrust_n = collective_thrust_n(u[0], self.mass_kg, self.max_acc_mps2)
         return thrust_n, tuple(u[i + 1] * self.max_rate_radps[i] for i in range(3))
 
     def _rate_controller(self, x: _Parts, thrust_n: Tensor, omega_des: Parts) -> Parts:

@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -39,10 +40,14 @@ from stabletracker.task.randomisation import RandomisationConfig
 
 class Policy(Protocol):
     """What the evaluator drives: the learned policies and the classical baselines alike.
-    Optional attribute ``batch_block`` (int, runs): pad the batch to whole blocks (see
-    :func:`evaluate`)."""
+
+    ``obs_keys``: the TaskConfig observation keys the policy was trained with (``{}``: the task's
+    own, for policies that read the true state); ``batch_block`` (runs): pad the batch to whole
+    blocks (see :func:`evaluate`; 1: no padding)."""
 
     name: str
+    obs_keys: Mapping[str, Any]
+    batch_block: int
 
     def reset(self, task: TrackingTask, state: TaskState) -> None: ...
 
@@ -189,6 +194,7 @@ def _desired_distances(specs: list[RunSpec], steps: int, dt_s: float) -> Tensor:
 def _eval_task(
     policy: Policy, batch: list[RunSpec], base: TaskConfig, steps: int, seed: int, device: str,
     perturbation: Perturbation | None = None, perception: PerceptionConfig | None = None,
+    sim: RotorPyConfig | None = None,
 ) -> tuple[TrackingTask, TaskState, Tensor]:
     """The evaluation task of ``batch`` (one run per scene) and its start state and observation,
     with ``perception`` (default ideal) between the world and the policy, whatever the policy was
@@ -197,7 +203,7 @@ def _eval_task(
     # the noise draws do not depend on it, so every policy still sees identical conditions.
     cfg = dataclasses.replace(
         base, num_scenes=len(batch), agents_per_scene=1, episode_steps=steps + 1, redraw_every_steps=0,
-        **getattr(policy, "obs_keys", {}), distance_range_m=None, distance_changes_per_s=0.0,
+        **policy.obs_keys, distance_range_m=None, distance_changes_per_s=0.0,
         perception=perception or PerceptionConfig(), perception_fraction=1.0,
         # Evaluation flies the runs' own conditions: no training randomisation, no drawn paths.
         randomisation=RandomisationConfig(), agile_fraction=0.0,
@@ -208,7 +214,8 @@ def _eval_task(
     # default perturbation changes nothing: the nominal plant, still air, the configured camera.
     p = perturbation or Perturbation()
     task = TrackingTask(p.task_config(cfg), target=target, generator=gen, device=device, plant=p.plant(),
-                        wind=p.wind(), believed_camera=cfg.camera)  # fmt: skip
+                        wind=p.wind(), believed_camera=cfg.camera,
+                        simulator=None if sim is None else lambda quad: RotorPyQuadrotor(quad, sim))  # fmt: skip
     dist = torch.tensor([s.distance_m for s in batch], dtype=task.dtype)
     persp = torch.tensor([s.perspective_deg for s in batch], dtype=task.dtype)
     tilt = torch.tensor([s.start_tilt_deg for s in batch], dtype=task.dtype)
@@ -340,17 +347,16 @@ def evaluate(
     # vectorised path and a run's result is bit-identical alone or in any batch. The baselines do
     # not pad (the planner's cost and statistics grow with the batch); their runs agree alone and
     # batched to float round-off.
-    block = getattr(policy, "batch_block", 1) if sim is None else 1  # RotorPy: padded runs would cost seconds
+    block = policy.batch_block if sim is None else 1  # RotorPy: padded runs would cost seconds
     batch = specs + [specs[0]] * (-len(specs) % block)
     steps = round(specs[0].duration_s / base.sim.ctrl_dt_s)
-    task, state, obs = _eval_task(policy, batch, base, steps, seed, device, perturbation, perception)
-    if sim is not None:  # the same task (targets, metrics, termination) around the other simulator
-        task.quad = RotorPyQuadrotor(task.quad, sim)  # type: ignore[assignment]
+    # With ``sim`` the same task (targets, metrics, termination) around the other simulator.
+    task, state, obs = _eval_task(policy, batch, base, steps, seed, device, perturbation, perception, sim)
     desired = _desired_distances(batch, steps, task.dt_s).to(task.device, task.dtype)  # (T, B)
     prec = _PerceptionRecorder() if task.perception is not None else None
     policy.reset(task, state)
     rec = _Recorder(len(batch), task.device)
-    bar = Progress(f"eval {getattr(policy, 'name', '?')} ({len(specs)} runs)", steps) if progress else None
+    bar = Progress(f"eval {policy.name} ({len(specs)} runs)", steps) if progress else None
     with torch.no_grad():
         for k in range(steps):
             if k and not torch.equal(desired[k], desired[k - 1]):  # a scheduled change: observed next

@@ -35,6 +35,7 @@ per agent at every (re)start from ``distance_range_m`` and change it mid-episode
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 import torch
 from torch import Tensor
@@ -76,7 +77,8 @@ class TrackingTask:
     flown vehicle differs from the configured airframe (:class:`~stabletracker.dynamics.Plant`)
     and the air moves (:mod:`stabletracker.task.wind`); None: the nominal, still-air task.
     ``believed_camera``: the camera mount the estimator assumes when ``cfg.camera`` is the true,
-    perturbed one (default: ``cfg.camera``).
+    perturbed one (default: ``cfg.camera``). ``simulator``: flies the agents in another simulator
+    built around this task's :class:`~stabletracker.dynamics.Quadrotor` (evaluation's ``--sim``).
     """
 
     def __init__(
@@ -90,6 +92,7 @@ class TrackingTask:
         plant: Plant | None = None,
         wind: WindConfig | None = None,
         believed_camera: CameraConfig | None = None,
+        simulator: Callable[[Quadrotor], Quadrotor] | None = None,
     ) -> None:
         self.cfg = cfg = cfg or TaskConfig()
         self.device = torch.device(device or "cpu")
@@ -98,7 +101,10 @@ class TrackingTask:
         sim = cfg.sim
         if cfg.randomisation.max_delay_steps > sim.command_delay_steps:  # the queue holds the longest drawn delay
             sim = dataclasses.replace(sim, command_delay_steps=cfg.randomisation.max_delay_steps)
-        self.quad = Quadrotor(Airframe.builtin(cfg.airframe), sim, self.device, dtype, plant=plant)
+        quad = Quadrotor(Airframe.builtin(cfg.airframe), sim, self.device, dtype, plant=plant)
+        # Another simulator behind the same interface (initial_state, step_ctbr, hover_action), built
+        # around ours so that it shares the airframe and the controller (dynamics/rotorpy_sim.py).
+        self.quad = quad if simulator is None else simulator(quad)
         self.randomisation = cfg.randomisation if cfg.randomisation.active else None
         self.wind = None if wind is None or wind.calm else wind
         self.perception = cfg.perception if cfg.perception.realistic else None

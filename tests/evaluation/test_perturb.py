@@ -25,6 +25,8 @@ class _Scripted:
     """Hover until step ``at``, then a roll-rate command: when the drone first turns shows the delay."""
 
     name = "scripted"
+    obs_keys: dict = {}  # noqa: RUF012 - the Policy protocol (never mutated)
+    batch_block = 1
 
     def __init__(self, at: int) -> None:
         self.at, self.k = at, 0

@@ -27,6 +27,8 @@ class NoisyObsPolicy:
     """Follower plus a small term of the (noisy) observation: its actions depend on obs noise."""
 
     name = "noisy-obs"
+    obs_keys: dict = {}  # noqa: RUF012 - the Policy protocol (never mutated)
+    batch_block = 1
 
     def __init__(self) -> None:
         self.follower = FollowerPolicy()
@@ -44,6 +46,8 @@ class DropPolicy:
     """Zero thrust: the drone falls and crashes."""
 
     name = "drop"
+    obs_keys: dict = {}  # noqa: RUF012 - the Policy protocol (never mutated)
+    batch_block = 1
 
     def reset(self, task, state) -> None:
         return None

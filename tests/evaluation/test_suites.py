@@ -111,6 +111,8 @@ def test_aggregate_against_hand_computed_means() -> None:
 
 
 class _Recorder:
+    obs_keys: dict = {}  # noqa: RUF012 - the Policy protocol (never mutated)
+    batch_block = 1
     """Zero-command policy that records the task's generator state at each step."""
 
     def __init__(self, action: float) -> None:
@@ -193,6 +195,8 @@ class _Cut:
     """Motors off: the drone falls and crashes (terminates) within about a second."""
 
     name = "cut"
+    obs_keys: dict = {}  # noqa: RUF012 - the Policy protocol (never mutated)
+    batch_block = 1
 
     def reset(self, task, state) -> None:
         pass

@@ -23,8 +23,10 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from types import MappingProxyType
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -105,6 +107,8 @@ class PlannerPolicy:
     replanning latency (wall time of each batched replan) and solver failures."""
 
     name = "planner"
+    obs_keys: Mapping[str, Any] = MappingProxyType({})  # reads the true state, not the observation
+    batch_block = 1  # not padded: the runs agree alone and batched to round-off (evaluation/rollout.py)
 
     def __init__(self, cfg: PlannerConfig | None = None) -> None:
         self.cfg = cfg or PlannerConfig()
