@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from stabletracker.evaluation.compare import evaluate_policies
-from stabletracker.evaluation.rollout import RunSpec
+from stabletracker.evaluation.spec import RunSpec
 
 LOOPS = ("val0", "val5", "tight0", "tight1", "tight3", "tight5")  # held-out: never trained or tested on
 

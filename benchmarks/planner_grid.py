@@ -20,7 +20,8 @@ import numpy as np
 import torch
 
 from stabletracker.baselines.planner import LbfgsConfig, PlannerConfig, PlannerPolicy
-from stabletracker.evaluation.rollout import RunSpec, evaluate
+from stabletracker.evaluation.rollout import evaluate
+from stabletracker.evaluation.spec import RunSpec
 
 TRAJECTORIES = ("8", "B", "D")
 SPEEDS_MPS = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)

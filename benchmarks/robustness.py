@@ -23,7 +23,7 @@ import torch
 
 from stabletracker.evaluation.compare import evaluate_policies
 from stabletracker.evaluation.perturb import Perturbation
-from stabletracker.evaluation.rollout import RunSpec
+from stabletracker.evaluation.spec import RunSpec
 
 POLICIES = ("checkpoints/shac_quick", "checkpoints/ppo_quick", "checkpoints/sac_quick", "follower", "planner")
 TRAJECTORIES = ("8", "B", "D")

@@ -17,7 +17,8 @@ import pytest
 
 from stabletracker.algorithms.common.policy import LearnedPolicy
 from stabletracker.evaluation.bar import check_bar
-from stabletracker.evaluation.rollout import RunSpec, evaluate
+from stabletracker.evaluation.rollout import evaluate
+from stabletracker.evaluation.spec import RunSpec
 
 SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "shac_quick"
 DISTANCES_M = (1.5, 3.0, 4.5)

@@ -9,7 +9,7 @@ from stabletracker.deploy.mavlink import MavlinkLink
 from stabletracker.deploy.node import FlyConfig, FlyNode, FlyReport
 from stabletracker.deploy.policy import PolicyController
 from stabletracker.deploy.vehicle import SimVehicle, VehicleConfig, VehicleResult
-from stabletracker.evaluation.rollout import RunSpec, build_target
+from stabletracker.evaluation.spec import RunSpec, build_target
 
 
 def fly(policy: str, url: str, cfg: FlyConfig, target: str = "mavlink:2", runtime: str = "torch",

@@ -40,7 +40,7 @@ from stabletracker.deploy.thrust import ThrustMap
 from stabletracker.dynamics import Airframe
 from stabletracker.dynamics.rotations import quat_from_yaw, yaw_of
 from stabletracker.errors import ConfigError
-from stabletracker.evaluation.rollout import RunSpec, build_target
+from stabletracker.evaluation.spec import RunSpec, build_target
 from stabletracker.task import TaskConfig, TrackingTask
 
 TARGET_SYSID = 2

@@ -15,10 +15,11 @@ from typing import Any
 from stabletracker.config import check_unique_keys
 from stabletracker.dynamics.rotorpy_sim import parse_sim
 from stabletracker.errors import ConfigError
-from stabletracker.evaluation.output import aggregate, camera_block, save_evaluation
+from stabletracker.evaluation.output import EvalResult, aggregate, camera_block, save_evaluation
 from stabletracker.evaluation.perturb import Perturbation
 from stabletracker.evaluation.policies import labels_for, load_policy, task_config_for
-from stabletracker.evaluation.rollout import EvalResult, RunSpec, evaluate
+from stabletracker.evaluation.rollout import evaluate
+from stabletracker.evaluation.spec import RunSpec
 from stabletracker.evaluation.suites import suite_sensor
 from stabletracker.task.perception import PerceptionConfig
 

@@ -13,18 +13,109 @@ non-finite number is a one-line error naming the run and the quantity, never a f
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from stabletracker.atomic import write_atomic
 from stabletracker.errors import NonFiniteError
-from stabletracker.evaluation.rollout import EvalResult
+from stabletracker.evaluation.metrics import distance_responses, summarize
+from stabletracker.evaluation.spec import RunSpec
 from stabletracker.task import CameraConfig
+
+
+@dataclass
+class EvalResult:
+    """Time series of B runs over T steps (numpy, float64) and the run specs."""
+
+    specs: list[RunSpec]
+    dt_s: float
+    e_h: np.ndarray  # (B, T)
+    e_v: np.ndarray
+    e_d: np.ndarray  # m
+    lost: np.ndarray  # bool
+    drone_pos_w: np.ndarray  # (B, T, 3)
+    drone_vel_w: np.ndarray  # (B, T, 3) m/s
+    drone_quat_wxyz: np.ndarray  # (B, T, 4) body FLU -> world ENU
+    target_pos_w: np.ndarray  # (B, T, 3)
+    target_vel_w: np.ndarray  # (B, T, 3) m/s
+    target_cam: np.ndarray  # (B, T, 3) m, target in the camera frame (right, down, depth)
+    actions: np.ndarray  # (B, T, 4) normalised CTBR commands
+    curvature_inv_m: np.ndarray  # (B, T)
+    desired_distance_m: np.ndarray  # (B, T) m, the d in force at each sample
+    # Realistic sensing only (else None): the perception series of :class:`_PerceptionRecorder`,
+    # saved with a "perception_" prefix.
+    perception: dict[str, np.ndarray] | None = None
+
+    @property
+    def t_s(self) -> np.ndarray:
+        """(T,) s, time of each sample (after each control step)."""
+        return self.dt_s * np.arange(1, self.e_h.shape[1] + 1)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every series and the per-run spec columns, as saved in a suite's ``POLICY.npz``."""
+        out = {"t_s": self.t_s}
+        for f in dataclasses.fields(self):
+            if f.name not in ("specs", "dt_s", "perception"):
+                out[f.name] = getattr(self, f.name)
+        out.update({f"perception_{k}": v for k, v in (self.perception or {}).items()})
+        out["trajectory"] = np.array([s.trajectory for s in self.specs])
+        out["speed_mps"] = np.array([s.speed_mps for s in self.specs], dtype=np.float64)
+        out["distance_m"] = np.array([s.distance_m for s in self.specs], dtype=np.float64)
+        out["perspective_deg"] = np.array([s.perspective_deg for s in self.specs], dtype=np.float64)
+        out["start_tilt_deg"] = np.array([s.start_tilt_deg for s in self.specs], dtype=np.float64)
+        return out
+
+    def summary(self, window_s: float = 0.5) -> list[dict]:
+        t = lambda x: torch.as_tensor(x)  # noqa: E731
+        s = summarize(t(self.e_h), t(self.e_v), t(self.e_d), t(self.lost), self.dt_s, window_s)
+        responses = distance_responses(self.e_d, self.desired_distance_m, self.dt_s)
+        runs = []
+        for i, spec in enumerate(self.specs):
+            runs.append(
+                {
+                    # float(): the JSON schema promises numbers of type float, also for int specs.
+                    "trajectory": spec.trajectory,
+                    "speed": float(spec.speed_mps),
+                    "distance": float(spec.distance_m),
+                    "perspective_deg": float(spec.perspective_deg),
+                    "duration_s": float(spec.duration_s),
+                    "start_tilt_deg": float(spec.start_tilt_deg),
+                    "mae": {
+                        "e_H": float(s.mae_e_h[i]),
+                        "e_V": float(s.mae_e_v[i]),
+                        "e_d": float(s.mae_e_d[i]),
+                    },
+                    "std": {
+                        "e_H": float(s.std_e_h[i]),
+                        "e_V": float(s.std_e_v[i]),
+                        "e_d": float(s.std_e_d[i]),
+                    },
+                    "lost_fraction": float(s.lost_fraction[i]),
+                    **({"distance_response": responses[i]} if spec.distance_schedule else {}),
+                    **({"perception": self._perception_summary(i)} if self.perception is not None else {}),
+                }
+            )
+        return runs
+
+    def _perception_summary(self, i: int) -> dict[str, float]:
+        """Run ``i``'s detector and estimator figures: fraction of steps with a detection delivered,
+        mean target position error of the estimate (m) and the longest gap between detections (s)."""
+        p = self.perception
+        assert p is not None
+        err = np.linalg.norm(p["est_target_pos_w"][i] - self.target_pos_w[i], axis=-1)
+        return {
+            "detected_fraction": float(p["detected"][i].mean()),
+            "est_pos_err_m": float(err.mean()),
+            "max_gap_s": float(p["since_detection_s"][i].max()),
+        }
 
 _METRICS = ("e_H", "e_V", "e_d")
 

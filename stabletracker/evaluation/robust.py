@@ -27,7 +27,7 @@ from stabletracker.evaluation.bar import (
     SLOW_MPS,
 )
 from stabletracker.evaluation.compare import evaluate_policies
-from stabletracker.evaluation.rollout import RunSpec
+from stabletracker.evaluation.spec import RunSpec
 
 COMBINED_LOST_FAST_MAX = 0.05
 _TOL = 1e-9

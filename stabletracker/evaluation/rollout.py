@@ -16,9 +16,7 @@ rather than the observation (the follower, the planner) are not affected by it.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
@@ -27,11 +25,11 @@ from torch import Tensor
 
 from stabletracker.dynamics.rotorpy_sim import RotorPyConfig, RotorPyQuadrotor
 from stabletracker.errors import ConfigError
-from stabletracker.evaluation.metrics import distance_responses, summarize
+from stabletracker.evaluation.output import EvalResult
 from stabletracker.evaluation.perturb import Perturbation
+from stabletracker.evaluation.spec import RunSpec, build_target
 from stabletracker.progress import Progress
 from stabletracker.targets import SampledTrajectory
-from stabletracker.targets.names import trajectory_by_name
 from stabletracker.task import StepResult, TaskConfig, TaskState, TrackingTask, target_in_camera
 from stabletracker.task.noise import key_of
 from stabletracker.task.perception import Perceived, PerceptionConfig
@@ -52,132 +50,6 @@ class Policy(Protocol):
     def reset(self, task: TrackingTask, state: TaskState) -> None: ...
 
     def act(self, task: TrackingTask, state: TaskState, obs: Tensor) -> Tensor: ...
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    trajectory: str  # "8", "B", "D", "circle", "accel", "maneuver", "valK" or a CSV path
-    speed_mps: float
-    distance_m: float = 3.0
-    perspective_deg: float = 0.0
-    duration_s: float = 30.0
-    start_tilt_deg: float = 0.0  # start banked by this about the drone's forward axis (recovery)
-    # Changes of the desired distance during the run: ((t_s, d_m), ...), t increasing; d is
-    # distance_m (the start distance) before the first.
-    distance_schedule: tuple[tuple[float, float], ...] = ()
-
-    def __post_init__(self) -> None:
-        # Finite as well as positive: inf/nan would give NaN metrics (invalid JSON) or a crash.
-        if not 0 < self.speed_mps < math.inf:
-            raise ConfigError(f"speed must be > 0 m/s and finite, got {self.speed_mps}")
-        if not 0 < self.distance_m < math.inf:
-            raise ConfigError(f"distance must be > 0 m and finite, got {self.distance_m}")
-        if not 0 < self.duration_s < math.inf:
-            raise ConfigError(f"duration must be > 0 s and finite, got {self.duration_s}")
-        if not math.isfinite(self.perspective_deg):
-            raise ConfigError(f"perspective must be a finite angle in deg, got {self.perspective_deg}")
-        if not 0 <= self.start_tilt_deg <= 180:
-            raise ConfigError(f"start tilt must lie in [0, 180] deg, got {self.start_tilt_deg}")
-        times = [t for t, _ in self.distance_schedule]
-        if any(not (0 <= t < self.duration_s) for t in times) or times != sorted(set(times)):
-            raise ConfigError(
-                f"distance schedule times must increase and lie in [0, {self.duration_s:g}) s, got {times}"
-            )
-        if any(not 0 < d < math.inf for _, d in self.distance_schedule):
-            raise ConfigError("distance schedule distances must be > 0 m and finite")
-
-
-def build_target(spec: RunSpec) -> SampledTrajectory:
-    """One-scene target of a run: the trajectory its name resolves to (targets/names.py) at the
-    run's speed."""
-    return trajectory_by_name(spec.trajectory, spec.speed_mps)
-
-
-@dataclass
-class EvalResult:
-    """Time series of B runs over T steps (numpy, float64) and the run specs."""
-
-    specs: list[RunSpec]
-    dt_s: float
-    e_h: np.ndarray  # (B, T)
-    e_v: np.ndarray
-    e_d: np.ndarray  # m
-    lost: np.ndarray  # bool
-    drone_pos_w: np.ndarray  # (B, T, 3)
-    drone_vel_w: np.ndarray  # (B, T, 3) m/s
-    drone_quat_wxyz: np.ndarray  # (B, T, 4) body FLU -> world ENU
-    target_pos_w: np.ndarray  # (B, T, 3)
-    target_vel_w: np.ndarray  # (B, T, 3) m/s
-    target_cam: np.ndarray  # (B, T, 3) m, target in the camera frame (right, down, depth)
-    actions: np.ndarray  # (B, T, 4) normalised CTBR commands
-    curvature_inv_m: np.ndarray  # (B, T)
-    desired_distance_m: np.ndarray  # (B, T) m, the d in force at each sample
-    # Realistic sensing only (else None): the perception series of :class:`_PerceptionRecorder`,
-    # saved with a "perception_" prefix.
-    perception: dict[str, np.ndarray] | None = None
-
-    @property
-    def t_s(self) -> np.ndarray:
-        """(T,) s, time of each sample (after each control step)."""
-        return self.dt_s * np.arange(1, self.e_h.shape[1] + 1)
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        """Every series and the per-run spec columns, as saved in a suite's ``POLICY.npz``."""
-        out = {"t_s": self.t_s}
-        for f in dataclasses.fields(self):
-            if f.name not in ("specs", "dt_s", "perception"):
-                out[f.name] = getattr(self, f.name)
-        out.update({f"perception_{k}": v for k, v in (self.perception or {}).items()})
-        out["trajectory"] = np.array([s.trajectory for s in self.specs])
-        out["speed_mps"] = np.array([s.speed_mps for s in self.specs], dtype=np.float64)
-        out["distance_m"] = np.array([s.distance_m for s in self.specs], dtype=np.float64)
-        out["perspective_deg"] = np.array([s.perspective_deg for s in self.specs], dtype=np.float64)
-        out["start_tilt_deg"] = np.array([s.start_tilt_deg for s in self.specs], dtype=np.float64)
-        return out
-
-    def summary(self, window_s: float = 0.5) -> list[dict]:
-        t = lambda x: torch.as_tensor(x)  # noqa: E731
-        s = summarize(t(self.e_h), t(self.e_v), t(self.e_d), t(self.lost), self.dt_s, window_s)
-        responses = distance_responses(self.e_d, self.desired_distance_m, self.dt_s)
-        runs = []
-        for i, spec in enumerate(self.specs):
-            runs.append(
-                {
-                    # float(): the JSON schema promises numbers of type float, also for int specs.
-                    "trajectory": spec.trajectory,
-                    "speed": float(spec.speed_mps),
-                    "distance": float(spec.distance_m),
-                    "perspective_deg": float(spec.perspective_deg),
-                    "duration_s": float(spec.duration_s),
-                    "start_tilt_deg": float(spec.start_tilt_deg),
-                    "mae": {
-                        "e_H": float(s.mae_e_h[i]),
-                        "e_V": float(s.mae_e_v[i]),
-                        "e_d": float(s.mae_e_d[i]),
-                    },
-                    "std": {
-                        "e_H": float(s.std_e_h[i]),
-                        "e_V": float(s.std_e_v[i]),
-                        "e_d": float(s.std_e_d[i]),
-                    },
-                    "lost_fraction": float(s.lost_fraction[i]),
-                    **({"distance_response": responses[i]} if spec.distance_schedule else {}),
-                    **({"perception": self._perception_summary(i)} if self.perception is not None else {}),
-                }
-            )
-        return runs
-
-    def _perception_summary(self, i: int) -> dict[str, float]:
-        """Run ``i``'s detector and estimator figures: fraction of steps with a detection delivered,
-        mean target position error of the estimate (m) and the longest gap between detections (s)."""
-        p = self.perception
-        assert p is not None
-        err = np.linalg.norm(p["est_target_pos_w"][i] - self.target_pos_w[i], axis=-1)
-        return {
-            "detected_fraction": float(p["detected"][i].mean()),
-            "est_pos_err_m": float(err.mean()),
-            "max_gap_s": float(p["since_detection_s"][i].max()),
-        }
 
 
 def _desired_distances(specs: list[RunSpec], steps: int, dt_s: float) -> Tensor:

@@ -23,7 +23,7 @@ from stabletracker.algorithms.common.checkpoint import copy_atomic
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.compare import evaluate_policies
 from stabletracker.evaluation.output import results_json
-from stabletracker.evaluation.rollout import RunSpec
+from stabletracker.evaluation.spec import RunSpec
 from stabletracker.evaluation.suites import suite_runs
 
 SELECTION_SUITES = ("validation", "recovery")

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 
 from stabletracker.errors import ConfigError
-from stabletracker.evaluation.rollout import RunSpec
+from stabletracker.evaluation.spec import RunSpec
 from stabletracker.targets import accel_decel, maneuver_sequence
 
 PAPER_TRAJECTORIES = ("D", "B", "8")

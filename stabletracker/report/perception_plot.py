@@ -17,8 +17,10 @@ matplotlib.use("Agg")  # files only, no display needed
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from stabletracker.evaluation.output import EvalResult
 from stabletracker.evaluation.policies import load_policy, task_config_for  # noqa: E402
-from stabletracker.evaluation.rollout import EvalResult, RunSpec, evaluate  # noqa: E402
+from stabletracker.evaluation.rollout import evaluate  # noqa: E402
+from stabletracker.evaluation.spec import RunSpec
 from stabletracker.task.perception import PerceptionConfig  # noqa: E402
 
 DEFAULT_POLICY = "checkpoints/shac_quick"

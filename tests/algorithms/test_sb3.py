@@ -30,7 +30,8 @@ from stabletracker.algorithms.sb3 import (
 from stabletracker.algorithms.sb3.train import _load
 from stabletracker.algorithms.shac import preset as shac_preset
 from stabletracker.errors import ConfigError, StableTrackerError
-from stabletracker.evaluation.rollout import RunSpec, evaluate
+from stabletracker.evaluation.rollout import evaluate
+from stabletracker.evaluation.spec import RunSpec
 from stabletracker.task import TaskConfig, TrackingTask
 
 CFG = TaskConfig(num_scenes=2, agents_per_scene=3, episode_steps=3)  # N = 6 agents

@@ -13,7 +13,9 @@ import torch
 
 from stabletracker.baselines.follower import FollowerConfig, FollowerPolicy
 from stabletracker.dynamics.rotations import yaw_of
-from stabletracker.evaluation.rollout import EvalResult, RunSpec, evaluate
+from stabletracker.evaluation.output import EvalResult
+from stabletracker.evaluation.rollout import evaluate
+from stabletracker.evaluation.spec import RunSpec
 from stabletracker.targets import load_csv_path
 from stabletracker.task import TaskConfig, TrackingTask
 

@@ -30,7 +30,9 @@ from stabletracker.baselines.planner.optimizer import _compact_direction, _two_l
 from stabletracker.baselines.planner.policy import Plan, cold_guess, plan_problem, shifted_guess, solve
 from stabletracker.baselines.planner.prediction import predict_constant_velocity
 from stabletracker.errors import ConfigError
-from stabletracker.evaluation.rollout import EvalResult, RunSpec, evaluate
+from stabletracker.evaluation.output import EvalResult
+from stabletracker.evaluation.rollout import evaluate
+from stabletracker.evaluation.spec import RunSpec
 
 F64 = dict(dtype=torch.float64)
 

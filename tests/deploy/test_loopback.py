@@ -16,7 +16,8 @@ import torch
 
 from stabletracker.cli import main
 from stabletracker.evaluation.policies import load_policy
-from stabletracker.evaluation.rollout import RunSpec, evaluate
+from stabletracker.evaluation.rollout import evaluate
+from stabletracker.evaluation.spec import RunSpec
 from stabletracker.task import TaskConfig
 
 TOLERANCE = {"e_h": 1e-3, "e_v": 1e-3, "e_d": 1e-2}

@@ -10,7 +10,7 @@ from stabletracker.deploy.node import FlyConfig, FlyNode
 from stabletracker.deploy.policy import PolicyController
 from stabletracker.deploy.samples import TargetSample, VehicleSample
 from stabletracker.errors import StableTrackerError
-from stabletracker.evaluation.rollout import RunSpec, build_target
+from stabletracker.evaluation.spec import RunSpec, build_target
 from stabletracker.task import TrackingTask
 
 

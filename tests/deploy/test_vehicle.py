@@ -11,7 +11,7 @@ import torch
 from stabletracker.deploy.mavlink import MAV_CMD_DO_SET_MODE, connect, px4_mode_name
 from stabletracker.deploy.vehicle import SimVehicle, VehicleConfig
 from stabletracker.dynamics.rotations import quat_from_axis_angle, quat_mul, yaw_of
-from stabletracker.evaluation.rollout import RunSpec
+from stabletracker.evaluation.spec import RunSpec
 
 
 def _wait_for(peer, kind: str, timeout_s: float = 10.0, where=lambda m: True):

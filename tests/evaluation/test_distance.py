@@ -12,7 +12,8 @@ from stabletracker.algorithms.common.policy import LearnedPolicy, save_policy
 from stabletracker.baselines.follower import FollowerPolicy
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.metrics import distance_responses
-from stabletracker.evaluation.rollout import RunSpec, evaluate
+from stabletracker.evaluation.rollout import evaluate
+from stabletracker.evaluation.spec import RunSpec
 from stabletracker.evaluation.suites import suite_specs
 from stabletracker.task import TaskConfig
 

@@ -6,7 +6,8 @@ import json
 import numpy as np
 
 from stabletracker.evaluation.policies import load_policy
-from stabletracker.evaluation.rollout import RunSpec, evaluate
+from stabletracker.evaluation.rollout import evaluate
+from stabletracker.evaluation.spec import RunSpec
 from stabletracker.evaluation.suites import suite_sensor, suite_specs
 from stabletracker.task.perception import PerceptionConfig
 

@@ -12,7 +12,8 @@ from stabletracker.cli import main
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.perturb import Perturbation
 from stabletracker.evaluation.policies import load_policy
-from stabletracker.evaluation.rollout import RunSpec, _eval_task, evaluate
+from stabletracker.evaluation.rollout import _eval_task, evaluate
+from stabletracker.evaluation.spec import RunSpec
 from stabletracker.task import CameraConfig, TaskConfig
 from stabletracker.task.perception import PerceptionConfig
 from stabletracker.task.wind import WindConfig, wind_velocity

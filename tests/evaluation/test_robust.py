@@ -8,7 +8,8 @@ from stabletracker.evaluation.compare import evaluate_policies
 from stabletracker.evaluation.perturb import Perturbation
 from stabletracker.evaluation.policies import load_policy
 from stabletracker.evaluation.robust import ROBUST_CONDITIONS, Condition, condition_checks, evaluate_robust
-from stabletracker.evaluation.rollout import RunSpec, evaluate
+from stabletracker.evaluation.rollout import evaluate
+from stabletracker.evaluation.spec import RunSpec
 from stabletracker.evaluation.suites import suite_specs
 from stabletracker.task.perception import PerceptionConfig
 

@@ -13,7 +13,9 @@ import torch
 
 from stabletracker.baselines.follower import FollowerPolicy
 from stabletracker.errors import ConfigError, DataError
-from stabletracker.evaluation.rollout import EvalResult, RunSpec, build_target, evaluate
+from stabletracker.evaluation.output import EvalResult
+from stabletracker.evaluation.rollout import evaluate
+from stabletracker.evaluation.spec import RunSpec, build_target
 
 SERIES = ("e_h", "e_v", "e_d", "lost", "drone_pos_w", "target_pos_w", "actions", "curvature_inv_m")
 SPECS = [

@@ -12,7 +12,8 @@ from stabletracker.errors import ConfigError
 from stabletracker.evaluation.compare import evaluate_policies
 from stabletracker.evaluation.output import aggregate, group_stats
 from stabletracker.evaluation.policies import labels_for, task_config_for
-from stabletracker.evaluation.rollout import RunSpec, build_target, evaluate
+from stabletracker.evaluation.rollout import evaluate
+from stabletracker.evaluation.spec import RunSpec, build_target
 from stabletracker.evaluation.suites import suite_specs
 
 

@@ -3,7 +3,7 @@
 import numpy as np
 import torch
 
-from stabletracker.evaluation.rollout import RunSpec, build_target
+from stabletracker.evaluation.spec import RunSpec, build_target
 from stabletracker.targets.agile import AgileConfig, agile_paths, heldout_agile_path, random_agile_paths
 
 
