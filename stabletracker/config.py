@@ -164,6 +164,23 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
     return out
 
 
+def parse_spec(text: str, flag: str, kinds: tuple[str, ...], optionless: tuple[str, ...] = ()) -> tuple[str, list[str]]:
+    """``KIND[,key=value...]`` (the ``--sensor`` and ``--sim`` specs) -> (kind, ["key=value", ...]),
+    the one parser of every such spec: the kind checked against ``kinds`` (those in ``optionless``
+    take no options), each item KEY=VALUE and each key once. The values are then read like any
+    override (:func:`apply_overrides` + :func:`from_dict`: strict keys, typed, one-line errors)."""
+    kind, *items = [p.strip() for p in text.split(",")]
+    if kind not in kinds:
+        raise ConfigError(f"{flag}: must be one of {', '.join(kinds)} (then ,key=value...), got '{kind}'")
+    if kind in optionless and items:
+        raise ConfigError(f"{flag}: '{kind}' takes no options")
+    for item in items:
+        if "=" not in item or not item.partition("=")[0].strip():
+            raise ConfigError(f"{flag}: option '{item}' is not KEY=VALUE")
+    check_unique_keys(items, flag)
+    return kind, items
+
+
 def replace_nested(cfg: T, data: dict[str, Any]) -> T:
     """A copy of dataclass ``cfg`` with a nested dict of overrides applied (from YAML or
     ``key=value``); unknown keys at any depth raise ConfigError naming the dotted key."""

@@ -39,6 +39,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from stabletracker.config import apply_overrides, from_dict, parse_spec
 from stabletracker.dynamics.params import Airframe
 from stabletracker.dynamics.quadrotor import Quadrotor
 from stabletracker.dynamics.state import AgentPlant, QuadState
@@ -46,7 +47,6 @@ from stabletracker.errors import ConfigError
 
 SIM_NAMES = ("ours", "rotorpy")
 RATE_CONTROLLERS = ("ours", "rotorpy")
-_ON_OFF = {"on": True, "off": False}
 # RotorPy's own state vector: x (3), v (3), q xyzw (4), w (3), wind (3), rotor speeds (4).
 STATE_DIM = 20
 
@@ -73,26 +73,12 @@ def parse_sim(text: str | None) -> RotorPyConfig | None:
     ``rotorpy[,aero=on|off][,rates=ours|rotorpy]``; one-line errors."""
     if text is None:
         return None
-    name, *items = [p.strip() for p in text.split(",")]
-    if name not in SIM_NAMES:
-        raise ConfigError(f"sim must be one of {', '.join(SIM_NAMES)} (then ,key=value...), got '{name}'")
+    name, items = parse_spec(text, "--sim", SIM_NAMES, optionless=("ours",))
     if name == "ours":
-        if items:
-            raise ConfigError("sim 'ours' takes no options (use rotorpy,key=value)")
         return None
     _rotorpy()  # not installed: fail now, before any policy is loaded
-    values: dict[str, Any] = {}
-    for item in items:
-        key, sep, raw = item.partition("=")
-        if not sep or key not in ("aero", "rates"):
-            raise ConfigError(f"sim option '{item}' is not KEY=VALUE with KEY one of aero, rates")
-        if key == "aero":
-            if raw not in _ON_OFF:
-                raise ConfigError(f"sim option aero: '{raw}' is not on or off")
-            values[key] = _ON_OFF[raw]
-        else:
-            values[key] = raw
-    return RotorPyConfig(**values)
+    # aero=on/off reads as a YAML boolean; rates=ours/rotorpy as a string
+    return from_dict(RotorPyConfig, apply_overrides({}, items))
 
 
 def _rotorpy() -> Any:

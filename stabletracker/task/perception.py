@@ -21,6 +21,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from stabletracker.config import apply_overrides, from_dict, parse_spec
 from stabletracker.dynamics import QuadState
 from stabletracker.errors import ConfigError
 from stabletracker.task.camera import CameraConfig
@@ -60,27 +61,16 @@ class PerceptionConfig:
     def from_spec(cls, text: str) -> PerceptionConfig:
         """``KIND[,key=value...]``: "ideal", "realistic", or "realistic,latency_steps=3,..." with
         any field of :class:`SensorConfig` or :class:`EstimatorConfig`; one-line errors."""
-        kind, *items = [p.strip() for p in text.split(",")]
-        if kind not in SENSOR_KINDS:
-            raise ConfigError(f"sensor must be one of {', '.join(SENSOR_KINDS)} (then ,key=value...), got '{kind}'")
-        if kind == "ideal" and items:
-            raise ConfigError("the ideal sensor takes no parameters (use realistic,key=value)")
-        values: dict[str, dict[str, object]] = {"sensor": {"kind": kind}, "estimator": {}}
-        types = {
-            part: {f.name: f.type for f in dataclasses.fields(c)}
-            for part, c in (("sensor", SensorConfig), ("estimator", EstimatorConfig))
-        }
-        for item in items:
-            key, sep, raw = item.partition("=")
-            part = next((p for p, t in types.items() if key in t and key != "kind"), None)
-            if not sep or part is None:
-                names = [k for t in types.values() for k in t if k != "kind"]
-                raise ConfigError(f"sensor option '{item}' is not KEY=VALUE with KEY one of {', '.join(names)}")
-            try:
-                values[part][key] = int(raw) if types[part][key] == "int" else float(raw)
-            except ValueError:
-                raise ConfigError(f"sensor option {key}: '{raw}' is not a {types[part][key]}") from None
-        return cls(SensorConfig(**values["sensor"]), EstimatorConfig(**values["estimator"]))  # type: ignore[arg-type]
+        kind, items = parse_spec(text, "--sensor", SENSOR_KINDS, optionless=("ideal",))
+        part_of = {f.name: "estimator" for f in dataclasses.fields(EstimatorConfig)}
+        part_of.update({f.name: "sensor" for f in dataclasses.fields(SensorConfig) if f.name != "kind"})
+        routed = []
+        for item in items:  # each option goes to the config that has it
+            key = item.partition("=")[0].strip()
+            if key not in part_of:
+                raise ConfigError(f"--sensor: unknown option '{key}' (valid: {', '.join(sorted(part_of))})")
+            routed.append(f"{part_of[key]}.{item}")
+        return from_dict(cls, apply_overrides({"sensor": {"kind": kind}}, routed))
 
 
 class PerceptionState(NamedTuple):

@@ -73,7 +73,7 @@ def test_eval_sensor_realistic_on_a_short_grid(cli) -> None:
 
 
 def test_bad_sensor_options_are_one_line_errors(cli) -> None:
-    for spec, message in (("foo", "sensor must be one of"), ("realistic,latency_steps=-1", "latency_steps")):
+    for spec, message in (("foo", "--sensor: must be one of"), ("realistic,latency_steps=-1", "latency_steps")):
         code, out, err = cli(["eval", "--duration", "1", "--sensor", spec])
         assert code == 2 and out == ""
         assert err.startswith("error: ") and message in err and err.count("\n") == 1

@@ -39,7 +39,7 @@ def test_eval_sim_follower_reads_airframe_through_the_adapter(cli) -> None:
 
 @pytest.mark.parametrize(
     "value, fragment",
-    [("gazebo", "sim must be one of ours, rotorpy"), ("rotorpy,aero=maybe", "aero"), ("rotorpy,rates=px4", "rates"),
+    [("gazebo", "--sim: must be one of ours, rotorpy"), ("rotorpy,aero=maybe", "aero"), ("rotorpy,rates=px4", "rates"),
      ("ours,aero=off", "no options")],
 )  # fmt: skip
 def test_bad_sim_is_one_line_exit_2(value: str, fragment: str, cli) -> None:

@@ -145,15 +145,16 @@ def test_the_detections_of_a_run_do_not_depend_on_its_batch() -> None:
 @pytest.mark.parametrize(
     ("spec", "message"),
     [
-        ("foo", "sensor must be one of ideal, realistic"),
+        ("foo", "--sensor: must be one of ideal, realistic"),
         ("realistic,latency_steps=-1", "latency_steps must be an integer >= 0"),
-        ("realistic,latency_steps=1.5", "latency_steps: '1.5' is not a int"),
+        ("realistic,latency_steps=1.5", "sensor.latency_steps: expected an integer, got 1.5"),
         ("realistic,dropout_prob=1.5", "dropout_prob must lie in [0, 1]"),
-        ("realistic,pixel_noise_px=nan", "pixel_noise_px must be >= 0"),
+        ("realistic,pixel_noise_px=nan", "pixel_noise_px: expected a finite number"),
         ("realistic,max_range_m=0", "max_range_m must be > 0"),
         ("realistic,own_att_noise_deg=-1", "own_att_noise_deg must be >= 0"),
-        ("realistic,no_such=1", "sensor option 'no_such=1' is not KEY=VALUE"),
-        ("ideal,latency_steps=2", "the ideal sensor takes no parameters"),
+        ("realistic,no_such=1", "--sensor: unknown option 'no_such'"),
+        ("realistic,latency_steps", "--sensor: option 'latency_steps' is not KEY=VALUE"),
+        ("ideal,latency_steps=2", "--sensor: 'ideal' takes no options"),
     ],
 )
 def test_bad_sensor_values_are_one_line_errors(spec: str, message: str) -> None:
