@@ -43,7 +43,8 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
         ["tests/dynamics"],
     ),
     "task": (
-        ["stabletracker/task/reward.py", "stabletracker/task/tracking.py", "stabletracker/task/camera.py"],
+        ["stabletracker/task/reward.py", "stabletracker/task/tracking.py", "stabletracker/task/starts.py",
+         "stabletracker/task/observation.py", "stabletracker/task/config.py", "stabletracker/task/camera.py"],
         ["tests/task"],
     ),
     "shac": (
