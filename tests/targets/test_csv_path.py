@@ -127,3 +127,40 @@ def test_smoothing_keeps_each_axis_its_own_column(tmp_path):
     ts = torch.arange(n, dtype=torch.float64) * tr.dt_s
     expected = torch.stack((ts, 2 * ts, torch.full_like(ts, 3.0)), -1)
     assert torch.allclose(tr.pos_w[0, :n], expected, atol=1e-6)
+
+
+LINE = ["t,x,y,z", *GOOD]
+DOOR = {  # case: (file bytes, expected message): the limits checked before any spline is fitted
+    "not_utf8": (("\n".join(LINE) + "\n# caf\xe9\n").encode("latin-1"), r"not UTF-8 text \(byte \d+\)"),
+    "nul_byte": ("\n".join([*LINE[:2], "1,1,\0,1", *LINE[3:]]).encode(), r"line 3: column y: not a number"),
+    "huge_field": ("\n".join([*LINE[:2], '1,1,"' + "9" * 200_000 + '",1', *LINE[3:]]).encode(),
+                   r"line 3: not a CSV row"),
+    "far_position": ("\n".join([*LINE[:3], "2,2,20000,2", *LINE[4:]]).encode(),
+                     r"line 4: column y: 20000 m is beyond the limit of 10000 m from the origin"),
+    "long_recording": ("\n".join([*LINE[:4], "3601,3,3,3"]).encode(), r"lasts 3601 s, longer than the limit of 3600 s"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(DOOR))
+def test_door_limits_give_one_line_data_errors_naming_file_and_limit(tmp_path, case):
+    data, message = DOOR[case]
+    path = tmp_path / f"{case}.csv"
+    path.write_bytes(data)
+    with pytest.raises(DataError, match=message) as info:
+        load_csv_path(path)
+    assert str(info.value).startswith(f"{path}: ") and "\n" not in str(info.value)
+
+
+def test_a_byte_order_mark_is_accepted(tmp_path):
+    path = tmp_path / "excel.csv"
+    path.write_bytes(b"\xef\xbb\xbf" + ("\r\n".join(LINE) + "\r\n").encode())  # as a spreadsheet saves it
+    assert int(load_csv_path(path, dt_s=0.5).n_samples[0]) == 7
+
+
+def test_a_file_over_the_size_limit_is_refused_before_it_is_read(tmp_path, monkeypatch):
+    from stabletracker.targets import csv_path
+
+    path = _write(tmp_path / "big.csv", LINE)
+    monkeypatch.setattr(csv_path, "MAX_FILE_BYTES", path.stat().st_size - 1)
+    with pytest.raises(DataError, match=r"bytes, larger than the limit of [\d,]+ bytes"):
+        load_csv_path(path)
