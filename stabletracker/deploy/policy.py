@@ -73,9 +73,10 @@ class PolicyController:
         file lives in a temporary folder removed with the controller."""
         import onnxruntime as ort
 
+        from stabletracker.algorithms.common.policy import policy_file
         from stabletracker.export import export_onnx
 
-        checkpoint = Path(name) / "policy.pt" if Path(name).is_dir() else Path(name)  # as load_policy reads it
+        checkpoint = policy_file(name)  # as load_policy reads it
         self._onnx_dir = tempfile.TemporaryDirectory(prefix="stabletracker_fly_")
         path = Path(self._onnx_dir.name) / "policy.onnx"
         export_onnx(checkpoint, path)

@@ -34,11 +34,9 @@ def load_policy(name: str, allow_airframe_change: bool = False) -> Policy:
         return _planner(name)
     path = Path(name)
     if path.exists() or name.endswith(".pt"):
-        from stabletracker.algorithms.common.policy import LearnedPolicy
+        from stabletracker.algorithms.common.policy import LearnedPolicy, policy_file
 
-        if path.is_dir():
-            path = path / "policy.pt"
-        if not path.is_file():
+        if not policy_file(path).is_file():
             raise StableTrackerError(f"policy file not found: {path}")
         return LearnedPolicy.load(path, allow_airframe_change)
     raise StableTrackerError(

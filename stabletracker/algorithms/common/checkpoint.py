@@ -11,6 +11,9 @@ from stabletracker.atomic import write_atomic
 from stabletracker.errors import StableTrackerError
 
 FORMAT_VERSION = 1
+# What each kind of file is, in a user's words: the kind-mismatch error says what was given and what
+# was wanted (a training checkpoint.pt given where a policy.pt is wanted, or the other way round).
+KIND_NAMES = {"policy": "policy file (policy.pt)", "training": "training checkpoint (checkpoint.pt)"}
 
 
 def save_atomic(obj: dict[str, Any], path: str | Path) -> None:
@@ -34,9 +37,25 @@ def load_checkpoint(path: str | Path, expect_kind: str | None = None) -> dict[st
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # corrupt, truncated, or not a torch file
-        raise StableTrackerError(f"{path}: not a readable checkpoint ({type(exc).__name__})") from None
+        raise StableTrackerError(f"{path}: not a readable checkpoint ({describe_file(path, exc)})") from None
     if not isinstance(data, dict) or data.get("format_version") != FORMAT_VERSION:
-        raise StableTrackerError(f"{path}: unknown checkpoint format")
+        raise StableTrackerError(f"{path}: unknown checkpoint format (a PyTorch file this program did not write)")
     if expect_kind is not None and data.get("kind") != expect_kind:
-        raise StableTrackerError(f"{path}: is a '{data.get('kind')}' checkpoint, expected '{expect_kind}'")
+        given = KIND_NAMES.get(data.get("kind"), f"'{data.get('kind')}' checkpoint")
+        raise StableTrackerError(f"{path}: is a {given}; this needs a {KIND_NAMES.get(expect_kind, expect_kind)}")
     return data
+
+
+def describe_file(path: Path, exc: Exception) -> str:
+    """What a file torch could not load looks like, for the error: empty, an ONNX model (export's
+    output given back as input), text, or some other bytes."""
+    head = path.read_bytes()[:64]
+    if not head:
+        return "an empty file"
+    if path.suffix.lower() == ".onnx":
+        return "an ONNX model; give the policy.pt it was exported from"
+    if head.startswith(b"PK"):  # torch's zip format, damaged (e.g. truncated)
+        return f"a damaged PyTorch file: {type(exc).__name__}"
+    if all(32 <= b < 127 or b in b"\t\r\n" for b in head):
+        return "a text file, not a PyTorch file"
+    return f"not a PyTorch file: {type(exc).__name__}"

@@ -91,13 +91,27 @@ def check_airframe(path: str | Path, data: dict[str, Any], allow_change: bool = 
     return False
 
 
+def policy_file(path: str | Path) -> Path:
+    """The file a policy path names: a run folder's policy.pt, else the path itself (the one rule
+    of eval, export, fly and ship)."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "policy.pt"
+        if not path.is_file():
+            raise StableTrackerError(f"policy file not found: {path} (a run folder holds one once a training has run)")
+    return path
+
+
 def actor_from_policy_file(data: dict[str, Any]) -> GaussianActor:
     squash = data.get("squash", "tanh")  # files written before the key existed are tanh
     if squash not in SQUASH_ACTORS:
         raise StableTrackerError(f"unknown policy output '{squash}' (known: {', '.join(SQUASH_ACTORS)})")
-    actor = SQUASH_ACTORS[squash](
-        data["obs_dim"], data["act_dim"], tuple(data["hidden"]), layer_norm=data["layer_norm"]
-    )
+    try:
+        actor = SQUASH_ACTORS[squash](
+            data["obs_dim"], data["act_dim"], tuple(data["hidden"]), layer_norm=data["layer_norm"]
+        )
+    except (KeyError, TypeError, ValueError) as exc:  # a hand-made or foreign dict
+        raise StableTrackerError(f"policy file lacks or has a malformed network field ({exc!r})") from None
     try:
         actor.load_state_dict(data["state_dict"])
     except (RuntimeError, KeyError) as exc:
@@ -150,13 +164,15 @@ class LearnedPolicy:
 
     @classmethod
     def load(cls, path: str | Path, allow_airframe_change: bool = False) -> LearnedPolicy:
-        """``allow_airframe_change``: warn instead of refusing when the airframe the policy was
+        """A policy.pt, a training checkpoint.pt (its policy part) or a run folder (its policy.pt).
+        ``allow_airframe_change``: warn instead of refusing when the airframe the policy was
         trained on has changed since (:func:`check_airframe`)."""
+        path = policy_file(path)
         data = load_checkpoint(path)
         if data.get("kind") == "training":  # a run folder's full checkpoint: use its policy part
-            data = data["policy"]
+            data = data.get("policy") or {}
         if data.get("kind") != "policy":
-            raise StableTrackerError(f"{path}: not a policy checkpoint")
+            raise StableTrackerError(f"{path}: holds no policy (need a policy.pt, checkpoint.pt or run folder)")
         task = data.get("task") or {}
         obs_dim = from_dict(TaskConfig, {k: task.get(k, d) for k, d in OBSERVATION_KEYS.items()}).obs_dim
         if data.get("obs_dim") != obs_dim or data.get("act_dim") != ACT_DIM:
@@ -165,7 +181,7 @@ class LearnedPolicy:
                 f"{data.get('act_dim')}, its task gives {obs_dim}/{ACT_DIM}"
             )
         same_airframe = check_airframe(path, data, allow_airframe_change)
-        policy = cls(actor_from_policy_file(data), f"{data['algo']}:{Path(path).stem}", data.get("task"))
+        policy = cls(actor_from_policy_file(data), f"{data.get('algo', 'policy')}:{Path(path).stem}", data.get("task"))
         policy.same_airframe = same_airframe
         return policy
 
