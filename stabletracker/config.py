@@ -74,6 +74,8 @@ def _coerce(name: str, value: Any, annotation: Any) -> Any:
                 raise ConfigError(f"{name}: expected {expected}, got {value!r}") from None
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{name}: expected a number, got {value!r}")
+        if math.isnan(value):  # YAML's .nan: no setting means "not a number" (inf may: a limit that never binds)
+            raise ConfigError(f"{name}: expected a number, got nan")
         return float(value)
     if annotation is str:
         if not isinstance(value, str):

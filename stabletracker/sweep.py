@@ -37,6 +37,7 @@ from stabletracker.config import apply_overrides, check_unique_keys
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.output import results_json
 from stabletracker.report.model_card import sweep_table
+from stabletracker.training import check_seed
 
 ENGINES = ("local", "ray")
 
@@ -56,14 +57,11 @@ class Trial:
 
 # More trainings than this in one sweep is a slip of the keyboard (0-10000 for 0-100), not a plan.
 MAX_SEEDS = 1000
-# The largest seed torch.Generator.manual_seed takes as a signed 64-bit number; the trainer adds
-# 1000 x rank + 2 to it, which its unsigned 64-bit range still holds.
-MAX_SEED = 2**63 - 1
 
 
 def parse_seeds(text: str) -> list[int]:
     """``0-9``, ``0,3,5`` or ``0-2,7`` -> the sorted seeds. One-line ConfigErrors, naming the part:
-    not a seed, a seed outside 0..:data:`MAX_SEED`, a descending range, a seed given twice, more
+    not a seed, a seed outside 0..:data:`stabletracker.training.MAX_SEED`, a descending range, a seed given twice, more
     than :data:`MAX_SEEDS` seeds."""
     ranges: list[tuple[int, int]] = []
     for part in text.split(","):
@@ -73,9 +71,7 @@ def parse_seeds(text: str) -> list[int]:
         except ValueError:
             raise ConfigError(f"--seeds: '{part}' (of '{text}') is not a seed or a range like 0-9") from None
         for seed in (first, last):
-            if not 0 <= seed <= MAX_SEED:
-                raise ConfigError(f"--seeds: seed {seed} (in '{part}') is outside 0 to 2**63-1 = {MAX_SEED}, the "
-                                  "range torch's generator is seeded with")  # fmt: skip
+            check_seed(seed, f"--seeds: seed {seed} (in '{part}')")
         if last < first:
             raise ConfigError(f"--seeds: '{part}' is a descending range (write {last}-{first})")
         ranges.append((first, last))

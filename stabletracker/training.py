@@ -14,9 +14,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from stabletracker.errors import StableTrackerError
+from stabletracker.errors import ConfigError, StableTrackerError
 
 ALGOS = ("shac", "ppo", "sac")
+
+
+# The largest seed torch.Generator.manual_seed takes as a signed 64-bit number; the trainer adds
+# 1000 x rank + 2 to it, which its unsigned 64-bit range still holds.
+MAX_SEED = 2**63 - 1
+
+
+def check_seed(seed: int, what: str = "--seed") -> None:
+    """A seed in 0..MAX_SEED, or a one-line ConfigError (``what``: how the message names it)."""
+    if not 0 <= seed <= MAX_SEED:
+        raise ConfigError(f"{what} is outside 0 to 2**63-1 = {MAX_SEED}, the range torch's generator is seeded with")
 
 
 def default_run_dir(algo: str, preset: str, seed: int) -> Path:
@@ -109,6 +120,7 @@ def plan_training(
 
     if algo not in ALGOS:
         raise StableTrackerError(f"unknown algorithm '{algo}' (available: {', '.join(ALGOS)})")
+    check_seed(seed, f"--seed {seed}")
     if algo != "shac":  # train_sb3 checks the folder and resolves the config itself
         tree = apply_overrides(load_yaml(config_yaml) if config_yaml else {}, list(overrides))
         return TrainingPlan(algo, preset, run_dir, seed, command, resume, tree)
@@ -125,4 +137,7 @@ def plan_training(
     return TrainingPlan(algo, preset, run_dir, seed, command, resume, tree, cfg)
 
 
-__all__ = ["ALGOS", "TrainingPlan", "default_run_dir", "finish_recipe", "plan_training", "train_shac_recipe"]
+__all__ = [
+    "ALGOS", "MAX_SEED", "TrainingPlan", "check_seed", "default_run_dir", "finish_recipe", "plan_training",
+    "train_shac_recipe",
+]

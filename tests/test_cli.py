@@ -98,7 +98,7 @@ USER_ERRORS = {
     "infinite_distance": (["--distance", "inf"], "distance"),
     "nan_perspective": (["--perspective", "nan"], "perspective"),  # would print NaN "JSON"
     "infinite_duration": (["--duration", "inf"], "duration"),  # was an OverflowError traceback
-    "too_short_duration": (["--duration", "0.1"], "window"),  # 3 steps < the 0.5 s window
+    "too_short_duration": (["--duration", "0.1"], "0.1 s is outside 1..3600 s"),  # was: 3 steps < the 0.5 s window
     "non_numeric_duration": (["--duration", "long"], "--duration"),
     "missing_csv": (["--trajectory", "no/such/path.csv"], "not found"),
     "unknown_suite": (["--suite", "nope"], "--suite"),

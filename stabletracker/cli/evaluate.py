@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from stabletracker.cli._common import print_groups, print_table, run_condition_suite
+from stabletracker.cli._common import print_groups, print_table, run_condition_suite, run_seconds, seed
 from stabletracker.errors import StableTrackerError
 
 
@@ -34,14 +34,14 @@ def add_parser(sub) -> None:
     e.add_argument("--distance", type=float, nargs="+", help="desired distance(s) d, m (default 3)")
     e.add_argument("--perspective", type=float, nargs="+",
                    help="start clock angle(s) around the target, deg (0 front, 90 left, 180 behind; default 0)")
-    e.add_argument("--duration", type=float, help="run length, s (default 30)")
+    e.add_argument("--duration", type=run_seconds, help="run length, s (default 30)")
     e.add_argument(
         "--distance-schedule",
         help="change the desired distance in flight: T:D[,T:D...] (s:m), e.g. 10:1.5,20:5 (response times "
         "are printed)",
     )
     e.add_argument("--out", help="folder for eval.json and per-policy time series (POLICY.npz)")
-    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--seed", type=seed, default=0)
     e.add_argument("--json", action="store_true", help="print one JSON document")
     e.add_argument("--bar", action="store_true",
                    help="also check the acceptance bar (evaluation/bar.py, with the centring check) on these runs; "

@@ -39,10 +39,15 @@ def _origin(text: str | None) -> tuple[float, float, float] | None:
 
     if text is None:
         return None
+    from stabletracker.config import parse_finite_float
+
     try:
-        lat, lon, alt = (float(x) for x in text.split(","))
-    except ValueError:
-        raise ConfigError(f"--origin must be LAT,LON,ALT, got '{text}'") from None
+        lat, lon, alt = (parse_finite_float(x) for x in text.split(","))
+    except ValueError:  # not three numbers, or one of them inf/nan
+        raise ConfigError(f"--origin must be LAT,LON,ALT, three finite numbers, got '{text}'") from None
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180 and abs(alt) <= 1e5):
+        raise ConfigError(f"--origin: need -90 <= LAT <= 90 deg, -180 <= LON <= 180 deg and |ALT| <= 100000 m, "
+                          f"got '{text}'")
     return lat, lon, alt
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from stabletracker.cli._common import select_and_print
+from stabletracker.cli._common import run_seconds, seed, select_and_print
 from stabletracker.errors import StableTrackerError
 
 
@@ -13,10 +13,10 @@ def add_parser(sub) -> None:
         "select", help="choose a run's best snapshot on the validation and recovery suites (never 8/B/D)"
     )
     se.add_argument("run_dir")
-    se.add_argument("--seed", type=int, default=0)
+    se.add_argument("--seed", type=seed, default=0)
     se.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
     se.add_argument("--max-runs", type=int, help="only the first N runs of the suite (smoke tests)")
-    se.add_argument("--duration", type=float, help="cut every run to this many seconds (smoke tests)")
+    se.add_argument("--duration", type=run_seconds, help="cut every run to this many seconds (smoke tests)")
     se.set_defaults(func=run)
 
 

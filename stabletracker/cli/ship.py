@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from stabletracker.cli._common import run_seconds
+
 
 def add_parser(sub) -> None:
     sh = sub.add_parser("ship", help="package a run's policy with a model card and its measured bar")
@@ -13,7 +15,7 @@ def add_parser(sub) -> None:
                     "of the old one stays)")  # fmt: skip
     sh.add_argument("--policy", help="policy file to ship (default RUN_DIR/policy.pt; e.g. RUN_DIR/best_policy.pt "
                     "from `stabletracker select`)")  # fmt: skip
-    sh.add_argument("--duration", type=float, default=30.0, help="length of each bar run, s (default 30)")
+    sh.add_argument("--duration", type=run_seconds, default=30.0, help="length of each bar run, s (default 30)")
     sh.add_argument("--sweep", help="sweep.json of the recipe's seeds: its per-seed table goes into the card")
     sh.add_argument("--why", help="one line for the card: how this policy was chosen among the seeds (a rule on "
                     "held-out suites, never on 8/B/D)")  # fmt: skip

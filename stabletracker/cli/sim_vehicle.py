@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 
+from stabletracker.cli._common import run_seconds
+
 
 def add_parser(sub) -> None:
     v = sub.add_parser("sim-vehicle", help="our simulator as a MAVLink vehicle for `fly` (a stand-in, not PX4)")
@@ -12,7 +14,7 @@ def add_parser(sub) -> None:
     v.add_argument("--trajectory", default="circle", help="the scripted target's path (as in eval)")
     v.add_argument("--speed", type=float, default=1.5, help="target speed, m/s")
     v.add_argument("--distance-m", type=float, default=3.0, help="start distance to the target, m")
-    v.add_argument("--duration-s", type=float, default=20.0, help="scenario length, s (vehicle time)")
+    v.add_argument("--duration-s", type=run_seconds, default=20.0, help="scenario length, s (vehicle time)")
     v.add_argument("--realtime", action="store_true", help="real time (default: lock-stepped to the setpoints)")
     v.add_argument("--hover-throttle", type=float, help="the vehicle's hover throttle (default 1 / thrust-to-weight)")
     v.add_argument("--offboard-loss-s", type=float, default=0.5, help="real time: no setpoint this long -> hold")

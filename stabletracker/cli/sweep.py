@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from stabletracker.cli._common import command_line
+from stabletracker.cli._common import command_line, run_seconds
 from stabletracker.errors import StableTrackerError
 
 
@@ -26,7 +26,7 @@ def add_parser(sub) -> None:
     sw.add_argument("--address", help="Ray cluster address (e.g. auto); default: a local Ray instance")
     sw.add_argument("--snapshots", action="store_true",
                     help="also check every snapshot: first passing agent-steps and wall time (time to bar)")
-    sw.add_argument("--duration", type=float, help="cut every bar run to this many seconds (smoke tests)")
+    sw.add_argument("--duration", type=run_seconds, help="cut every bar run to this many seconds (smoke tests)")
     sw.add_argument("overrides", nargs="*", help="key=value overrides for every trial")
     sw.set_defaults(func=run)
 

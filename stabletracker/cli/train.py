@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from stabletracker.cli._common import command_line, run_training
+from stabletracker.cli._common import command_line, run_training, seed
 
 
 def add_parser(sub) -> None:
@@ -14,7 +14,7 @@ def add_parser(sub) -> None:
     t.add_argument("--preset", default="quick",
                    help="quick (this CPU, minutes) | robust (quick over real-flight variation) | paper (GPU) | tiny")
     t.add_argument("--out", help="run folder (default runs/ALGO_PRESET_sSEED)")
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--seed", type=seed, default=0)
     t.add_argument("--config", help="YAML file of config overrides (strict keys)")
     t.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR")
     t.add_argument("--device", default="cpu")

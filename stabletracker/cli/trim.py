@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from stabletracker.cli._common import seed
+
 
 def add_parser(sub) -> None:
     tr = sub.add_parser(
@@ -11,7 +13,7 @@ def add_parser(sub) -> None:
     )
     tr.add_argument("policy", help="a run folder (its policy.pt is trimmed in place) or a policy file")
     tr.add_argument("--output", help="where a policy file's trimmed copy goes (default: NAME_trimmed.pt beside it)")
-    tr.add_argument("--seed", type=int, default=0, help="observation-noise seed of the calibration runs")
+    tr.add_argument("--seed", type=seed, default=0, help="observation-noise seed of the calibration runs")
     tr.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
     tr.set_defaults(func=run)
 

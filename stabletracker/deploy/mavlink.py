@@ -51,6 +51,9 @@ def connect(url: str, source_system: int, source_component: int):
     """A pymavlink connection; a malformed or unusable URL is a one-line ConfigError."""
     if not _URL.match(url):
         raise ConfigError(f"bad MAVLink URL '{url}' (e.g. udpin:127.0.0.1:14540, udpout:HOST:PORT, tcp:HOST:PORT)")
+    port = url.rpartition(":")[2]
+    if port.isdigit() and not 1 <= int(port) <= 65535:  # a serial device has no port
+        raise ConfigError(f"MAVLink URL '{url}': port {port} is outside 1..65535")
     # MAVLink 2 (ODOMETRY and FOLLOW_TARGET's fields need it); pymavlink picks its wire protocol
     # from this variable when the dialect is set.
     os.environ["MAVLINK20"] = "1"
@@ -71,7 +74,7 @@ def parse_target(spec: str) -> tuple[str, object]:
     if m and 1 <= int(m.group(1)) <= 255:
         return "mavlink", int(m.group(1))
     m = re.fullmatch(r"udp:([^:\s]+):(\d{1,5})", spec)
-    if m:
+    if m and 1 <= int(m.group(2)) <= 65535:  # port 0 would bind a random port no sender knows
         return "udp", (m.group(1), int(m.group(2)))
     raise ConfigError(f"bad target source '{spec}' (mavlink:SYSID, follow_target or udp:HOST:PORT)")
 

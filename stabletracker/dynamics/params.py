@@ -183,6 +183,11 @@ def builtin_airframes() -> list[str]:
     return sorted(p.stem for p in AIRFRAME_DIR.glob("*.yaml"))
 
 
+# The command queue holds this many steps at most: it is one tensor per step, so a typo (1e6) would
+# take all memory; 100 steps (3 s at 33 Hz) is far past any link a drone flies on.
+MAX_COMMAND_DELAY_STEPS = 100
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """Time discretisation and world constants."""
@@ -203,8 +208,9 @@ class SimConfig:
         _positive("ctrl_dt_s", self.ctrl_dt_s)
         _positive("physics_dt_s", self.physics_dt_s)
         _positive("gravity_mps2", self.gravity_mps2)
-        if self.command_delay_steps < 0:
-            raise ConfigError(f"command_delay_steps must be >= 0, got {self.command_delay_steps}")
+        if not 0 <= self.command_delay_steps <= MAX_COMMAND_DELAY_STEPS:
+            raise ConfigError(f"command_delay_steps must lie in 0..{MAX_COMMAND_DELAY_STEPS} control steps, "
+                              f"got {self.command_delay_steps}")  # fmt: skip
         n = round(self.ctrl_dt_s / self.physics_dt_s)
         if n < 1 or abs(n * self.physics_dt_s - self.ctrl_dt_s) > 1e-9:
             raise ConfigError(

@@ -25,6 +25,7 @@ Keys (each defaults to "no change"):
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -32,6 +33,7 @@ from stabletracker.config import apply_overrides, from_dict
 from stabletracker.dynamics import Plant
 from stabletracker.errors import ConfigError
 from stabletracker.task import TaskConfig
+from stabletracker.task.randomisation import MAX_DELAY_STEPS, MAX_MOTOR_TIME_CONSTANT_S, MAX_WIND_MPS, SCALE_LIMITS
 from stabletracker.task.wind import WindConfig
 
 
@@ -50,13 +52,25 @@ class Perturbation:
     camera_pitch_deg: float = 0.0  # mount pitch error, deg, positive up
 
     def __post_init__(self) -> None:
+        # The physical bounds of training's randomisation (task/randomisation.py): beyond them the
+        # vehicle is no quadrotor the controller can fly, and 1e6 m/s of wind is a typo.
         for name in ("wind_mps", "gust_mps"):  # checked here so that the message names the key
-            if not 0 <= getattr(self, name) < float("inf"):
-                raise ConfigError(f"{name} must be >= 0 m/s and finite, got {getattr(self, name)}")
-        self.plant()  # validates the vehicle's keys (one-line ConfigErrors naming the key)
+            if not 0 <= getattr(self, name) <= MAX_WIND_MPS:
+                raise ConfigError(f"{name} must lie in [0, {MAX_WIND_MPS:g}] m/s, got {getattr(self, name)}")
+        if not math.isfinite(self.wind_dir_deg):
+            raise ConfigError(f"wind_dir_deg must be a finite angle in deg, got {self.wind_dir_deg}")
+        self.plant()  # validates the vehicle's keys first: "cannot hover" says more than a range
         self.wind()
-        if self.command_delay_steps is not None and self.command_delay_steps < 0:
-            raise ConfigError(f"command_delay_steps must be >= 0, got {self.command_delay_steps}")
+        for name in ("mass_scale", "inertia_scale", "thrust_scale"):
+            if not SCALE_LIMITS[0] <= getattr(self, name) <= SCALE_LIMITS[1]:
+                raise ConfigError(f"{name} must lie in [{SCALE_LIMITS[0]:g}, {SCALE_LIMITS[1]:g}], got "
+                                  f"{getattr(self, name)}")  # fmt: skip
+        tau = self.motor_time_constant_s
+        if tau is not None and not 0 <= tau <= MAX_MOTOR_TIME_CONSTANT_S:
+            raise ConfigError(f"motor_time_constant_s must lie in [0, {MAX_MOTOR_TIME_CONSTANT_S:g}] s, got {tau}")
+        delay = self.command_delay_steps
+        if delay is not None and not 0 <= delay <= MAX_DELAY_STEPS:
+            raise ConfigError(f"command_delay_steps must lie in 0..{MAX_DELAY_STEPS} control steps, got {delay}")
         if not abs(self.camera_pitch_deg) < 90:
             raise ConfigError(f"camera_pitch_deg must lie in (-90, 90) deg, got {self.camera_pitch_deg}")
 

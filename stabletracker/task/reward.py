@@ -16,7 +16,7 @@ towards the image centre in each axis separately (docs/training.md, the vertical
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import NamedTuple
 
 import torch
@@ -66,6 +66,9 @@ class RewardWeights:
     relative_velocity: float = 0.0
 
     def __post_init__(self) -> None:
+        for f in fields(self):  # an inf weight gives an inf reward and NaN gradients
+            if not math.isfinite(getattr(self, f.name)):
+                raise ConfigError(f"reward {f.name} must be finite, got {getattr(self, f.name)}")
         if self.tilt < 0 or not 0 <= self.tilt_free_deg <= 180:
             raise ConfigError("reward tilt must be >= 0 and tilt_free_deg in [0, 180]")
         if self.relative_velocity < 0:

@@ -42,6 +42,11 @@ SENSOR_KINDS = ("ideal", "realistic")
 SENSOR_STREAM = 2  # task/noise.py: lanes 0-3 give the three measurement normals, 4-5 the two uniforms
 
 
+# Largest latency / burst in control steps: the pending images are one tensor per step of latency,
+# so a typo (1e6) would take all memory; 3 s late is no camera a controller can use.
+MAX_SENSOR_STEPS = 100
+
+
 @dataclass(frozen=True)
 class SensorConfig:
     """The target sensor. Defaults describe a YOLO-class detector on a 640 x 480, 90 deg camera at
@@ -77,8 +82,8 @@ class SensorConfig:
             raise ConfigError(f"sensor kind must be one of {', '.join(SENSOR_KINDS)}, got '{self.kind}'")
         for name in ("latency_steps", "burst_steps"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise ConfigError(f"sensor.{name} must be an integer >= 0, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_SENSOR_STEPS:
+                raise ConfigError(f"sensor.{name} must be an integer in 0..{MAX_SENSOR_STEPS} (3 s), got {value!r}")
         for name in ("pixel_noise_px", "range_noise_frac", "edge_margin_px"):
             value = getattr(self, name)
             if not 0 <= value < math.inf:  # `not (valid)`: NaN fails too

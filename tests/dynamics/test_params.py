@@ -157,7 +157,7 @@ def test_ctrl_dt_must_be_a_multiple_of_physics_dt() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "pattern"),
     [
-        ({"command_delay_steps": -1}, r"command_delay_steps must be >= 0"),
+        ({"command_delay_steps": -1}, r"command_delay_steps must lie in 0..100 control steps"),
         ({"saturation": "soft"}, r"saturation must be 'straight_through' or 'hard', got 'soft'"),
         ({"physics_dt_s": 0.0}, r"physics_dt_s must be positive"),
         ({"gravity_mps2": -9.81}, r"gravity_mps2 must be positive"),

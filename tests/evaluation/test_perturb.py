@@ -111,11 +111,11 @@ def test_bad_perturbations_are_one_line_errors(capsys) -> None:
         (["gust_mps=nan"], "gust_mps"),
         (["camera_pitch_deg=95"], "camera_pitch_deg"),
         (["wind_mps"], "not of the form key=value"),
-        (["thrust_scale=0.2"], "cannot hover"),
+        (["thrust_scale=0.2"], "thrust_scale must lie in [0.25, 4], got 0.2"),  # was "cannot hover" at the task
         (["mass_scale=1.2", "wind_mps=2", "mass_scale=1.5"],  # was the last one, 1.5, without a word
          "--perturb: key 'mass_scale' is given twice (mass_scale=1.2 and mass_scale=1.5); give it once"),
     ):
-        argv = ["eval", "--duration", "0.1"] + [a for i in items for a in ("--perturb", i)]
+        argv = ["eval", "--duration", "1"] + [a for i in items for a in ("--perturb", i)]
         assert main(argv) == 2, items
         out, err = capsys.readouterr()
         assert out == "" and err.startswith("error: ") and message in err and err.count("\n") == 1, err

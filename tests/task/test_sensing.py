@@ -146,7 +146,7 @@ def test_the_detections_of_a_run_do_not_depend_on_its_batch() -> None:
     ("spec", "message"),
     [
         ("foo", "sensor must be one of ideal, realistic"),
-        ("realistic,latency_steps=-1", "latency_steps must be an integer >= 0"),
+        ("realistic,latency_steps=-1", "latency_steps must be an integer in 0..100"),
         ("realistic,latency_steps=1.5", "latency_steps: '1.5' is not a int"),
         ("realistic,dropout_prob=1.5", "dropout_prob must lie in [0, 1]"),
         ("realistic,pixel_noise_px=nan", "pixel_noise_px must be >= 0"),

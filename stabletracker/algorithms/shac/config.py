@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 from stabletracker.config import replace_nested
@@ -70,6 +71,25 @@ class SHACConfig:
             raise ConfigError("final_std must lie in [0, init_std] (0: learned std)")
         if self.critic_minibatches < 1 or self.critic_iterations < 0:
             raise ConfigError("critic_minibatches must be >= 1 and critic_iterations >= 0")
+        self._check_optimiser()
+        for name in ("checkpoint_every_steps", "test_every_steps", "test_steps", "max_bad_updates"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+
+    def _check_optimiser(self) -> None:
+        """The optimiser's numbers, each a one-line error naming the key and its range: an inf or
+        negative rate would train for the whole budget on NaN (or not at all) before anyone saw it."""
+        for name in ("actor_lr", "critic_lr", "actor_grad_clip", "critic_grad_clip", "init_std"):
+            if not 0 < getattr(self, name) < math.inf:
+                raise ConfigError(f"{name} must be > 0 and finite, got {getattr(self, name)}")
+        if not 0 <= self.weight_decay < math.inf:
+            raise ConfigError(f"weight_decay must be >= 0 and finite, got {self.weight_decay}")
+        if not 0 <= self.lr_final_fraction <= 1:
+            raise ConfigError(f"lr_final_fraction must lie in [0, 1], got {self.lr_final_fraction}")
+        if not 0 < self.target_polyak <= 1:
+            raise ConfigError(f"target_polyak must lie in (0, 1], got {self.target_polyak}")
+        if not all(0 <= b < 1 for b in self.betas):
+            raise ConfigError(f"betas must each lie in [0, 1) (Adam's), got {list(self.betas)}")
 
     @property
     def steps_per_window(self) -> int:
