@@ -48,6 +48,19 @@ def check_device(name: str) -> torch.device:
     return device
 
 
+def check_output_file(path: str | Path, flag: str, force: bool = False) -> Path:
+    """Before any work: ``path``'s folder exists (or is created) and is writable, and ``path`` is
+    not a folder, nor a file already there unless ``force`` (what a user owns is not overwritten
+    without being asked); one-line errors naming the flag."""
+    out = Path(path)
+    if out.is_dir():
+        raise StableTrackerError(f"{flag} {out} is a folder; give a file path")
+    if out.exists() and not force:
+        raise StableTrackerError(f"{flag} {out} exists; pass --force to replace it, or choose another path")
+    check_output_dir(out.parent if str(out.parent) else ".", f"{flag} {out}: folder")
+    return out
+
+
 def check_output_dir(path: str | Path, flag: str = "--out") -> Path:
     """Create ``path`` (with parents) and prove it writable, or a one-line error naming it."""
     out = Path(path)

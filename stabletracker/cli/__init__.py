@@ -53,12 +53,15 @@ def build_parser() -> argparse.ArgumentParser:
 def _check_at_the_door(args: argparse.Namespace) -> None:
     """A device that does not exist here and an output folder that cannot be written are one-line
     errors before any work starts (not a traceback minutes later)."""
-    from stabletracker.runtime import check_device, check_output_dir
+    from stabletracker.runtime import check_device, check_output_dir, check_output_file
 
     if getattr(args, "device", None):
         check_device(args.device)
     if getattr(args, "out", None):
         check_output_dir(args.out)
+    for dest, flag in getattr(args, "output_files", {}).items():  # each command names its file outputs
+        if getattr(args, dest, None):
+            check_output_file(getattr(args, dest), flag, force=getattr(args, "force", False))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

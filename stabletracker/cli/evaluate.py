@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from stabletracker.cli._common import print_groups, print_table, run_condition_suite, run_seconds, seed
+from stabletracker.cli._args import run_seconds, seed
+from stabletracker.cli._common import print_groups, print_table, run_condition_suite
 from stabletracker.errors import StableTrackerError
 
 

@@ -10,7 +10,8 @@ def add_parser(sub) -> None:
     x.add_argument("--checkpoint", required=True, help="policy.pt, checkpoint.pt or a run folder")
     x.add_argument("--onnx", required=True, help="output .onnx path")
     x.add_argument("--latency", action="store_true", help="also print single-observation latency")
-    x.set_defaults(func=run)
+    x.add_argument("--force", action="store_true", help="replace the --onnx file if it exists")
+    x.set_defaults(func=run, output_files={"onnx": "--onnx"})
 
 
 def run(args: argparse.Namespace) -> int:

@@ -31,7 +31,8 @@ def add_parser(sub) -> None:
     f.add_argument("--lockstep", action="store_true", help="act on every state (the lock-stepped sim-vehicle)")
     f.add_argument("--wait-s", type=float, default=10.0, help="wait this long for the first state and target")
     f.add_argument("--log", help="write every cycle (observation, action, latency) to this JSON-lines file")
-    f.set_defaults(func=run)
+    f.add_argument("--force", action="store_true", help="replace the --log file if it exists")
+    f.set_defaults(func=run, output_files={"log": "--log"})
 
 
 def _origin(text: str | None) -> tuple[float, float, float] | None:

@@ -9,7 +9,8 @@ def add_parser(sub) -> None:
     f = sub.add_parser("flylog", help="summarise (and plot) a flight log written by `fly --log`")
     f.add_argument("log", help="the JSON-lines flight log")
     f.add_argument("--plot", help="also write actions, thrust and latency over time to this PNG")
-    f.set_defaults(func=run)
+    f.add_argument("--force", action="store_true", help="replace the --plot file if it exists")
+    f.set_defaults(func=run, output_files={"plot": "--plot"})
 
 
 def run(args: argparse.Namespace) -> int:

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from stabletracker.cli._common import run_seconds, seed, select_and_print
+from stabletracker.cli._args import run_seconds, seed
+from stabletracker.cli._common import select_and_print
 from stabletracker.errors import StableTrackerError
 
 

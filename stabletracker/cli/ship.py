@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from stabletracker.cli._common import run_seconds
+from stabletracker.cli._args import run_seconds
 
 
 def add_parser(sub) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from stabletracker.cli._common import run_seconds
+from stabletracker.cli._args import run_seconds
 
 
 def add_parser(sub) -> None:
@@ -20,7 +20,8 @@ def add_parser(sub) -> None:
     v.add_argument("--offboard-loss-s", type=float, default=0.5, help="real time: no setpoint this long -> hold")
     v.add_argument("--max-wall-s", type=float, default=600.0, help="give up after this long (wall clock), s")
     v.add_argument("--result", help="write the image-error series and their MAE to this JSON file")
-    v.set_defaults(func=run)
+    v.add_argument("--force", action="store_true", help="replace the --result file if it exists")
+    v.set_defaults(func=run, output_files={"result": "--result"})
 
 
 def run(args: argparse.Namespace) -> int:

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from stabletracker.cli._common import command_line, run_seconds
+from stabletracker.cli._args import run_seconds
+from stabletracker.cli._common import command_line
 from stabletracker.errors import StableTrackerError
 
 

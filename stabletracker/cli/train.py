@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from stabletracker.cli._common import command_line, run_training, seed
+from stabletracker.cli._args import seed
+from stabletracker.cli._common import command_line, run_training
 
 
 def add_parser(sub) -> None:

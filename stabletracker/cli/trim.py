@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from stabletracker.cli._common import seed
+from stabletracker.cli._args import seed
 
 
 def add_parser(sub) -> None:
@@ -15,7 +15,8 @@ def add_parser(sub) -> None:
     tr.add_argument("--output", help="where a policy file's trimmed copy goes (default: NAME_trimmed.pt beside it)")
     tr.add_argument("--seed", type=seed, default=0, help="observation-noise seed of the calibration runs")
     tr.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
-    tr.set_defaults(func=run)
+    tr.add_argument("--force", action="store_true", help="replace the --output file if it exists")
+    tr.set_defaults(func=run, output_files={"output": "--output"})
 
 
 def run(args: argparse.Namespace) -> int:
