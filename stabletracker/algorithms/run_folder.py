@@ -10,8 +10,12 @@ resume truncates to the checkpoint (:meth:`RunFolder.truncate_metrics`).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import fcntl
 import json
+import os
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +31,9 @@ from stabletracker.errors import ConfigError, StableTrackerError
 # schedule. Anything else (the task, the networks, the learning rates) would make the run's record
 # describe something other than what trained.
 RESUME_KEYS = ("total_steps", "log_every_steps", "test_every_steps", "test_steps", "checkpoint_every_steps")
+# Files that only a training writes: a fresh run into a folder holding one would mix two runs.
+RUN_FILES = ("checkpoint.pt", "config.yaml", "metrics.csv", "policy.pt")
+LOCK_NAME = ".lock"  # held (fcntl.flock) by the process writing the folder, with its pid inside
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,14 +52,44 @@ class RunFolder:
         return self.path / "policy.pt"
 
     def check(self, resume: bool) -> None:
-        """A resume needs a checkpoint; a new run must not overwrite one (one-line errors)."""
+        """A resume needs a checkpoint; a new run must not write into a folder holding another
+        run's files (one-line errors)."""
         if resume and not self.checkpoint.is_file():
             raise StableTrackerError(f"--resume: no checkpoint in {self.path}")
-        if not resume and self.checkpoint.exists():
-            raise StableTrackerError(f"{self.path} already holds a run; use --resume or another --out")
+        held = [name for name in RUN_FILES if (self.path / name).exists()]
+        if not resume and held:
+            how = f"resume it with `stabletracker train --resume {self.path}`" if self.checkpoint.exists() else \
+                "remove them"  # fmt: skip
+            raise StableTrackerError(f"{self.path} already holds a run ({', '.join(held)}); {how} or choose "
+                                     "another --out")  # fmt: skip
 
     def create(self) -> None:
         self.path.mkdir(parents=True, exist_ok=True)
+
+    @contextlib.contextmanager
+    def writing(self) -> Iterator[None]:
+        """Hold ``RUN/.lock`` while this process writes the folder: a second writer (a second
+        train or resume of the same folder) is a one-line error naming the holder's pid, instead
+        of two processes interleaving checkpoints. The kernel drops the lock with the process,
+        however it ends, so a killed training never leaves the folder locked."""
+        self.create()
+        handle = (self.path / LOCK_NAME).open("a+")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "?"
+            handle.close()
+            raise StableTrackerError(f"{self.path} is being written by process {holder}; wait for it to end or "
+                                     "choose another --out") from None  # fmt: skip
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"{os.getpid()}\n")
+        handle.flush()
+        try:
+            yield
+        finally:
+            handle.close()  # releases the lock
 
     def write_config(self, cfg: Any, seed: int, command: str, algo: str | None = None) -> None:
         """``config.yaml``: (algo,) seed, command, the resolved airframe and the resolved config.
@@ -75,6 +112,11 @@ class RunFolder:
         recorded = saved.pop("algo", None)
         if algo is not None and recorded != algo:
             raise StableTrackerError(f"{self.path} is not a '{algo}' run")
+        if not isinstance(saved.get("seed"), int):
+            raise ConfigError(f"{self.path / 'config.yaml'}: lacks the run's seed (key 'seed', a whole number)")
+        trained = self.load_checkpoint().get("config")
+        if trained is not None:  # files written before the checkpoint kept its config: nothing to compare
+            _check_as_trained(self.path / "config.yaml", saved, trained)
         seed = int(saved.pop("seed"))
         first_command = str(saved.pop("command", "?")).split(" [resumed: ")[0]
         vehicle = saved.pop("airframe_record", None)  # absent in runs written before 2026-12-15
@@ -114,4 +156,20 @@ class RunFolder:
         write_atomic(self.path / "summary.json", lambda tmp: tmp.write_text(json.dumps(summary, indent=2)))
 
 
-__all__ = ["RESUME_KEYS", "RunFolder"]
+def _check_as_trained(path: Path, saved: dict[str, Any], trained: dict[str, Any], prefix: str = "") -> None:
+    """``config.yaml`` says what the checkpoint trained with, budget keys aside: a key missing or
+    edited by hand would resume a run its record no longer describes (one line naming the key)."""
+    for key, value in trained.items():
+        name = prefix + key
+        if not prefix and key in RESUME_KEYS:
+            continue  # the budget: a resume may change it (with KEY=VALUE)
+        if key not in saved:
+            raise ConfigError(f"{path}: lacks key '{name}' that the run trained with; restore it to resume")
+        if isinstance(value, dict) and isinstance(saved[key], dict):
+            _check_as_trained(path, saved[key], value, f"{name}.")
+        elif saved[key] != value:
+            raise ConfigError(f"{path}: '{name}' is {saved[key]!r}, the run trained with {value!r}; restore it to "
+                              f"resume (only {', '.join(RESUME_KEYS)} may change, as KEY=VALUE)")  # fmt: skip
+
+
+__all__ = ["LOCK_NAME", "RESUME_KEYS", "RUN_FILES", "RunFolder"]

@@ -6,6 +6,7 @@ Algorithm-agnostic: an algorithm provides ``window() -> scalars``, ``global_step
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from pathlib import Path
 from typing import Any, Protocol
@@ -98,7 +99,12 @@ def train(
 
     lead = rank() == 0  # logs, progress, config, snapshots and summary from rank 0 only
     folder = RunFolder(run_dir)
-    folder.create()
+    with folder.writing() if lead else contextlib.nullcontext():  # one writer per folder
+        return _train(algo, cfg, folder, seed, command, resume, progress, end_steps, lead)
+
+
+def _train(algo: Trainer, cfg: RunConfig, folder: RunFolder, seed: int, command: str, resume: bool, progress: bool,
+           end_steps: int, lead: bool) -> dict[str, Any]:  # fmt: skip
     if resume:
         algo.load_state_dict(folder.load_checkpoint())
         if lead:  # drop rows logged after the checkpoint by the interrupted process
