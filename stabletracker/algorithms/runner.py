@@ -8,6 +8,10 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import shlex
+import signal
+import sys
+import threading
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -112,22 +116,60 @@ def _train(algo: Trainer, cfg: RunConfig, folder: RunFolder, seed: int, command:
     if lead:
         folder.write_config(cfg, seed, command)
     session = Session(folder, cfg, run_metadata(command, seed), algo.global_steps, progress, lead)
+    stop = _StopAtWindowEnd()
     try:
-        while algo.global_steps < end_steps:
-            scalars = algo.window()
-            steps = algo.global_steps
-            scalars["charts/agent_steps_per_s"] = session.steps_per_s(steps)
-            if lead and (session.test.due(steps) or steps >= end_steps):
-                scalars.update(test_mode(algo.actor, cfg.task, cfg.test_steps, algo.device))
-            session.record(steps, scalars)
-            session.advance(steps)
-            if session.checkpoint.due(steps):
-                _save(algo, folder, session)
-                session.checkpoint.done(steps)
+        with stop:
+            while algo.global_steps < end_steps and not stop.asked:
+                _window(algo, cfg, folder, session, end_steps, lead)
     finally:
         session.close()
     _save(algo, folder, session)
+    if stop.asked:  # checkpointed at the end of the window Ctrl-C fell in; nothing after it (no trim)
+        print(f"interrupted: checkpoint at {algo.global_steps:,} agent-steps in {folder.path}; resume with: "
+              f"stabletracker train --resume {shlex.quote(str(folder.path))}", file=sys.stderr, flush=True)  # fmt: skip
+        raise KeyboardInterrupt
     return session.finish(algo.global_steps)
+
+
+class _StopAtWindowEnd:
+    """While entered (in the main thread of a single-process run), the first Ctrl-C (SIGINT) only
+    sets ``asked``: the window under way ends and is checkpointed, so an interrupted training
+    resumes from where it stopped, never from a half-applied update. A second Ctrl-C interrupts
+    at once (the default handler is back)."""
+
+    def __init__(self) -> None:
+        self.asked = False
+        self._previous = None
+
+    def _handler(self, signum, frame) -> None:  # noqa: ARG002 - signal's signature
+        self.asked = True
+        signal.signal(signal.SIGINT, self._previous)
+        print("Ctrl-C: stopping at the end of this window (again to stop at once)", file=sys.stderr, flush=True)
+
+    def __enter__(self) -> _StopAtWindowEnd:
+        from stabletracker.algorithms.common.distributed import is_distributed
+
+        if threading.current_thread() is threading.main_thread() and not is_distributed():
+            self._previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+
+
+def _window(algo: Trainer, cfg: RunConfig, folder: RunFolder, session: Session, end_steps: int, lead: bool) -> None:
+    """One update, its logging, its test and its scheduled checkpoint."""
+    scalars = algo.window()
+    steps = algo.global_steps
+    scalars["charts/agent_steps_per_s"] = session.steps_per_s(steps)
+    if lead and (session.test.due(steps) or steps >= end_steps):
+        scalars.update(test_mode(algo.actor, cfg.task, cfg.test_steps, algo.device))
+    session.record(steps, scalars)
+    session.advance(steps)
+    if session.checkpoint.due(steps):
+        _save(algo, folder, session)
+        session.checkpoint.done(steps)
 
 
 def _save(algo: Trainer, folder: RunFolder, session: Session) -> None:
