@@ -11,8 +11,10 @@ and the suite list live in the library.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from stabletracker.errors import StableTrackerError
 
@@ -75,6 +77,36 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # a bug, not a user mistake: one line here, the traceback in a file
+        print(f"internal error: {type(exc).__name__}: {_first_line(exc)} ({_write_crash_log()})", file=sys.stderr)
+        return 1
 
 
-__all__ = ["build_parser", "main"]
+def _first_line(exc: BaseException) -> str:
+    lines = str(exc).strip().splitlines()
+    return lines[0] if lines else "(no message)"
+
+
+def crash_dir() -> Path:
+    """Where tracebacks of internal errors go: $XDG_CACHE_HOME/stabletracker (~/.cache/stabletracker)."""
+    cache = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(cache) / "stabletracker"
+
+
+def _write_crash_log() -> str:
+    """Write the traceback being handled to crash-<time>-<pid>.log; what the one line says of it."""
+    import time
+    import traceback
+
+    text = f"stabletracker {' '.join(sys.argv[1:])}\n{traceback.format_exc()}"
+    try:
+        folder = crash_dir()
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"crash-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.log"
+        path.write_text(text)
+    except OSError as exc:
+        return f"the traceback could not be written: {exc.strerror or exc}"
+    return f"traceback in {path}"
+
+
+__all__ = ["build_parser", "crash_dir", "main"]
