@@ -22,7 +22,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 test-all: $(STAMP)
-	$(BIN)/python -m pytest -q -m ""
+	HYPOTHESIS_PROFILE=thorough $(BIN)/python -m pytest -q -m ""
 
 # Mutation testing of the core modules with mutmut, one group of modules (and its matching test
 # files) at a time under build/mutation (benchmarks/mutation.py); not part of `make test`.

@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 
 import pytest
+from hypothesis import HealthCheck, settings
 
 from stabletracker.cli import main
+
+# Property-based tests (tests/test_fuzz.py): a small fixed budget for `make test` (derandomized, so
+# every run draws the same examples), many more under `make test-all` (HYPOTHESIS_PROFILE=thorough).
+_FUZZ = {"deadline": None, "database": None, "suppress_health_check": [HealthCheck.function_scoped_fixture]}
+settings.register_profile("fast", max_examples=25, derandomize=True, **_FUZZ)
+settings.register_profile("thorough", max_examples=400, **_FUZZ)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "fast"))
 
 
 @pytest.fixture

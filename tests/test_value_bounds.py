@@ -11,6 +11,13 @@ from stabletracker.training import plan_training
 
 SHIPPED = str(Path(__file__).resolve().parent.parent / "checkpoints" / "shac_quick" / "policy.pt")
 
+
+@pytest.fixture(autouse=True)
+def _process_flags_untouched(monkeypatch):
+    """fly/train in process would set the thread count and flush subnormals for the whole test
+    process (runtime.configure_process); what these tests check comes before either matters."""
+    monkeypatch.setattr("stabletracker.runtime.configure_process", lambda *a, **k: None)
+
 TRAIN_OVERRIDES = {  # override: what the one line says
     "actor_lr=0": "actor_lr must be > 0 and finite, got 0",
     "critic_lr=-1e-3": "critic_lr must be > 0 and finite",

@@ -16,12 +16,12 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from stabletracker.errors import StableTrackerError
+from stabletracker.errors import StableTrackerError, one_line
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit 2 (argparse's own code)
-        print(f"error: {message}", file=sys.stderr)
+        print(f"error: {one_line(message)}", file=sys.stderr)
         raise SystemExit(2)
 
 
@@ -72,13 +72,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         _check_at_the_door(args)
         return args.func(args)
     except StableTrackerError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {one_line(str(exc))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
     except Exception as exc:  # a bug, not a user mistake: one line here, the traceback in a file
-        print(f"internal error: {type(exc).__name__}: {_first_line(exc)} ({_write_crash_log()})", file=sys.stderr)
+        print(f"internal error: {type(exc).__name__}: {one_line(_first_line(exc))} ({_write_crash_log()})",
+              file=sys.stderr)  # fmt: skip
         return 1
 
 

@@ -45,10 +45,10 @@ def _origin(text: str | None) -> tuple[float, float, float] | None:
     try:
         lat, lon, alt = (parse_finite_float(x) for x in text.split(","))
     except ValueError:  # not three numbers, or one of them inf/nan
-        raise ConfigError(f"--origin must be LAT,LON,ALT, three finite numbers, got '{text}'") from None
+        raise ConfigError(f"--origin must be LAT,LON,ALT, three finite numbers, got {text!r}") from None
     if not (-90 <= lat <= 90 and -180 <= lon <= 180 and abs(alt) <= 1e5):
         raise ConfigError(f"--origin: need -90 <= LAT <= 90 deg, -180 <= LON <= 180 deg and |ALT| <= 100000 m, "
-                          f"got '{text}'")
+                          f"got {text!r}")
     return lat, lon, alt
 
 

@@ -48,17 +48,34 @@ class FlightLog:
 def read_log(path: str | Path) -> tuple[list[dict[str, Any]], list[str]]:
     """(cycle records, event lines) of a flight log."""
     try:
-        lines = Path(path).read_text().splitlines()
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
     except OSError as exc:
         raise StableTrackerError(f"cannot read the flight log {path}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise StableTrackerError(f"{path}: not a flight log (not UTF-8 text)") from None
     cycles, events = [], []
     for i, line in enumerate(lines, 1):
         try:
             rec = json.loads(line)
         except json.JSONDecodeError:
             raise StableTrackerError(f"{path}:{i}: not a flight log line") from None
-        (events.append(rec["event"]) if "event" in rec else cycles.append(rec))
+        if isinstance(rec, dict) and isinstance(rec.get("event"), str):
+            events.append(rec["event"])
+        elif _is_cycle(rec):
+            cycles.append(rec)
+        else:
+            raise StableTrackerError(f"{path}:{i}: not a flight log line (a cycle or an event, as `fly --log` writes)")
     return cycles, events
+
+
+def _is_cycle(rec: Any) -> bool:
+    """A cycle record as :meth:`FlightLog.cycle` writes it: the numbers the summary and plot read."""
+    if not isinstance(rec, dict):
+        return False
+    numbers = [rec.get(k) for k in ("t_s", "thrust", "latency_ms")]
+    action = rec.get("action")
+    return all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in numbers) and \
+        isinstance(action, list) and len(action) == 4 and all(isinstance(x, (int, float)) for x in action)  # fmt: skip
 
 
 def summarize_log(path: str | Path) -> dict[str, Any]:

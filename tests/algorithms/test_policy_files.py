@@ -15,6 +15,13 @@ from stabletracker.errors import StableTrackerError
 SHIPPED = Path(__file__).resolve().parents[2] / "checkpoints" / "shac_quick" / "policy.pt"
 
 
+@pytest.fixture(autouse=True)
+def _process_flags_untouched(monkeypatch):
+    """fly/train in process would set the thread count and flush subnormals for the whole test
+    process (runtime.configure_process); what these tests check comes before either matters."""
+    monkeypatch.setattr("stabletracker.runtime.configure_process", lambda *a, **k: None)
+
+
 def _policy_dict() -> dict:
     return {k: v for k, v in torch.load(SHIPPED, weights_only=True).items() if k != "format_version"}
 
