@@ -113,6 +113,27 @@ def _flat(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def check_reuse(trial: Trial, preset: str, base_overrides: dict[str, Any], run_dir: Path) -> None:
+    """A trial folder that holds a run (trained, or interrupted) must record the config this sweep
+    would train now, budget keys aside (a resume keeps its own); else a one-line ConfigError
+    naming the trial and the differing keys: its row would describe another recipe."""
+    from stabletracker.algorithms.run_folder import RESUME_KEYS
+    from stabletracker.algorithms.shac.run import resolve_config, resumed
+    from stabletracker.config import to_dict
+
+    if not (run_dir / "checkpoint.pt").is_file():
+        return
+    recorded, seed, _ = resumed(run_dir)
+    now, was = _flat(to_dict(resolve_config(preset, _overrides(base_overrides, trial.grid)))), _flat(to_dict(recorded))
+    keys = sorted(k for k in now.keys() | was.keys() if k not in RESUME_KEYS and now.get(k) != was.get(k))
+    keys += ["seed"] if seed != trial.seed else []
+    if keys:
+        shown = ", ".join(f"{k} ({was.get(k, seed)!r} there, {now.get(k, trial.seed)!r} now)" for k in keys[:3])
+        more = f" and {len(keys) - 3} more" if len(keys) > 3 else ""
+        raise ConfigError(f"sweep trial {trial.name} ({run_dir}) was trained with another config: {shown}{more}; "
+                          "choose another --out, or remove the trial's folder to train it anew")  # fmt: skip
+
+
 def bar_of_policy(policy_path: Path, duration_s: float | None = None, seed: int = 0) -> dict[str, Any]:
     """The bar (with the centring check) of one policy file on the ``bar`` suite; ``duration_s``
     cuts every run short (smoke tests only: the bar is defined on 30 s runs)."""
@@ -249,6 +270,8 @@ def run_sweep(
     for point in points:  # every grid point must be a valid config before anything trains
         resolve_config(preset, _overrides(base, point))
     trials = trials_for(seeds, points)
+    for trial in trials:  # a trial trained before is reused only if it is what this sweep trains
+        check_reuse(trial, preset, base, out_dir / trial.name)
     out_dir.mkdir(parents=True, exist_ok=True)
     args = (preset, base, str(out_dir), threads, snapshots, command, bar_duration_s)
     t0 = time.perf_counter()

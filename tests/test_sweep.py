@@ -93,3 +93,17 @@ def test_sweep_cli_rejects_bad_input_in_one_line(tmp_path: Path) -> None:
         res = subprocess.run(exe + extra, capture_output=True, text=True, timeout=120)
         assert res.returncode == 2 and res.stderr.startswith("error:") and words in res.stderr, res.stderr
         assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_a_trained_trial_with_another_config_is_refused_naming_it_and_the_keys(tmp_path) -> None:
+    from stabletracker.errors import ConfigError
+    from stabletracker.training import plan_training
+
+    out = tmp_path / "sweep"
+    plan_training("shac", "tiny", out / "s0", 0, "stabletracker train", None, ["total_steps=32"]).run(progress=False)
+    before = (out / "s0" / "checkpoint.pt").read_bytes()
+    with pytest.raises(ConfigError) as info:
+        run_sweep("tiny", [0], out, {"actor_lr": 0.01, "total_steps": 64}, bar_duration_s=1.0)
+    assert str(info.value) == (f"sweep trial s0 ({out / 's0'}) was trained with another config: actor_lr (0.0005 "
+                               "there, 0.01 now); choose another --out, or remove the trial's folder to train it anew")
+    assert (out / "s0" / "checkpoint.pt").read_bytes() == before  # nothing trained, nothing overwritten
