@@ -19,9 +19,9 @@ def _process_flags_untouched(monkeypatch):
     monkeypatch.setattr("stabletracker.runtime.configure_process", lambda *a, **k: None)
 
 TRAIN_OVERRIDES = {  # override: what the one line says
-    "actor_lr=0": "actor_lr must be > 0 and finite, got 0",
-    "critic_lr=-1e-3": "critic_lr must be > 0 and finite",
-    "actor_lr=.inf": "actor_lr must be > 0 and finite, got inf",
+    "actor_lr=-1": "actor_lr must be >= 0 and finite (0: frozen), got -1",
+    "critic_lr=-1e-3": "critic_lr must be >= 0 and finite",
+    "actor_lr=.inf": "actor_lr must be >= 0 and finite (0: frozen), got inf",
     "critic_lr=.nan": "critic_lr: expected a number, got nan",
     "betas=[1.0,0.9]": "betas must each lie in [0, 1)",
     "betas=[-0.1,0.9]": "betas must each lie in [0, 1)",

@@ -254,6 +254,14 @@ def train_sb3(algo_name: str, preset: str, run_dir: Path, seed: int, command: st
     ``run_dir``, or continue the run there (``resume``: its saved config and seed; only
     interval/budget keys may be overridden). ``stop_at_steps`` ends early, checkpointed.
     Returns the summary (also written to ``summary.json``)."""
+    RunFolder(run_dir).check(resume)  # before the lock creates the folder
+    with RunFolder(run_dir).writing():  # one writer per folder
+        return _train_sb3(algo_name, preset, run_dir, seed, command, overrides, resume, device, progress,
+                          stop_at_steps)  # fmt: skip
+
+
+def _train_sb3(algo_name: str, preset: str, run_dir: Path, seed: int, command: str, overrides: dict[str, Any] | None,
+               resume: bool, device: str, progress: bool, stop_at_steps: int | None) -> dict[str, Any]:  # fmt: skip
     run_dir, folder = Path(run_dir), RunFolder(run_dir)
     folder.check(resume)
     cfg, seed, command = _resolve(algo_name, preset, run_dir, seed, command, overrides or {}, resume)

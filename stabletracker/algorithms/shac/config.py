@@ -79,9 +79,12 @@ class SHACConfig:
     def _check_optimiser(self) -> None:
         """The optimiser's numbers, each a one-line error naming the key and its range: an inf or
         negative rate would train for the whole budget on NaN (or not at all) before anyone saw it."""
-        for name in ("actor_lr", "critic_lr", "actor_grad_clip", "critic_grad_clip", "init_std"):
+        for name in ("actor_grad_clip", "critic_grad_clip", "init_std"):
             if not 0 < getattr(self, name) < math.inf:
                 raise ConfigError(f"{name} must be > 0 and finite, got {getattr(self, name)}")
+        for name in ("actor_lr", "critic_lr"):  # 0 freezes the network (the critic-update tests do)
+            if not 0 <= getattr(self, name) < math.inf:
+                raise ConfigError(f"{name} must be >= 0 and finite (0: frozen), got {getattr(self, name)}")
         if not 0 <= self.weight_decay < math.inf:
             raise ConfigError(f"weight_decay must be >= 0 and finite, got {self.weight_decay}")
         if not 0 <= self.lr_final_fraction <= 1:
