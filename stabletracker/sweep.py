@@ -37,6 +37,7 @@ from stabletracker.config import apply_overrides, check_unique_keys
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.output import results_json
 from stabletracker.report.model_card import sweep_table
+from stabletracker.training import check_seed
 
 ENGINES = ("local", "ray")
 
@@ -56,14 +57,11 @@ class Trial:
 
 # More trainings than this in one sweep is a slip of the keyboard (0-10000 for 0-100), not a plan.
 MAX_SEEDS = 1000
-# The largest seed torch.Generator.manual_seed takes as a signed 64-bit number; the trainer adds
-# 1000 x rank + 2 to it, which its unsigned 64-bit range still holds.
-MAX_SEED = 2**63 - 1
 
 
 def parse_seeds(text: str) -> list[int]:
     """``0-9``, ``0,3,5`` or ``0-2,7`` -> the sorted seeds. One-line ConfigErrors, naming the part:
-    not a seed, a seed outside 0..:data:`MAX_SEED`, a descending range, a seed given twice, more
+    not a seed, a seed outside 0..:data:`stabletracker.training.MAX_SEED`, a descending range, a seed given twice, more
     than :data:`MAX_SEEDS` seeds."""
     ranges: list[tuple[int, int]] = []
     for part in text.split(","):
@@ -73,9 +71,7 @@ def parse_seeds(text: str) -> list[int]:
         except ValueError:
             raise ConfigError(f"--seeds: '{part}' (of '{text}') is not a seed or a range like 0-9") from None
         for seed in (first, last):
-            if not 0 <= seed <= MAX_SEED:
-                raise ConfigError(f"--seeds: seed {seed} (in '{part}') is outside 0 to 2**63-1 = {MAX_SEED}, the "
-                                  "range torch's generator is seeded with")  # fmt: skip
+            check_seed(seed, f"--seeds: seed {seed} (in '{part}')")
         if last < first:
             raise ConfigError(f"--seeds: '{part}' is a descending range (write {last}-{first})")
         ranges.append((first, last))
@@ -115,6 +111,27 @@ def _flat(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     for k, v in tree.items():
         out.update(_flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
     return out
+
+
+def check_reuse(trial: Trial, preset: str, base_overrides: dict[str, Any], run_dir: Path) -> None:
+    """A trial folder that holds a run (trained, or interrupted) must record the config this sweep
+    would train now, budget keys aside (a resume keeps its own); else a one-line ConfigError
+    naming the trial and the differing keys: its row would describe another recipe."""
+    from stabletracker.algorithms.run_folder import RESUME_KEYS
+    from stabletracker.algorithms.shac.run import resolve_config, resumed
+    from stabletracker.config import to_dict
+
+    if not (run_dir / "checkpoint.pt").is_file():
+        return
+    recorded, seed, _ = resumed(run_dir)
+    now, was = _flat(to_dict(resolve_config(preset, _overrides(base_overrides, trial.grid)))), _flat(to_dict(recorded))
+    keys = sorted(k for k in now.keys() | was.keys() if k not in RESUME_KEYS and now.get(k) != was.get(k))
+    keys += ["seed"] if seed != trial.seed else []
+    if keys:
+        shown = ", ".join(f"{k} ({was.get(k, seed)!r} there, {now.get(k, trial.seed)!r} now)" for k in keys[:3])
+        more = f" and {len(keys) - 3} more" if len(keys) > 3 else ""
+        raise ConfigError(f"sweep trial {trial.name} ({run_dir}) was trained with another config: {shown}{more}; "
+                          "choose another --out, or remove the trial's folder to train it anew")  # fmt: skip
 
 
 def bar_of_policy(policy_path: Path, duration_s: float | None = None, seed: int = 0) -> dict[str, Any]:
@@ -253,6 +270,8 @@ def run_sweep(
     for point in points:  # every grid point must be a valid config before anything trains
         resolve_config(preset, _overrides(base, point))
     trials = trials_for(seeds, points)
+    for trial in trials:  # a trial trained before is reused only if it is what this sweep trains
+        check_reuse(trial, preset, base, out_dir / trial.name)
     out_dir.mkdir(parents=True, exist_ok=True)
     args = (preset, base, str(out_dir), threads, snapshots, command, bar_duration_s)
     t0 = time.perf_counter()

@@ -11,15 +11,17 @@ and the suite list live in the library.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
-from stabletracker.errors import StableTrackerError
+from stabletracker.errors import StableTrackerError, one_line
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit 2 (argparse's own code)
-        print(f"error: {message}", file=sys.stderr)
+        print(f"error: {one_line(message)}", file=sys.stderr)
         raise SystemExit(2)
 
 
@@ -53,12 +55,15 @@ def build_parser() -> argparse.ArgumentParser:
 def _check_at_the_door(args: argparse.Namespace) -> None:
     """A device that does not exist here and an output folder that cannot be written are one-line
     errors before any work starts (not a traceback minutes later)."""
-    from stabletracker.runtime import check_device, check_output_dir
+    from stabletracker.runtime import check_device, check_output_dir, check_output_file
 
     if getattr(args, "device", None):
         check_device(args.device)
     if getattr(args, "out", None):
         check_output_dir(args.out)
+    for dest, flag in getattr(args, "output_files", {}).items():  # each command names its file outputs
+        if getattr(args, dest, None):
+            check_output_file(getattr(args, dest), flag, force=getattr(args, "force", False))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -67,11 +72,42 @@ def main(argv: Sequence[str] | None = None) -> int:
         _check_at_the_door(args)
         return args.func(args)
     except StableTrackerError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {one_line(str(exc))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # a bug, not a user mistake: one line here, the traceback in a file
+        print(f"internal error: {type(exc).__name__}: {one_line(_first_line(exc))} ({_write_crash_log()})",
+              file=sys.stderr)  # fmt: skip
+        return 1
 
 
-__all__ = ["build_parser", "main"]
+def _first_line(exc: BaseException) -> str:
+    lines = str(exc).strip().splitlines()
+    return lines[0] if lines else "(no message)"
+
+
+def crash_dir() -> Path:
+    """Where tracebacks of internal errors go: $XDG_CACHE_HOME/stabletracker (~/.cache/stabletracker)."""
+    cache = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(cache) / "stabletracker"
+
+
+def _write_crash_log() -> str:
+    """Write the traceback being handled to crash-<time>-<pid>.log; what the one line says of it."""
+    import time
+    import traceback
+
+    text = f"stabletracker {' '.join(sys.argv[1:])}\n{traceback.format_exc()}"
+    try:
+        folder = crash_dir()
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"crash-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.log"
+        path.write_text(text)
+    except OSError as exc:
+        return f"the traceback could not be written: {exc.strerror or exc}"
+    return f"traceback in {path}"
+
+
+__all__ = ["build_parser", "crash_dir", "main"]

@@ -11,6 +11,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from stabletracker.cli._args import run_seconds, seed
 from stabletracker.training import TrainingPlan
 
 
@@ -23,11 +24,11 @@ def suite_args(p: argparse.ArgumentParser, default_suites: list[str], default_ou
     from stabletracker.evaluation.suites import SUITES
 
     p.add_argument("--out", default=default_out, help=f"output folder (default {default_out})")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--suite", nargs="+", default=default_suites, choices=tuple(SUITES),
                    help=f"evaluation suites (default: {' '.join(default_suites)})")  # fmt: skip
     p.add_argument("--max-runs", type=int, help="only the first N runs of each suite (smoke tests)")
-    p.add_argument("--duration", type=float, help="cut every run to this many seconds (smoke tests)")
+    p.add_argument("--duration", type=run_seconds, help="cut every run to this many seconds (smoke tests)")
 
 
 def print_table(doc: dict) -> None:

@@ -31,7 +31,8 @@ def add_parser(sub) -> None:
     f.add_argument("--lockstep", action="store_true", help="act on every state (the lock-stepped sim-vehicle)")
     f.add_argument("--wait-s", type=float, default=10.0, help="wait this long for the first state and target")
     f.add_argument("--log", help="write every cycle (observation, action, latency) to this JSON-lines file")
-    f.set_defaults(func=run)
+    f.add_argument("--force", action="store_true", help="replace the --log file if it exists")
+    f.set_defaults(func=run, output_files={"log": "--log"})
 
 
 def _origin(text: str | None) -> tuple[float, float, float] | None:
@@ -39,10 +40,15 @@ def _origin(text: str | None) -> tuple[float, float, float] | None:
 
     if text is None:
         return None
+    from stabletracker.config import parse_finite_float
+
     try:
-        lat, lon, alt = (float(x) for x in text.split(","))
-    except ValueError:
-        raise ConfigError(f"--origin must be LAT,LON,ALT, got '{text}'") from None
+        lat, lon, alt = (parse_finite_float(x) for x in text.split(","))
+    except ValueError:  # not three numbers, or one of them inf/nan
+        raise ConfigError(f"--origin must be LAT,LON,ALT, three finite numbers, got {text!r}") from None
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180 and abs(alt) <= 1e5):
+        raise ConfigError(f"--origin: need -90 <= LAT <= 90 deg, -180 <= LON <= 180 deg and |ALT| <= 100000 m, "
+                          f"got {text!r}")
     return lat, lon, alt
 
 
