@@ -97,7 +97,10 @@ def test_checkpoint_counters_round_trip_and_old_files_get_zero_defaults() -> Non
     old = algo.state_dict()
     for key in ("grad_norm_mean", "accepted_updates", "spike_skips"):
         del old["counters"][key]
-    del old["task_state"]["redraw_step"]
+    # Such files kept each record as a tensor list and no re-draw counter in the state.
+    ts = old["task_state"]
+    old["task_state"] = {**{k: v for k, v in ts.items() if k not in ("quad", "redraw_step")},
+                         "quad": list(ts["quad"].values())}  # fmt: skip
     fresh.load_state_dict(old)
     assert (fresh.grad_norm_mean, fresh.accepted_updates, fresh.spike_skips, fresh.state.redraw_step) == (0.0, 0, 0, 0)
     assert isinstance(fresh.grad_norm_mean, float) and isinstance(fresh.spike_skips, int)
