@@ -117,11 +117,11 @@ def check_reuse(trial: Trial, preset: str, base_overrides: dict[str, Any], run_d
     """A trial folder that holds a run (trained, or interrupted) must record the config this sweep
     would train now, budget keys aside (a resume keeps its own); else a one-line ConfigError
     naming the trial and the differing keys: its row would describe another recipe."""
-    from stabletracker.algorithms.run_folder import RESUME_KEYS
+    from stabletracker.algorithms.run_folder import RESUME_KEYS, RunFolder
     from stabletracker.algorithms.shac.run import resolve_config, resumed
     from stabletracker.config import to_dict
 
-    if not (run_dir / "checkpoint.pt").is_file():
+    if RunFolder(run_dir).stage() == "new":
         return
     recorded, seed, _ = resumed(run_dir)
     now, was = _flat(to_dict(resolve_config(preset, _overrides(base_overrides, trial.grid)))), _flat(to_dict(recorded))
@@ -154,6 +154,7 @@ def run_trial(trial: Trial, preset: str, base_overrides: dict[str, Any], out_dir
     import torch
 
     from stabletracker.algorithms.common.checkpoint import load_checkpoint
+    from stabletracker.algorithms.run_folder import RunFolder
     from stabletracker.algorithms.shac.run import resolve_config, resumed
     from stabletracker.evaluation.select import list_snapshots
     from stabletracker.evaluation.trim import trim_policy
@@ -163,10 +164,11 @@ def run_trial(trial: Trial, preset: str, base_overrides: dict[str, Any], out_dir
     configure_process(threads)  # a worker process is an entry point: threads and flush-to-zero
     run_dir = Path(out_dir) / trial.name
     overrides = _overrides(base_overrides, trial.grid)
-    if (run_dir / "summary.json").is_file():  # trained; the trim may not have run yet
+    stage = RunFolder(run_dir).stage()
+    if stage == "trained":  # the trim may not have run yet
         cfg = resumed(run_dir)[0]
         summary = finish_recipe(cfg, run_dir, json.loads((run_dir / "summary.json").read_text()))
-    elif (run_dir / "checkpoint.pt").is_file():
+    elif stage == "interrupted":
         cfg, seed, first = resumed(run_dir)
         summary = train_shac_recipe(cfg, run_dir, seed, f"{first} [resumed: {command}]", resume=True,
                                     progress=False)  # fmt: skip

@@ -6,6 +6,7 @@ import os
 from collections.abc import Callable
 
 import pytest
+import torch
 from hypothesis import HealthCheck, settings
 
 from stabletracker.cli import main
@@ -16,6 +17,18 @@ _FUZZ = {"deadline": None, "database": None, "suppress_health_check": [HealthChe
 settings.register_profile("fast", max_examples=25, derandomize=True, **_FUZZ)
 settings.register_profile("thorough", max_examples=400, **_FUZZ)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "fast"))
+
+
+@pytest.fixture(autouse=True)
+def _process_flags_restored():
+    """Each test starts from the process's default float and thread settings: a command run in
+    process (runtime.configure_process) flushes subnormals and sets the thread count for the whole
+    process, which would leak into every later test (Hypothesis, for one, refuses to draw floats
+    when subnormals are flushed)."""
+    threads = torch.get_num_threads()
+    yield
+    torch.set_flush_denormal(False)
+    torch.set_num_threads(threads)
 
 
 @pytest.fixture

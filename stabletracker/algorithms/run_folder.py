@@ -51,6 +51,15 @@ class RunFolder:
     def policy(self) -> Path:
         return self.path / "policy.pt"
 
+    def stage(self) -> str:
+        """How far the run in this folder got, the one reading of a folder that every command
+        decides on (train, sweep, reproduce): "trained" (``summary.json``: the training ended; a
+        recipe's trim may still be due), "interrupted" (a checkpoint to resume from) or "new"
+        (no checkpoint: a fresh run may start if :meth:`check` allows it)."""
+        if (self.path / "summary.json").is_file():
+            return "trained"
+        return "interrupted" if self.checkpoint.is_file() else "new"
+
     def check(self, resume: bool) -> None:
         """A resume needs a checkpoint; a new run must not write into a folder holding another
         run's files (one-line errors)."""

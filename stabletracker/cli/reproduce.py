@@ -30,10 +30,11 @@ def _train(algo: str, run_dir: Path, args: argparse.Namespace) -> None:
     import traceback
 
     from stabletracker.algorithms.common.distributed import init_from_env
+    from stabletracker.algorithms.run_folder import RunFolder
     from stabletracker.runtime import check_output_dir
     from stabletracker.training import plan_training
 
-    resume = (run_dir / "checkpoint.pt").is_file()
+    resume = RunFolder(run_dir).stage() != "new"  # a trained run resumes to its end at once
     argv = ["train", "--algo", algo, "--device", args.device]
     argv += ["--resume", str(run_dir)] if resume else ["--preset", args.preset, "--out", str(run_dir), "--seed",
                                                        str(args.seed)]  # fmt: skip

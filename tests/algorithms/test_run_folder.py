@@ -35,6 +35,19 @@ def test_run_folder_checks_resume_and_refuses_to_overwrite(tmp_path: Path) -> No
     folder.check(resume=True)
 
 
+def test_the_stage_of_a_folder_is_new_interrupted_or_trained(tmp_path: Path) -> None:
+    """The one reading of a folder that train, sweep and reproduce decide on."""
+    folder = RunFolder(tmp_path / "run")
+    assert folder.stage() == "new"  # absent
+    folder.create()
+    (folder.path / "metrics.csv").write_text("step\n")  # rows but no checkpoint: nothing to resume
+    assert folder.stage() == "new"
+    folder.checkpoint.write_bytes(b"x")
+    assert folder.stage() == "interrupted"
+    (folder.path / "summary.json").write_text("{}")
+    assert folder.stage() == "trained"
+
+
 def test_truncate_metrics_keeps_the_header_and_the_rows_up_to_the_checkpoint(tmp_path: Path) -> None:
     folder = RunFolder(tmp_path)
     (tmp_path / "metrics.csv").write_text("step,tag,value\n10,a,1\n20,a,2\n30,a,3\n")
