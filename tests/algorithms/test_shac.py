@@ -183,6 +183,7 @@ def test_a_nan_agent_is_excluded_by_selection_and_the_update_is_taken() -> None:
     assert all(torch.isfinite(torch.tensor(v)) for v in out.values())
 
 
+@pytest.mark.slow  # 47 s in the suite; the Ctrl-C test (tests/algorithms/test_ctrl_c.py) trains the CLI end to end
 def test_cli_tiny_preset_end_to_end(tmp_path: Path) -> None:
     exe = Path(sys.executable).parent / "stabletracker"
     run = tmp_path / "run"

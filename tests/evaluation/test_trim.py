@@ -73,6 +73,7 @@ def test_the_flight_moves_down_by_the_trim(calibrated: dict) -> None:
     assert moved == pytest.approx(-trim_3m, abs=0.003)
 
 
+@pytest.mark.slow  # 15 s; make test-all (the default run keeps the calibration and flight tests)
 def test_calibrating_a_trimmed_policy_again_only_refines_it(calibrated: dict, tmp_path: Path) -> None:
     again = trim_policy(calibrated["trimmed"], tmp_path / "again.pt")
     first = calibrated["record"]["trim"]["shift_m"]
@@ -109,6 +110,7 @@ def test_train_keeps_the_trainers_policy_and_trims_once(tiny_run: Path) -> None:
     assert (tiny_run / "policy.pt").read_bytes() == before
 
 
+@pytest.mark.slow  # 13 s; make test-all (the default run keeps the trim of a fresh run)
 def test_a_resumed_run_is_trimmed_again_from_the_new_policy(tiny_run: Path) -> None:
     plan = plan_training("shac", "tiny", tiny_run, 0, "resume", overrides=["total_steps=128"], resume=True)
     summary = plan.run(progress=False)
