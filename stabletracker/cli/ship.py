@@ -19,6 +19,8 @@ def add_parser(sub) -> None:
     sh.add_argument("--sweep", help="sweep.json of the recipe's seeds: its per-seed table goes into the card")
     sh.add_argument("--why", help="one line for the card: how this policy was chosen among the seeds (a rule on "
                     "held-out suites, never on 8/B/D)")  # fmt: skip
+    sh.add_argument("--shared-machine", action="store_true", help="the training (and the sweep's trials) shared the "
+                    "machine with other work: the card gives none of their wall times")  # fmt: skip
     sh.set_defaults(func=run)
 
 
@@ -29,6 +31,7 @@ def run(args: argparse.Namespace) -> int:
     from stabletracker.report.model_card import ship_policy
 
     _, card = ship_policy(Path(args.run_dir), Path(args.out), Path(args.policy) if args.policy else None,
-                          args.duration, Path(args.sweep) if args.sweep else None, args.why, args.force)  # fmt: skip
+                          args.duration, Path(args.sweep) if args.sweep else None, args.why, args.force,
+                          timed_alone=not args.shared_machine)  # fmt: skip
     print(card)
     return 0

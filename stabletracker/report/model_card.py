@@ -93,9 +93,11 @@ def training_curve_lines(metrics_csv: Path) -> list[str]:
 def model_card(name: str, policy_file: dict[str, Any], config: dict[str, Any], summary: dict[str, Any],
                runs: list[dict[str, Any]], bar: dict[str, Any], selection: dict | None = None,
                sweep: dict | None = None, shipped_dir: str = "", why: str | None = None,
-               metrics_csv: Path | None = None) -> str:  # fmt: skip
+               metrics_csv: Path | None = None, timed_alone: bool = True) -> str:  # fmt: skip
     """MODEL_CARD.md text. ``why``: how this policy was chosen among the recipe's seeds (one line);
-    ``metrics_csv``: the training record of the curve (default ``shipped_dir/metrics.csv``)."""
+    ``metrics_csv``: the training record of the curve (default ``shipped_dir/metrics.csv``);
+    ``timed_alone`` False: the trainings shared the machine, so the card gives none of their wall
+    times (they would not be speed figures)."""
     meta = policy_file.get("meta", {})
     task = config["task"]
     steps = meta.get("global_steps", summary.get("global_steps", "?"))
@@ -109,8 +111,10 @@ def model_card(name: str, policy_file: dict[str, Any], config: dict[str, Any], s
         f"- produced by: `{meta.get('command', '?')}`",
         f"- seed: {meta.get('seed', '?')}, git commit: {meta.get('git_commit', '?')}",
         f"- agent-steps: {steps:,}" if isinstance(steps, int) else f"- agent-steps: {steps}",
-        f"- wall time: {meta.get('wall_time_s', summary.get('wall_time_s', 0)) / 60:.1f} min on "
-        f"{meta.get('machine', '?')} ({meta.get('cpu', '?')}, {meta.get('threads', '?')} torch threads, "
+        (f"- wall time: {meta.get('wall_time_s', summary.get('wall_time_s', 0)) / 60:.1f} min on "
+         if timed_alone else "- wall time: not given (the training shared the machine with other work; the rate "
+         "alone: `stabletracker bench --what training`); trained on ")
+        + f"{meta.get('machine', '?')} ({meta.get('cpu', '?')}, {meta.get('threads', '?')} torch threads, "
         f"torch {meta.get('torch', '?')})",
         f"- observation: {16 + 2 * bool(task.get('obs_distance'))} numbers (attitude in the "
         f"{task.get('obs_attitude', 'world')} frame"
@@ -134,7 +138,7 @@ def model_card(name: str, policy_file: dict[str, Any], config: dict[str, Any], s
             f"is lowered by {points}"
             + (f", whole up to {fade[0]:g} m/s of target speed and none from {fade[1]:g} m/s" if fade else "")
             + (f"; {summary['trim_wall_time_s']:.1f} s, so the recipe took {summary['recipe_wall_time_s']:.0f} s"
-               if "recipe_wall_time_s" in summary else "")
+               if "recipe_wall_time_s" in summary and timed_alone else "")
             + " (`trim.json`)"
         )
     if why:
@@ -155,7 +159,7 @@ def model_card(name: str, policy_file: dict[str, Any], config: dict[str, Any], s
         lines.append(f"- [{'x' if c['pass'] else ' '}] {check}: {c['value']:.4f} (limit {c['limit']})")
     if sweep is not None:
         lines += ["", "## Every seed of the recipe (`sweep.json`; final policies, none chosen)", ""]
-        lines += sweep_table(sweep).splitlines()[2:]
+        lines += sweep_table(sweep, timed_alone).splitlines()[2:]
     lines += [
         "",
         "Per-run numbers: `bar_eval.json`. Re-check: "
@@ -183,7 +187,7 @@ def check_ship_folder(out: Path, force: bool, sources: tuple[Path, ...] = ()) ->
 
 def ship_policy(run: Path, out: Path, policy_path: Path | None = None, duration_s: float = 30.0,
                 sweep_json: Path | None = None, why: str | None = None,
-                force: bool = False) -> tuple[dict[str, Any], str]:  # fmt: skip
+                force: bool = False, timed_alone: bool = True) -> tuple[dict[str, Any], str]:  # fmt: skip
     """Evaluate ``policy_path`` (default ``run/policy.pt``) on the ``bar`` suite, copy it and the
     run's record to ``out`` and write the model card (``why``: how the policy was chosen, a line
     of the card); returns (bar, card text). An ``out`` that holds anything is refused unless
@@ -209,7 +213,7 @@ def ship_policy(run: Path, out: Path, policy_path: Path | None = None, duration_
     # The card names the folder by its final name (its files are written at a temporary one) and
     # draws the curve from the run's metrics.csv, the one copied.
     card = model_card(out.name, data, config, summary, runs, bar, selection, sweep, str(out), why,
-                      run / "metrics.csv")  # fmt: skip
+                      run / "metrics.csv", timed_alone)  # fmt: skip
 
     def write(folder: Path) -> None:
         shutil.copyfile(policy_path, folder / "policy.pt")
@@ -255,20 +259,23 @@ def _cell(checks: dict[str, Any], name: str, fmt: str | None) -> str:
     return fmt.format(c["value"]) + ("" if c["pass"] else " x")
 
 
-def sweep_table(doc: dict[str, Any]) -> str:
-    """Markdown: one row per trial with the bar's figures (x marks a failed check) and pass/fail."""
+def sweep_table(doc: dict[str, Any], timed_alone: bool = True) -> str:
+    """Markdown: one row per trial with the bar's figures (x marks a failed check) and pass/fail;
+    ``timed_alone`` False (the trials shared the machine): no wall times."""
     heads = [h for h, _, _ in TABLE_COLUMNS]
+    wall = ("Median wall time of the recipe (training, and the vertical trim where the recipe trims) "
+            f"{doc['median_wall_time_s']:.0f} s." if timed_alone else
+            "Wall times not given: the trials shared the machine with other work.")  # fmt: skip
     lines = [
         f"# Sweep: preset {doc['preset']}, {len(doc['trials'])} trials, {doc['passed']} pass the bar",
         "",
         f"Command: `{doc['command']}`; overrides {doc['overrides'] or 'none'}; engine {doc['engine']}, "
-        f"{doc['jobs']} job(s) x {doc['threads']} thread(s). Median wall time of the recipe (training, and "
-        "the vertical trim where the recipe trims) "
-        f"{doc['median_wall_time_s']:.0f} s. Bar: `stabletracker.evaluation.bar` on the `bar` suite "
-        "(8/B/D, never used for choices), with the centring check slow |e_V| <= 0.05 at 3 m.",
+        f"{doc['jobs']} job(s) x {doc['threads']} thread(s). {wall} Bar: `stabletracker.evaluation.bar` on "
+        "the `bar` suite (8/B/D, never used for choices), with the centring check slow |e_V| <= 0.05 at 3 m.",
         "",
-        "| trial | wall s | " + " | ".join(heads) + " | centred e_V | first passing snapshot | bar |",
-        "|---|---|" + "---|" * len(heads) + "---|---|---|",
+        "| trial | " + ("wall s | " if timed_alone else "") + " | ".join(heads)
+        + " | centred e_V | first passing snapshot | bar |",
+        "|---|" + ("---|" if timed_alone else "") + "---|" * len(heads) + "---|---|---|",
     ]
     for r in doc["trials"]:
         checks = r["checks"]
@@ -276,8 +283,9 @@ def sweep_table(doc: dict[str, Any]) -> str:
         centred = _cell(checks, "centred: slow (<=1.5 m/s) mean |e_V|", "{:.3f}")
         first = r.get("first_pass")
         snap = "-" if "snapshots" not in r else (
-            "none" if first is None else f"{first['agent_steps'] / 1e6:.2f} M, {first['wall_time_s']:.0f} s")
+            "none" if first is None else f"{first['agent_steps'] / 1e6:.2f} M"
+            + (f", {first['wall_time_s']:.0f} s" if timed_alone else ""))
         name = Path(r["run"]).name
-        lines.append(f"| {name} | {r['wall_time_s']:.0f} | " + " | ".join(cells) +
+        lines.append(f"| {name} | " + (f"{r['wall_time_s']:.0f} | " if timed_alone else "") + " | ".join(cells) +
                      f" | {centred} | {snap} | {'PASS' if r['pass'] else 'FAIL'} |")  # fmt: skip
     return "\n".join(lines) + "\n"

@@ -4,6 +4,7 @@ tests are about the folder, not the numbers (tests/test_shipped_policy.py checks
 
 from __future__ import annotations
 
+import json
 import shutil
 import stat
 from pathlib import Path
@@ -90,3 +91,20 @@ def test_force_never_deletes_what_is_being_shipped(run_dir: Path, tmp_path: Path
         with pytest.raises(StableTrackerError, match=r"holds .*run.*which is being shipped"):
             mc.ship_policy(run_dir, out, force=True)
     assert (run_dir / "policy.pt").is_file()
+
+
+def test_a_card_of_a_training_that_shared_the_machine_gives_no_wall_times(run_dir: Path, tmp_path: Path, cli) -> None:
+    """Timings in a card are speed figures only when the training ran alone; ``--shared-machine``
+    says it did not, and the card (its own line and the sweep's per-seed table) then gives none."""
+    sweep = {"command": "stabletracker sweep --seeds 0-1", "preset": "quick", "overrides": {}, "engine": "local",
+             "jobs": 2, "threads": 1, "passed": 2, "median_wall_time_s": 987.0,
+             "trials": [{"run": f"runs/s{i}", "wall_time_s": 876.0 + i, "checks": {}, "pass": True} for i in (0, 1)]}
+    (tmp_path / "sweep.json").write_text(json.dumps(sweep))
+    for flag, timed in (([], True), (["--shared-machine"], False)):
+        out = tmp_path / f"shipped{int(timed)}"
+        code, _, err = cli(["ship", str(run_dir), "--out", str(out), "--sweep", str(tmp_path / "sweep.json"), *flag])
+        assert code == 0, err
+        card = (out / "MODEL_CARD.md").read_text()
+        assert ("987 s" in card and "| s1 | 877 |" in card) == timed, card
+        assert ("min on " in card) == timed and ("wall time: not given" in card) != timed
+        assert "| s0 |" in card and "| s1 |" in card  # every seed's row either way
