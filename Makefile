@@ -4,8 +4,9 @@ PY ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+RAY_STAMP := $(VENV)/.installed-sweep
 
-.PHONY: demo test test-all lint bench mutation clean
+.PHONY: demo test test-all test-ray lint bench mutation clean
 
 $(STAMP): requirements.lock pyproject.toml
 	@command -v $(PY) >/dev/null 2>&1 || { echo "error: $(PY) not found (Python 3.11 is required)"; exit 2; }
@@ -21,8 +22,17 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
-test-all: $(STAMP)
+# The `sweep` extra (Ray, pinned in requirements-sweep.lock) for `sweep --engine ray` and its tests.
+$(RAY_STAMP): $(STAMP) requirements-sweep.lock
+	$(BIN)/python -m pip install --quiet -r requirements-sweep.lock
+	touch $(RAY_STAMP)
+
+test-all: $(STAMP) $(RAY_STAMP)
 	HYPOTHESIS_PROFILE=thorough $(BIN)/python -m pytest -q -m ""
+
+# `sweep --engine ray` end to end on a local Ray instance (tests/test_sweep_ray.py).
+test-ray: $(RAY_STAMP)
+	$(BIN)/python -m pytest -q -m ray
 
 # Mutation testing of the core modules with mutmut, one group of modules (and its matching test
 # files) at a time under build/mutation (benchmarks/mutation.py); not part of `make test`.

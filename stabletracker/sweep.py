@@ -40,6 +40,7 @@ from stabletracker.report.model_card import sweep_table
 from stabletracker.training import check_seed
 
 ENGINES = ("local", "ray")
+RAY_MAX_RETRIES = 1  # restarts of a trial whose worker or node died (not of one that raised)
 
 
 @dataclass(frozen=True)
@@ -232,14 +233,49 @@ def _map_ray(
         import ray
     except ImportError:
         raise ConfigError("--engine ray needs Ray: pip install 'stabletracker[sweep]'") from None
-    ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
-    remote = ray.remote(num_cpus=max(threads, 1))(fn)
-    pending = [remote.remote(t, *args) for t in trials]
-    rows = []
+    _check_reachable(address)
+    try:
+        ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+    except (ConnectionError, RuntimeError, ValueError) as exc:  # no cluster at --address
+        raise ConfigError(f"--engine ray: cannot reach a Ray cluster at {address or 'a new local instance'} "
+                          f"({(str(exc).splitlines() or [type(exc).__name__])[0]})") from None  # fmt: skip
+    # A trial lost with its node (a worker crash, a preempted machine) is started again once by
+    # Ray (max_retries); it resumes from its last checkpoint in the shared output folder. A trial
+    # that raises is reported after the others have finished, never retried: the same error again.
+    remote = ray.remote(num_cpus=max(threads, 1), max_retries=RAY_MAX_RETRIES)(fn)
+    names = {}
+    for t in trials:
+        names[remote.remote(t, *args)] = t.name
+    pending, rows, failed = list(names), [], []
     while pending:
         done, pending = ray.wait(pending, num_returns=1)
-        rows.append(_announce(ray.get(done[0]), len(rows) + 1, len(trials)))
+        try:
+            rows.append(_announce(ray.get(done[0]), len(rows) + 1, len(trials)))
+        except Exception as exc:  # noqa: BLE001 - a trial's own error, reported below by trial
+            cause = getattr(exc, "cause", None) or exc  # a RayTaskError wraps the trial's own exception
+            failed.append(f"{names[done[0]]}: {type(cause).__name__}: {(str(cause).splitlines() or [''])[0]}")
+            print(f"[sweep] {failed[-1]}", file=sys.stderr, flush=True)
+    if failed:
+        raise ConfigError(f"{len(failed)} of {len(trials)} sweep trials failed ({'; '.join(failed)}); run the same "
+                          "command again: finished trials are reused, interrupted ones resume")  # fmt: skip
     return rows
+
+
+def _check_reachable(address: str | None, timeout_s: float = 5.0) -> None:
+    """A one-line error if ``HOST:PORT`` takes no TCP connection (Ray itself retries for minutes);
+    None (a local instance) and names Ray resolves itself (``auto``, ``ray://``) pass through."""
+    if address is None or address == "auto" or "://" in address:
+        return
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        raise ConfigError(f"--address {address}: expected HOST:PORT (e.g. 10.0.0.1:6379), auto, or ray://HOST:PORT")
+    import socket
+
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise ConfigError(f"--engine ray: cannot reach a Ray cluster at {address} ({exc.strerror or exc}); "
+                          "start one with `ray start --head` (docs/sweep.md)") from None  # fmt: skip
 
 
 def _announce(row: dict, done: int, total: int) -> dict:

@@ -49,3 +49,17 @@ def test_force_replaces_the_file(tmp_path, cli):
     onnx.write_text("old")
     code, _, err = cli(_argv("export", onnx) + ["--force"])
     assert code == 0 and onnx.stat().st_size > 1000, err
+
+
+def test_an_evaluation_folder_is_kept_unless_force(tmp_path, cli):
+    """eval --out: a folder that already holds an evaluation (its own eval.json or a condition
+    suite's) is refused before any run; --force replaces it."""
+    (tmp_path / "0_nominal").mkdir()
+    (tmp_path / "0_nominal" / "eval.json").write_text("the user's results")
+    argv = ["eval", "--policy", "follower", "--duration", "1", "--out", str(tmp_path)]
+    code, out, err = cli(argv)
+    _one_line(code, out, err, f"--out {tmp_path} already holds an evaluation (eval.json); pass --force")
+    assert (tmp_path / "0_nominal" / "eval.json").read_text() == "the user's results"
+    code, out, err = cli([*argv, "--force"])
+    assert code == 0, err
+    assert (tmp_path / "eval.json").exists()

@@ -44,6 +44,7 @@ def add_parser(sub) -> None:
     e.add_argument("--out", help="folder for eval.json and per-policy time series (POLICY.npz)")
     e.add_argument("--seed", type=seed, default=0)
     e.add_argument("--json", action="store_true", help="print one JSON document")
+    e.add_argument("--force", action="store_true", help="replace the evaluation already in --out")
     e.add_argument("--bar", action="store_true",
                    help="also check the acceptance bar (evaluation/bar.py, with the centring check) on these runs; "
                    "--suite bar is its grid")
@@ -104,6 +105,9 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else None
     if out is not None and out.exists() and not out.is_dir():
         raise StableTrackerError(f"--out {out} exists and is not a folder")
+    if out is not None and out.is_dir() and not args.force and next(out.rglob("eval.json"), None) is not None:
+        raise StableTrackerError(f"--out {out} already holds an evaluation (eval.json); pass --force to replace it, "
+                                 "or choose another folder")  # fmt: skip
     if suite in CONDITION_SUITES:
         return run_condition_suite(args, suite, specs, names, out)
     doc = evaluate_policies(names, specs, suite=suite, seed=args.seed, out_dir=out,

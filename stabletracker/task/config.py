@@ -32,6 +32,11 @@ ACT_DIM = 4
 OBS_ATTITUDES = ("world", "heading")
 
 
+# Largest batch a config may ask for: ~1 M agents is already tens of GB of BPTT graph on a GPU
+# (the paper trains 256); a typo (1e8 scenes) must be a one-line error, not an allocation that hangs.
+MAX_AGENTS = 2**20
+
+
 @dataclass(frozen=True)
 class TaskConfig:
     """Everything that defines the tracking task (shared by every algorithm and baseline)."""
@@ -92,6 +97,10 @@ class TaskConfig:
     def __post_init__(self) -> None:
         if self.num_scenes < 1 or self.agents_per_scene < 1:
             raise ConfigError("num_scenes and agents_per_scene must be >= 1")
+        if self.num_scenes * self.agents_per_scene > MAX_AGENTS:
+            n = self.num_scenes * self.agents_per_scene
+            raise ConfigError(f"num_scenes x agents_per_scene must be at most {MAX_AGENTS:,} agents (the state "
+                              f"alone would not fit in memory), got {n:,}")  # fmt: skip
         if not 0 < self.start_distance_min_m <= self.start_distance_max_m:
             raise ConfigError("need 0 < start_distance_min_m <= start_distance_max_m")
         if not 0 <= self.start_tilt_max_deg <= 180:

@@ -50,12 +50,13 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from stabletracker import records
 from stabletracker.dynamics import QuadState
 from stabletracker.dynamics.rotations import quat_mul, quat_normalize, quat_to_rotmat, rotate
 from stabletracker.errors import ConfigError
 from stabletracker.task import noise
 from stabletracker.task.camera import CameraConfig, body_to_camera
-from stabletracker.task.sensing import Detection, SensorConfig
+from stabletracker.task.sensing import Detection, SensorConfig, SensorDraw
 
 OWN_STATE_STREAM = 3  # task/noise.py: position and velocity on the key, attitude and gyro on fork(key, 1)
 START_FORK = 2  # fork(key, 2), stream 0: the filter's start draw
@@ -180,21 +181,29 @@ def update(state: KalmanState, z_w: Tensor, r_cov: Tensor, valid: Tensor) -> Kal
 
 
 def extrapolate(
-    state: KalmanState, steps: int, dt_s: float, accel_noise_mps2: float, coast_limit_steps: int | None = None
-) -> KalmanState:
-    """The filter predicted ``steps`` steps ahead (no measurements): exposure time -> now."""
-    for _ in range(steps):  # L is a handful of steps; the loop is over time, not agents
-        state = predict(state, dt_s, accel_noise_mps2, coast_limit_steps)
+    state: KalmanState, steps: int, dt_s: float, accel_noise_mps2: float, coast_limit_steps: int | None = None,
+    agent_steps: Tensor | None = None,
+) -> KalmanState:  # fmt: skip
+    """The filter predicted ``steps`` steps ahead (no measurements): exposure time -> now; with
+    ``agent_steps`` (N,) long (each <= ``steps``), each agent only its own number of steps."""
+    for i in range(steps):  # L is a handful of steps; the loop is over time, not agents
+        ahead = predict(state, dt_s, accel_noise_mps2, coast_limit_steps)
+        if agent_steps is None:
+            state = ahead
+        else:  # agents whose latency is reached keep their state (by selection)
+            state = records.select_rows(i < agent_steps, ahead, state)
     return state
 
 
 def detection_to_world(
-    sensor: SensorConfig, cam: CameraConfig, det: Detection, own: EstimatorConfig | None = None
-) -> tuple[Tensor, Tensor]:
+    sensor: SensorConfig, cam: CameraConfig, det: Detection, own: EstimatorConfig | None = None,
+    draw: SensorDraw | None = None,
+) -> tuple[Tensor, Tensor]:  # fmt: skip
     """The detected target as a world point (N, 3) m and its covariance (N, 3, 3) m^2 (module
     docstring), from the pixel centre, the range and the believed exposure pose; with ``own``, the
-    error of that pose is added (position: isotropic; attitude: across the ray, range x angle).
-    Rows without a detection give finite placeholders (the update ignores them)."""
+    error of that pose is added (position: isotropic; attitude: across the ray, range x angle);
+    with ``draw``, each agent's own sensor noise sets its covariance. Rows without a detection
+    give finite placeholders (the update ignores them)."""
     u, v = det.uv_px.unbind(-1)
     ray_c = torch.stack(((u - cam.cx_px) / cam.fx_px, (v - cam.cy_px) / cam.fy_px, torch.ones_like(u)), -1)
     ray_c = ray_c / ray_c.norm(dim=-1, keepdim=True)
@@ -202,8 +211,12 @@ def detection_to_world(
     ray_w = rotate(quat_to_rotmat(det.pose_quat_wxyz), ray_b)
     rng = det.range_m
     z_w = det.pose_pos_w + rng.unsqueeze(-1) * ray_w
-    sig_lat = rng * sensor.pixel_noise_px / cam.fx_px
-    sig_r = sensor.range_noise_frac * rng
+    if draw is None:
+        pixel_px, range_frac = sensor.pixel_noise_px, sensor.range_noise_frac
+    else:
+        pixel_px, range_frac = draw.pixel_noise_px, draw.range_noise_frac
+    sig_lat = rng * pixel_px / cam.fx_px
+    sig_r = range_frac * rng
     if own is not None:  # independent errors add in variance
         sig_att = rng * math.radians(own.own_att_noise_deg)
         sig_lat = (sig_lat**2 + sig_att**2 + own.own_pos_noise_m**2).sqrt()

@@ -39,6 +39,7 @@ from stabletracker.task.sensing import (
     SENSOR_KINDS,
     Detection,
     SensorConfig,
+    SensorDraw,
     SensorState,
     detect,
     initial_sensor_state,
@@ -79,6 +80,8 @@ class PerceptionState(NamedTuple):
     # (N,) bool: the agent observes through this perception (True) or the true state (False).
     # All True but when training mixes the two (``TaskConfig.perception_fraction``).
     active: Tensor
+    # Each agent's own sensor (training's per-agent sensor variation), else None: the config's.
+    draw: SensorDraw | None = None
 
 
 class Perceived(NamedTuple):
@@ -101,28 +104,31 @@ class Perceived(NamedTuple):
     detection_pos_w: Tensor
 
 
-def _now(cfg: PerceptionConfig, dt_s: float, kalman: KalmanState) -> KalmanState:
+def _now(cfg: PerceptionConfig, dt_s: float, kalman: KalmanState, draw: SensorDraw | None) -> KalmanState:
     e = cfg.estimator
-    return extrapolate(kalman, cfg.sensor.latency_steps, dt_s, e.accel_noise_mps2, e.coast_limit_steps(dt_s))
+    latency = None if draw is None else draw.latency_steps
+    return extrapolate(kalman, cfg.sensor.latency_steps, dt_s, e.accel_noise_mps2, e.coast_limit_steps(dt_s), latency)
 
 
 def perception_reset(
     cfg: PerceptionConfig, dt_s: float, quad: QuadState, tgt_pos_w: Tensor, tgt_vel_w: Tensor, key: Tensor,
-    step: Tensor | None = None,
+    step: Tensor | None = None, draw: SensorDraw | None = None,
 ) -> tuple[PerceptionState, Perceived]:  # fmt: skip
     """A locked track at the start (estimator.py): the filter at the exposure time L steps back
-    (the target's state carried back at its velocity), no frames in flight. ``step`` (N,) int64:
-    the agents' noise counters (default 0, a run's start); a reset within a run passes its own,
-    so that every restart of an agent draws a new filter start."""
+    (the target's state carried back at its velocity; L each agent's own with a ``draw``), no
+    frames in flight. ``step`` (N,) int64: the agents' noise counters (default 0, a run's start);
+    a reset within a run passes its own, so that every restart of an agent draws a new filter start."""
     step = torch.zeros_like(key) if step is None else step
-    lag_s = cfg.sensor.latency_steps * dt_s
+    lag_s = (
+        cfg.sensor.latency_steps * dt_s if draw is None else (draw.latency_steps * dt_s).to(tgt_pos_w.dtype)[:, None]
+    )
     kalman = initial_kalman(cfg.estimator, tgt_pos_w - lag_s * tgt_vel_w, tgt_vel_w, key, step)
     sensor = initial_sensor_state(cfg.sensor, quad.pos_w.shape[0], quad.pos_w)
-    now = _now(cfg, dt_s, kalman)
+    now = _now(cfg, dt_s, kalman, draw)
     est = own_state_estimate(cfg.estimator, quad, key, step)
     none = no_detection(quad.pos_w.shape[0], quad.pos_w)
     active = torch.ones_like(key, dtype=torch.bool)
-    return PerceptionState(sensor, kalman, active), Perceived(
+    return PerceptionState(sensor, kalman, active, draw), Perceived(
         est, now.x[:, :3], now.x[:, 3:], now.cov, none, torch.zeros_like(tgt_pos_w)
     )
 
@@ -134,7 +140,7 @@ def perceived_now(
     ``step`` and the filter extrapolated to now, (N, 3) m and (N, 3) m/s. Equals the ``quad``,
     ``tgt_pos_w`` and ``tgt_vel_w`` of the :class:`Perceived` that produced ``state``, so the task
     can observe any state it holds (pure)."""
-    now = _now(cfg, dt_s, state.kalman)
+    now = _now(cfg, dt_s, state.kalman, state.draw)
     return own_state_estimate(cfg.estimator, quad, key, step), now.x[:, :3], now.x[:, 3:]
 
 
@@ -149,11 +155,14 @@ def perception_step(
     makes them differ). Pure."""
     est = own_state_estimate(cfg.estimator, quad, key, step)
     sensor, det = detect(
-        cfg.sensor, cam, state.sensor, quad.pos_w, quad.quat_wxyz, tgt_pos_w, est.pos_w, est.quat_wxyz, key, step
-    )
+        cfg.sensor, cam, state.sensor, quad.pos_w, quad.quat_wxyz, tgt_pos_w, est.pos_w, est.quat_wxyz, key, step,
+        state.draw,
+    )  # fmt: skip
     kalman = predict(state.kalman, dt_s, cfg.estimator.accel_noise_mps2, cfg.estimator.coast_limit_steps(dt_s))
-    z_w, r_cov = detection_to_world(cfg.sensor, believed_cam or cam, det, cfg.estimator)
+    z_w, r_cov = detection_to_world(cfg.sensor, believed_cam or cam, det, cfg.estimator, state.draw)
     kalman = update(kalman, z_w, r_cov, det.valid)
-    now = _now(cfg, dt_s, kalman)
+    now = _now(cfg, dt_s, kalman, state.draw)
     z_w = torch.where(det.valid.unsqueeze(-1), z_w, torch.zeros_like(z_w))
-    return PerceptionState(sensor, kalman, state.active), Perceived(est, now.x[:, :3], now.x[:, 3:], now.cov, det, z_w)
+    return PerceptionState(sensor, kalman, state.active, state.draw), Perceived(
+        est, now.x[:, :3], now.x[:, 3:], now.cov, det, z_w
+    )

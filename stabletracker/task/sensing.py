@@ -23,6 +23,10 @@ own-state estimator), so the estimator can place it in the world without mixing 
 Pure and batched: :func:`detect` returns a new :class:`SensorState`; randomness is counter-based
 per agent (stream 2 of :mod:`stabletracker.task.noise`), so a run's detections are the same alone
 or in any batch.
+
+Per agent (training over real-flight variation, ``RandomisationConfig.sensor_*``): a
+:class:`SensorDraw` gives each agent its own latency (at most ``latency_steps``, the buffer's
+length), pixel and range noise and dropout rate; without one every agent has the config's.
 """
 
 from __future__ import annotations
@@ -118,6 +122,24 @@ class Detection(NamedTuple):
     pose_quat_wxyz: Tensor
 
 
+class SensorDraw(NamedTuple):
+    """Each agent's own sensor, fields (N,): drawn per agent in training (task/randomisation.py),
+    never observed by the policy; the estimator knows its own sensor (a real one reads the
+    detector's timestamps and its specification).
+
+    Attributes:
+        latency_steps: long, control steps from exposure to delivery, 0..``SensorConfig.latency_steps``.
+        pixel_noise_px: std of the box centre, px.
+        range_noise_frac: std of the range estimate relative to the range.
+        dropout_prob: float64, probability of a missed frame (compared with float64 uniforms).
+    """
+
+    latency_steps: Tensor
+    pixel_noise_px: Tensor
+    range_noise_frac: Tensor
+    dropout_prob: Tensor
+
+
 class SensorState(NamedTuple):
     """What the sensor carries between steps.
 
@@ -159,21 +181,26 @@ def visible(cfg: SensorConfig, cam: CameraConfig, pos_w: Tensor, quat_wxyz: Tens
 
 def measure(
     cfg: SensorConfig, cam: CameraConfig, pos_w: Tensor, quat_wxyz: Tensor, tgt_pos_w: Tensor,
-    key: Tensor, step: Tensor, burst_left: Tensor,
+    key: Tensor, step: Tensor, burst_left: Tensor, draw: SensorDraw | None = None,
 ) -> tuple[Detection, Tensor]:  # fmt: skip
     """This step's detection (pose fields zero: :func:`detect` fills them) and the burst counter
-    after it. Differentiable w.r.t. the poses where the target is detected."""
+    after it; noise and dropout per agent from ``draw`` if given, else the config's.
+    Differentiable w.r.t. the poses where the target is detected."""
+    if draw is None:
+        pixel_px, range_frac, dropout = cfg.pixel_noise_px, cfg.range_noise_frac, cfg.dropout_prob
+    else:
+        pixel_px, range_frac, dropout = draw.pixel_noise_px.unsqueeze(-1), draw.range_noise_frac, draw.dropout_prob
     seen = visible(cfg, cam, pos_w, quat_wxyz, tgt_pos_w)
     z = noise.normal(key, step, SENSOR_STREAM, 4)[:, :3].to(pos_w.dtype)  # lanes 0-3
     u01 = noise.uniform(key, step, SENSOR_STREAM, 6)[:, 4:]  # lanes 4-5, independent of the normals
     starts = (burst_left == 0) & (u01[:, 1] < cfg.burst_start_prob)
     burst_left = torch.where(starts, torch.full_like(burst_left, cfg.burst_steps), burst_left)
     in_burst = burst_left > 0
-    valid = seen & ~in_burst & ~(u01[:, 0] < cfg.dropout_prob)
+    valid = seen & ~in_burst & ~(u01[:, 0] < dropout)
     burst_left = (burst_left - 1).clamp(min=0)
     proj = project(cam, pos_w, quat_wxyz, tgt_pos_w)
-    uv = torch.stack((proj.u_px, proj.v_px), -1) + cfg.pixel_noise_px * z[:, :2]
-    rng = target_in_camera(cam, pos_w, quat_wxyz, tgt_pos_w).norm(dim=-1) * (1.0 + cfg.range_noise_frac * z[:, 2])
+    uv = torch.stack((proj.u_px, proj.v_px), -1) + pixel_px * z[:, :2]
+    rng = target_in_camera(cam, pos_w, quat_wxyz, tgt_pos_w).norm(dim=-1) * (1.0 + range_frac * z[:, 2])
     # Placeholders where there is no detection, by selection (no NaN of a target behind the camera
     # reaches the filter or the backward pass).
     uv = torch.where(valid.unsqueeze(-1), uv, torch.zeros_like(uv))
@@ -185,17 +212,26 @@ def measure(
 def detect(
     cfg: SensorConfig, cam: CameraConfig, state: SensorState, pos_w: Tensor, quat_wxyz: Tensor,
     tgt_pos_w: Tensor, est_pos_w: Tensor, est_quat_wxyz: Tensor, key: Tensor, step: Tensor,
+    draw: SensorDraw | None = None,
 ) -> tuple[SensorState, Detection]:  # fmt: skip
     """One camera frame: take the image at the true pose (``pos_w``, ``quat_wxyz``, (N, 3), (N, 4))
     of the target at ``tgt_pos_w`` (N, 3), tag it with the believed pose (``est_*``), and deliver
-    the frame taken ``latency_steps`` steps ago. ``key``/``step`` (N,) int64 name the agent's noise
-    draw. Returns the new state and the delivered :class:`Detection` (fields (N, ...))."""
-    now, burst_left = measure(cfg, cam, pos_w, quat_wxyz, tgt_pos_w, key, step, state.burst_left)
+    the frame taken ``latency_steps`` steps ago (each agent's own with a ``draw``). ``key``/``step``
+    (N,) int64 name the agent's noise draw. Returns the new state and the delivered
+    :class:`Detection` (fields (N, ...))."""
+    now, burst_left = measure(cfg, cam, pos_w, quat_wxyz, tgt_pos_w, key, step, state.burst_left, draw)
     now = now._replace(pose_pos_w=est_pos_w, pose_quat_wxyz=est_quat_wxyz)
     if cfg.latency_steps == 0:
         return SensorState(state.pending, burst_left), now
-    # Ring buffer as a shift (a new tensor, no in-place write): oldest out, newest in.
-    delivered = Detection(*(f[:, 0] for f in state.pending))
-    shifted = (torch.cat((f[:, 1:], g.unsqueeze(1)), dim=1) for f, g in zip(state.pending, now, strict=True))
-    pending = Detection(*shifted)
+    # Ring buffer as a shift (a new tensor, no in-place write): oldest out, newest in. Slot i of
+    # (pending, now) is the image of L - i steps ago, so an agent of latency l takes slot L - l
+    # (slot 0 for all without a draw); each image is delivered once, since l stays fixed.
+    frames = [torch.cat((f, g.unsqueeze(1)), dim=1) for f, g in zip(state.pending, now, strict=True)]
+    if draw is None:
+        delivered = Detection(*(f[:, 0] for f in frames))
+    else:
+        slot = cfg.latency_steps - draw.latency_steps  # (N,)
+        rows = torch.arange(slot.shape[0], device=slot.device)
+        delivered = Detection(*(f[rows, slot] for f in frames))
+    pending = Detection(*(f[:, 1:] for f in frames))
     return SensorState(pending, burst_left), delivered

@@ -25,7 +25,7 @@ from stabletracker.task import noise
 from stabletracker.task import perception as perc
 from stabletracker.task.config import TaskConfig
 from stabletracker.task.perception import PerceptionConfig, PerceptionState
-from stabletracker.task.randomisation import AgentWorld, RandomisationConfig, draw_world
+from stabletracker.task.randomisation import AgentWorld, RandomisationConfig, draw_sensor, draw_world, harsh_agents
 
 PERCEPTION_MIX_FORK = 3  # noise.fork branch of the per-agent perception draw (1, 2: estimator; 7: gusts)
 
@@ -148,8 +148,9 @@ def perception_start(
     realistic perception."""
     if perception is None:
         return None
-    state = perc.perception_reset(perception, cfg.sim.ctrl_dt_s, quad, tgt.pos_w, tgt.vel_w, key, step)[0]
-    if cfg.perception_fraction < 1.0:
+    draw = draw_sensor(cfg.randomisation, perception.sensor, key, step, quad.pos_w.dtype)
+    state = perc.perception_reset(perception, cfg.sim.ctrl_dt_s, quad, tgt.pos_w, tgt.vel_w, key, step, draw)[0]
+    if cfg.perception_fraction < 1.0:  # harsh agents (randomisation.harsh_fraction) always sense
         u = noise.uniform(noise.fork(key, PERCEPTION_MIX_FORK), step, 0, 1)[:, 0]
-        state = state._replace(active=u < cfg.perception_fraction)
+        state = state._replace(active=(u < cfg.perception_fraction) | harsh_agents(cfg.randomisation, key, step))
     return state

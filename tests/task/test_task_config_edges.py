@@ -25,6 +25,7 @@ from stabletracker.task.wind import WindConfig
     ("fields", "message"),
     [
         ({"num_scenes": 0}, "^num_scenes and agents_per_scene must be >= 1$"),
+        ({"num_scenes": 10**8}, "^num_scenes x agents_per_scene must be at most 1,048,576 agents .*got 800,000,000$"),
         (
             {"start_distance_min_m": 3.0, "start_distance_max_m": 2.0},
             r"^need 0 < start_distance_min_m <= start_distance_max_m$",
@@ -53,6 +54,7 @@ def test_the_validations_accept_their_boundaries() -> None:
     TaskConfig(distance_m=0.5)  # below 1 m is allowed
     TaskConfig(distance_range_m=(2.0, 2.0))  # a single distance
     TaskConfig(perception_fraction=0.0)  # nobody observes through the sensor
+    TaskConfig(num_scenes=2**17, agents_per_scene=8)  # exactly the largest batch (2**20 agents)
 
 
 def _line(n: int):

@@ -341,10 +341,11 @@ def _listed_task_state(ts: dict[str, Any], counters: dict[str, Any]) -> dict[str
     from stabletracker.task.perception import PerceptionState
     from stabletracker.task.randomisation import AgentWorld
 
+    # A field with a default (PerceptionState.draw) came after this layout and is absent from it.
     def tree(cls: type, flat: list[Any]) -> dict[str, Any]:
         out, rest = {}, list(flat)
         hints = typing.get_type_hints(cls)
-        for name in cls._fields:
+        for name in _listed_fields(cls):
             sub = records.record_type(hints[name])
             if sub is None:
                 out[name] = rest.pop(0)
@@ -353,9 +354,12 @@ def _listed_task_state(ts: dict[str, Any], counters: dict[str, Any]) -> dict[str
                 out[name], rest = tree(sub, rest[:n]), rest[n:]
         return out
 
+    def _listed_fields(cls: type) -> list[str]:
+        return [name for name in cls._fields if name not in cls._field_defaults]
+
     def _leaf_count(cls: type) -> int:
         hints = typing.get_type_hints(cls)
-        return sum(_leaf_count(sub) if (sub := records.record_type(hints[name])) else 1 for name in cls._fields)
+        return sum(_leaf_count(sub) if (sub := records.record_type(hints[name])) else 1 for name in _listed_fields(cls))
 
     old = dict(ts)
     old["quad"] = tree(QuadState, ts["quad"])
