@@ -111,8 +111,10 @@ def test_resume_of_a_randomised_run_with_memory_and_drone_like_targets_is_bit_id
     from stabletracker.algorithms.shac.config import ROBUST_RANDOMISATION
 
     base = _cfg()
+    # With the sensor on half of the agents, each its own (ROBUST_RANDOMISATION's sensor ranges).
     task = dataclasses.replace(base.task, randomisation=ROBUST_RANDOMISATION, obs_distance=True,
-                               obs_history_steps=2, agile_fraction=0.5)  # fmt: skip
+                               obs_history_steps=2, agile_fraction=0.5,
+                               perception=PerceptionConfig.from_spec("realistic"), perception_fraction=0.5)  # fmt: skip
     cfg = dataclasses.replace(base, task=task)
     straight = SHAC(cfg, seed=5)
     train(straight, cfg, tmp_path / "a", 4, "test", progress=False)
@@ -125,4 +127,6 @@ def test_resume_of_a_randomised_run_with_memory_and_drone_like_targets_is_bit_id
     for a, b in zip(resumed.state.world.plant, straight.state.world.plant, strict=True):
         assert torch.equal(a, b)
     assert torch.equal(resumed.state.history, straight.state.history)
+    for a, b in zip(resumed.state.perception.draw, straight.state.perception.draw, strict=True):
+        assert torch.equal(a, b)
     assert any(n.startswith("agile_train") for n in resumed.task.target.names)

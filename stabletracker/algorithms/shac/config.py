@@ -138,17 +138,21 @@ def _quick() -> SHACConfig:
 # robustness bar's conditions (docs/robustness.md) and a little beyond, so that every condition
 # lies inside what training met.
 ROBUST_RANDOMISATION = RandomisationConfig(
-    command_delay_steps=(0, 2), motor_time_constant_s=(0.02, 0.06), thrust_scale=(0.8, 1.2),
+    command_delay_steps=(0, 3), motor_time_constant_s=(0.02, 0.06), thrust_scale=(0.8, 1.2),
     mass_scale=(0.85, 1.2), inertia_scale=(0.7, 1.3), wind_mps=(0.0, 3.0), gust_mps=(0.0, 1.5),
+    sensor_latency_steps=(0, 3), pixel_noise_px=(1.0, 4.0), range_noise_frac=(0.02, 0.1), dropout_prob=(0.0, 0.15),
 )  # fmt: skip
 
 
 def _robust() -> SHACConfig:
     # The quick recipe trained over what real flight varies (docs/robustness.md, "The robust
-    # recipe"): every agent its own vehicle (delay 0-2 steps, motor lag 20-60 ms, thrust x0.8-1.2,
+    # recipe"): every agent its own vehicle (delay 0-3 steps, motor lag 20-60 ms, thrust x0.8-1.2,
     # mass x0.85-1.2, inertia x0.7-1.3) in its own wind (0-3 m/s, gusts 0-1.5 m/s); a quarter of
     # the scenes drone-like manoeuvres (stops, reversals, sharp turns at 5-10 m/s^2); 30 % of the
-    # agents (drawn at every start) observing through the realistic camera sensor and filter.
+    # agents (drawn at every start) observing through the realistic camera sensor and filter, each
+    # its own sensor (latency 0-3 steps, 1-4 px, range noise 2-10 %, dropout 0-15 %). The delay
+    # range past 2 steps and the per-agent sensor were chosen on held-out loops (robust_validation,
+    # seed 0, the six-condition rule below: 21.9 % against 26.3 % for delay 0-2 and one sensor).
     # No memory in the input (obs_history_steps 0): on held-out loops (robust_validation, seed 0,
     # six conditions) the last 3 steps in the input gave a summed 3 m/s lost fraction of 29.0 %
     # against 26.3 % without, and 6 steps 251 % (docs/robustness.md, "Memory").
