@@ -34,7 +34,9 @@ TEXT = st.one_of(st.sampled_from(SPECIAL), st.text(string.printable, max_size=12
 SHAC_KEYS = ["horizon", "actor_lr", "critic_lr", "betas", "gamma", "td_lambda", "init_std", "final_std",
              "checkpoint_every_steps", "test_every_steps", "critic_minibatches", "weight_decay", "target_polyak",
              "task.num_scenes", "task.reward.alive", "task.reward.perception", "task.sim.command_delay_steps",
-             "task.perception.sensor.latency_steps", "task.paths.speed_max_mps", "task", "nope.key", ""]  # fmt: skip
+             "task.perception.sensor.latency_steps", "task.paths.speed_max_mps", "task", "nope.key", "",
+             "task.randomisation.sensor_latency_steps", "task.randomisation.dropout_prob",
+             "task.randomisation.harsh_fraction", "task.randomisation.command_delay_steps"]  # fmt: skip
 KEYS = st.one_of(st.sampled_from(SHAC_KEYS), st.text(string.ascii_letters + "._", max_size=10))
 ITEMS = st.lists(st.one_of(st.builds(lambda k, v: f"{k}={v}", KEYS, TEXT), TEXT), max_size=4)
 

@@ -9,6 +9,8 @@ from stabletracker.cli._args import run_seconds, seed
 from stabletracker.cli._common import print_groups, print_table, run_condition_suite
 from stabletracker.errors import StableTrackerError
 
+MAX_WORKERS = 256  # processes for --sim rotorpy; more is a typo, not a machine
+
 
 def add_parser(sub) -> None:
     from stabletracker.evaluation.suites import SUITES
@@ -45,6 +47,8 @@ def add_parser(sub) -> None:
     e.add_argument("--seed", type=seed, default=0)
     e.add_argument("--json", action="store_true", help="print one JSON document")
     e.add_argument("--force", action="store_true", help="replace the evaluation already in --out")
+    e.add_argument("--workers", type=int, default=1,
+                   help="with --sim rotorpy: processes to spread its runs over (default 1; our simulator batches)")
     e.add_argument("--bar", action="store_true",
                    help="also check the acceptance bar (evaluation/bar.py, with the centring check) on these runs; "
                    "--suite bar is its grid")
@@ -105,6 +109,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else None
     if out is not None and out.exists() and not out.is_dir():
         raise StableTrackerError(f"--out {out} exists and is not a folder")
+    if not 1 <= args.workers <= MAX_WORKERS:
+        raise StableTrackerError(f"--workers must be a whole number in 1..{MAX_WORKERS}, got {args.workers}")
     if out is not None and out.is_dir() and not args.force and next(out.rglob("eval.json"), None) is not None:
         raise StableTrackerError(f"--out {out} already holds an evaluation (eval.json); pass --force to replace it, "
                                  "or choose another folder")  # fmt: skip
@@ -113,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
     doc = evaluate_policies(names, specs, suite=suite, seed=args.seed, out_dir=out,
                             progress=not args.json and sys.stderr.isatty(),
                             allow_airframe_change=args.allow_airframe_change,
-                            sensor=args.sensor, sim=args.sim, perturb=args.perturb)
+                            sensor=args.sensor, sim=args.sim, perturb=args.perturb, workers=args.workers)
     if args.bar:
         from stabletracker.evaluation.bar import check_bar
 

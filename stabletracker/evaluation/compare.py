@@ -35,6 +35,7 @@ def evaluate_policies(
     sensor: str | None = None,
     sim: str | None = None,
     perturb: list[str] | Perturbation | None = None,
+    workers: int = 1,
 ) -> dict[str, Any]:
     """Evaluate every policy in ``names`` on ``specs``; write ``out_dir`` if given; return the doc.
     ``allow_airframe_change``: fly a policy whose airframe file changed since training (a warning
@@ -46,7 +47,8 @@ def evaluate_policies(
     recorded in the doc only then (as its full spec). ``perturb``: a :class:`Perturbation` or its
     ``key=value`` items (``eval --perturb``): the simulated vehicle and world differ from what the
     policies were told (evaluation/perturb.py); recorded in the doc as the changed keys; our
-    simulator only.
+    simulator only. ``workers``: with ``sim`` RotorPy, its runs are split over this many processes
+    (RotorPy flies one vehicle at a time in numpy; our simulator batches all runs and ignores it).
 
     All policies are loaded (and checked for a compatible task) before any simulation starts, so a
     bad name fails in a second, not after an hour of evaluation.
@@ -79,8 +81,12 @@ def evaluate_policies(
     results: dict[str, EvalResult] = {}
     for name, label, policy in zip(names, labels, policies, strict=True):
         t0 = time.perf_counter()
-        result = evaluate(policy, specs, task_cfg=task_cfg, seed=seed, progress=progress, perception=perception,
-                          sim=sim_cfg, perturbation=perturbation)
+        if sim_cfg is not None and workers > 1 and len(specs) > 1 and not hasattr(policy, "stats"):
+            result = _evaluate_in_processes(name, allow_airframe_change, specs, task_cfg, seed, perception, sim_cfg,
+                                            workers)  # fmt: skip
+        else:  # (the planner's statistics live in its one object: it stays in this process)
+            result = evaluate(policy, specs, task_cfg=task_cfg, seed=seed, progress=progress, perception=perception,
+                              sim=sim_cfg, perturbation=perturbation)  # fmt: skip
         runs = result.summary()
         entry: dict[str, Any] = {
             "label": label,
@@ -94,6 +100,8 @@ def evaluate_policies(
         }
         if hasattr(policy, "stats"):  # the planner's replanning latency and failures
             entry["planner_stats"] = policy.stats()
+        if sim_cfg is not None:
+            entry["workers"] = workers if workers > 1 and not hasattr(policy, "stats") else 1
         doc["policies"].append(entry)
         results[label] = result
         if progress:
@@ -101,3 +109,30 @@ def evaluate_policies(
     if out_dir is not None:
         save_evaluation(Path(out_dir), doc, results)
     return doc
+
+
+def _evaluate_chunk(name: str, allow_airframe_change: bool, specs: list[RunSpec], task_cfg, seed: int,
+                    perception: PerceptionConfig, sim_cfg) -> EvalResult:  # fmt: skip
+    """One worker's share of a RotorPy evaluation (a spawned process: it loads the policy itself)."""
+    import torch
+
+    torch.set_num_threads(1)  # one core per worker: the workers are the parallelism
+    return evaluate(load_policy(name, allow_airframe_change), specs, task_cfg=task_cfg, seed=seed,
+                    perception=perception, sim=sim_cfg)  # fmt: skip
+
+
+def _evaluate_in_processes(name: str, allow_airframe_change: bool, specs: list[RunSpec], task_cfg, seed: int,
+                           perception: PerceptionConfig, sim_cfg, workers: int) -> EvalResult:  # fmt: skip
+    """The runs split into ``workers`` contiguous chunks, one process each, joined in order. Each
+    run's noise is keyed by (seed, its spec) and RotorPy's runs are not padded, so the result is
+    the one-process result to float round-off (tests/evaluation/test_sim_eval.py)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    k = min(workers, len(specs))
+    size = -(-len(specs) // k)
+    chunks = [specs[i : i + size] for i in range(0, len(specs), size)]
+    with ProcessPoolExecutor(max_workers=len(chunks), mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [pool.submit(_evaluate_chunk, name, allow_airframe_change, c, task_cfg, seed, perception, sim_cfg)
+                   for c in chunks]  # fmt: skip
+        return EvalResult.concatenate([f.result() for f in futures])

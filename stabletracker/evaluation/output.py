@@ -54,6 +54,17 @@ class EvalResult:
     # saved with a "perception_" prefix.
     perception: dict[str, np.ndarray] | None = None
 
+    @classmethod
+    def concatenate(cls, parts: list[EvalResult]) -> EvalResult:
+        """One result of the parts' runs, in order (parts of one evaluation: same dt and T)."""
+        first = parts[0]
+        series = {f.name: np.concatenate([getattr(p, f.name) for p in parts])
+                  for f in dataclasses.fields(cls) if f.name not in ("specs", "dt_s", "perception")}  # fmt: skip
+        perception = None
+        if first.perception is not None:
+            perception = {k: np.concatenate([p.perception[k] for p in parts]) for k in first.perception}
+        return cls(specs=[s for p in parts for s in p.specs], dt_s=first.dt_s, perception=perception, **series)
+
     @property
     def t_s(self) -> np.ndarray:
         """(T,) s, time of each sample (after each control step)."""

@@ -53,3 +53,30 @@ def test_perturb_with_rotorpy_is_one_line_exit_2(cli) -> None:
     code, out, err = cli(["eval", "--duration", "1", "--sim", "rotorpy", "--perturb", "mass_scale=1.2"])
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and "--perturb" in err and "--sim rotorpy" in err
+
+
+def test_rotorpy_runs_split_over_processes_give_the_one_process_result() -> None:
+    """--workers 2: three 1 s runs in two spawned processes (2 + 1), joined in spec order, equal
+    the one-process evaluation to float round-off, series by series; the doc records the workers."""
+    import numpy as np
+
+    from stabletracker.dynamics.rotorpy_sim import parse_sim
+    from stabletracker.evaluation.compare import _evaluate_in_processes, evaluate_policies
+    from stabletracker.evaluation.policies import load_policy, task_config_for
+    from stabletracker.evaluation.rollout import evaluate
+    from stabletracker.evaluation.spec import RunSpec
+    from stabletracker.task.perception import PerceptionConfig
+
+    specs = [RunSpec("8", 1.5, 3.0, p, 1.0) for p in (0.0, 90.0, 180.0)]
+    policy = load_policy(SHIPPED)
+    task_cfg = task_config_for([SHIPPED], [policy])
+    sim, perception = parse_sim("rotorpy"), PerceptionConfig()
+    one = evaluate(policy, specs, task_cfg=task_cfg, perception=perception, sim=sim)
+    two = _evaluate_in_processes(SHIPPED, False, specs, task_cfg, 0, perception, sim, 2)
+    assert [s.perspective_deg for s in two.specs] == [0.0, 90.0, 180.0]
+    for name, series in one.arrays().items():
+        if series.dtype.kind == "f":
+            np.testing.assert_allclose(two.arrays()[name], series, rtol=0, atol=1e-5, err_msg=name)
+    assert not np.allclose(one.e_h[0], one.e_h[1])  # the runs differ: an order mix-up would show
+    doc = evaluate_policies([SHIPPED], specs[:2], sim="rotorpy", workers=2)
+    assert doc["policies"][0]["workers"] == 2
