@@ -89,7 +89,8 @@ def test_tiny_sweep_on_two_processes_writes_the_per_seed_table(tmp_path: Path) -
 def test_sweep_cli_rejects_bad_input_in_one_line(tmp_path: Path) -> None:
     exe = [sys.executable, "-m", "stabletracker", "sweep", "--preset", "tiny", "--out", str(tmp_path / "s")]
     for extra, words in ((["--seeds", "x"], "--seeds"), (["--grid", "nope=1", "--seeds", "0"], "nope"),
-                         (["--engine", "slurm"], "invalid choice")):  # fmt: skip
+                         (["--engine", "slurm"], "invalid choice"), (["--jobs", "1000"], "--jobs must be in 1..256"),
+                         (["--jobs", "0"], "got 0 and"), (["--threads", "-1"], "--threads in 0..256")):  # fmt: skip
         res = subprocess.run(exe + extra, capture_output=True, text=True, timeout=120)
         assert res.returncode == 2 and res.stderr.startswith("error:") and words in res.stderr, res.stderr
         assert len(res.stderr.strip().splitlines()) == 1

@@ -9,6 +9,8 @@ from stabletracker.cli._args import run_seconds
 from stabletracker.cli._common import command_line
 from stabletracker.errors import StableTrackerError
 
+MAX_JOBS = 256  # trainings at once (or threads each) on one machine; more is a typo, not a machine
+
 
 def add_parser(sub) -> None:
     sw = sub.add_parser("sweep", help="train a SHAC recipe under several seeds; per-seed bar table")
@@ -38,8 +40,9 @@ def run(args: argparse.Namespace) -> int:
     from stabletracker.config import apply_overrides, load_yaml
     from stabletracker.sweep import parse_seeds, run_sweep
 
-    if args.jobs < 1 or args.threads < 0:
-        raise StableTrackerError("--jobs must be >= 1 and --threads >= 0")
+    if not (1 <= args.jobs <= MAX_JOBS and 0 <= args.threads <= MAX_JOBS):
+        raise StableTrackerError(f"--jobs must be in 1..{MAX_JOBS} and --threads in 0..{MAX_JOBS}, "
+                                 f"got {args.jobs} and {args.threads}")  # fmt: skip
     threads = args.threads or (2 if args.jobs == 1 else 1)
     overrides = apply_overrides(load_yaml(args.config) if args.config else {}, args.overrides)
     doc = run_sweep(args.preset, parse_seeds(args.seeds), Path(args.out), overrides, args.grid, args.jobs,
