@@ -139,6 +139,14 @@ def world_start(
     return draw_world(randomisation, motor_time_constant_s, key, step, dtype)
 
 
+def task_perception(cfg: TaskConfig) -> PerceptionConfig | None:
+    """The task's realistic perception (None: ideal), its frame buffer as long as the longest
+    latency the randomisation draws (as the simulator's command queue is for the delay)."""
+    if not cfg.perception.realistic:
+        return None
+    return dataclasses.replace(cfg.perception, sensor=cfg.randomisation.sensor_buffer(cfg.perception.sensor))
+
+
 def perception_start(
     cfg: TaskConfig, perception: PerceptionConfig | None, quad: QuadState, tgt: TargetState, key: Tensor,
     step: Tensor,

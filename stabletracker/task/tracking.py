@@ -107,10 +107,7 @@ class TrackingTask:
         self.quad = quad if simulator is None else simulator(quad)
         self.randomisation = cfg.randomisation if cfg.randomisation.active else None
         self.wind = None if wind is None or wind.calm else wind
-        self.perception = cfg.perception if cfg.perception.realistic else None
-        if self.perception is not None:  # the frame buffer holds the longest drawn latency
-            sensor = cfg.randomisation.sensor_buffer(self.perception.sensor)
-            self.perception = dataclasses.replace(self.perception, sensor=sensor)
+        self.perception = starts.task_perception(cfg)
         self.believed_camera = believed_camera or cfg.camera
         # The step's pure tensor math after the dynamics (reward, termination, observation) and
         # of the resets; eager unless compiled below. Random draws stay outside (generators).
