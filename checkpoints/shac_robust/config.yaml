@@ -1,6 +1,8 @@
 seed: 0
-command: stabletracker train --preset robust --seed 0 --threads 1 --out runs/robust_sens_k0_s0
-  task.perception.sensor.kind=realistic task.perception_fraction=0.3 task.obs_history_steps=0
+command: stabletracker train --preset robust --seed 0 --threads 1 --out runs/cand/d3sens_s0
+  --quiet 'task.randomisation.command_delay_steps=[0,3]' 'task.randomisation.sensor_latency_steps=[0,3]'
+  'task.randomisation.pixel_noise_px=[1.0,4.0]' 'task.randomisation.range_noise_frac=[0.02,0.1]'
+  'task.randomisation.dropout_prob=[0.0,0.15]'
 airframe_record:
   name: visfly
   parameters:
@@ -130,7 +132,7 @@ task:
   randomisation:
     command_delay_steps:
     - 0
-    - 2
+    - 3
     motor_time_constant_s:
     - 0.02
     - 0.06
@@ -149,6 +151,18 @@ task:
     gust_mps:
     - 0.0
     - 1.5
+    sensor_latency_steps:
+    - 0
+    - 3
+    pixel_noise_px:
+    - 1.0
+    - 4.0
+    range_noise_frac:
+    - 0.02
+    - 0.1
+    dropout_prob:
+    - 0.0
+    - 0.15
   obs_history_steps: 0
   agile_fraction: 0.25
   agile:
