@@ -61,6 +61,16 @@ def check_output_file(path: str | Path, flag: str, force: bool = False) -> Path:
     return out
 
 
+def check_results_dir(out: Path, result_name: str, force: bool, flag: str = "--out") -> None:
+    """Before any work: ``out`` is a folder or new, and holds no ``result_name`` (at any depth)
+    unless ``force`` (a user's results are not overwritten without being asked)."""
+    if out.exists() and not out.is_dir():
+        raise StableTrackerError(f"{flag} {out} exists and is not a folder")
+    if out.is_dir() and not force and next(out.rglob(result_name), None) is not None:
+        raise StableTrackerError(f"{flag} {out} already holds an evaluation ({result_name}); pass --force to "
+                                 "replace it, or choose another folder")  # fmt: skip
+
+
 def check_output_dir(path: str | Path, flag: str = "--out") -> Path:
     """Create ``path`` (with parents) and prove it writable, or a one-line error naming it."""
     out = Path(path)

@@ -37,3 +37,14 @@ def seed(text: str) -> int:
     except ConfigError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
     return value
+
+
+# Processes or threads one machine may run for a command (eval --workers); more is a typo.
+MAX_PROCESSES = 256
+
+
+def processes(text: str) -> int:
+    """argparse type of a process count: a whole number in 1..MAX_PROCESSES."""
+    if not text.strip().isdigit() or not 1 <= int(text) <= MAX_PROCESSES:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a whole number in 1..{MAX_PROCESSES}")
+    return int(text)

@@ -5,11 +5,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from stabletracker.cli._args import run_seconds, seed
+from stabletracker.cli._args import processes, run_seconds, seed
 from stabletracker.cli._common import print_groups, print_table, run_condition_suite
 from stabletracker.errors import StableTrackerError
-
-MAX_WORKERS = 256  # processes for --sim rotorpy; more is a typo, not a machine
 
 
 def add_parser(sub) -> None:
@@ -38,16 +36,13 @@ def add_parser(sub) -> None:
     e.add_argument("--perspective", type=float, nargs="+",
                    help="start clock angle(s) around the target, deg (0 front, 90 left, 180 behind; default 0)")
     e.add_argument("--duration", type=run_seconds, help="run length, s (default 30)")
-    e.add_argument(
-        "--distance-schedule",
-        help="change the desired distance in flight: T:D[,T:D...] (s:m), e.g. 10:1.5,20:5 (response times "
-        "are printed)",
-    )
+    e.add_argument("--distance-schedule", help="change the desired distance in flight: T:D[,T:D...] (s:m), "
+                   "e.g. 10:1.5,20:5 (response times are printed)")
     e.add_argument("--out", help="folder for eval.json and per-policy time series (POLICY.npz)")
     e.add_argument("--seed", type=seed, default=0)
     e.add_argument("--json", action="store_true", help="print one JSON document")
     e.add_argument("--force", action="store_true", help="replace the evaluation already in --out")
-    e.add_argument("--workers", type=int, default=1,
+    e.add_argument("--workers", type=processes, default=1,
                    help="with --sim rotorpy: processes to spread its runs over (default 1; our simulator batches)")
     e.add_argument("--bar", action="store_true",
                    help="also check the acceptance bar (evaluation/bar.py, with the centring check) on these runs; "
@@ -103,17 +98,13 @@ def run(args: argparse.Namespace) -> int:
     from stabletracker.evaluation.compare import evaluate_policies
     from stabletracker.evaluation.output import results_json
     from stabletracker.evaluation.suites import CONDITION_SUITES
+    from stabletracker.runtime import check_results_dir
 
     suite, specs = _specs(args)
     names = args.policy or ["follower"]
     out = Path(args.out) if args.out else None
-    if out is not None and out.exists() and not out.is_dir():
-        raise StableTrackerError(f"--out {out} exists and is not a folder")
-    if not 1 <= args.workers <= MAX_WORKERS:
-        raise StableTrackerError(f"--workers must be a whole number in 1..{MAX_WORKERS}, got {args.workers}")
-    if out is not None and out.is_dir() and not args.force and next(out.rglob("eval.json"), None) is not None:
-        raise StableTrackerError(f"--out {out} already holds an evaluation (eval.json); pass --force to replace it, "
-                                 "or choose another folder")  # fmt: skip
+    if out is not None:
+        check_results_dir(out, "eval.json", args.force)
     if suite in CONDITION_SUITES:
         return run_condition_suite(args, suite, specs, names, out)
     doc = evaluate_policies(names, specs, suite=suite, seed=args.seed, out_dir=out,

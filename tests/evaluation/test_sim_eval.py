@@ -48,6 +48,13 @@ def test_bad_sim_is_one_line_exit_2(value: str, fragment: str, cli) -> None:
     assert err.count("\n") == 1 and err.startswith("error: ") and fragment in err, err
 
 
+@pytest.mark.parametrize("value", ["0", "257", "two", "-1", "1.5"])
+def test_bad_workers_are_one_line_exit_2(value: str, cli) -> None:
+    code, out, err = cli(["eval", "--policy", SHIPPED, *GRID, "--sim", "rotorpy", "--workers", value])
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and "--workers" in err and "1..256" in err, err
+
+
 def test_perturb_with_rotorpy_is_one_line_exit_2(cli) -> None:
     """The perturbation acts on our simulator's plant and wind: RotorPy would silently fly nominal."""
     code, out, err = cli(["eval", "--duration", "1", "--sim", "rotorpy", "--perturb", "mass_scale=1.2"])
