@@ -243,9 +243,7 @@ def _map_ray(
     # Ray (max_retries); it resumes from its last checkpoint in the shared output folder. A trial
     # that raises is reported after the others have finished, never retried: the same error again.
     remote = ray.remote(num_cpus=max(threads, 1), max_retries=RAY_MAX_RETRIES)(fn)
-    names = {}
-    for t in trials:
-        names[remote.remote(t, *args)] = t.name
+    names = {remote.remote(t, *args): t.name for t in trials}  # each trial's result ref -> its name
     pending, rows, failed = list(names), [], []
     while pending:
         done, pending = ray.wait(pending, num_returns=1)

@@ -81,10 +81,12 @@ def evaluate_policies(
     results: dict[str, EvalResult] = {}
     for name, label, policy in zip(names, labels, policies, strict=True):
         t0 = time.perf_counter()
-        if sim_cfg is not None and workers > 1 and len(specs) > 1 and not hasattr(policy, "stats"):
+        # RotorPy's runs over processes; the planner's statistics live in its one object: one process.
+        spread = sim_cfg is not None and workers > 1 and len(specs) > 1 and not hasattr(policy, "stats")
+        if spread:
             result = _evaluate_in_processes(name, allow_airframe_change, specs, task_cfg, seed, perception, sim_cfg,
                                             workers)  # fmt: skip
-        else:  # (the planner's statistics live in its one object: it stays in this process)
+        else:
             result = evaluate(policy, specs, task_cfg=task_cfg, seed=seed, progress=progress, perception=perception,
                               sim=sim_cfg, perturbation=perturbation)  # fmt: skip
         runs = result.summary()
@@ -101,7 +103,7 @@ def evaluate_policies(
         if hasattr(policy, "stats"):  # the planner's replanning latency and failures
             entry["planner_stats"] = policy.stats()
         if sim_cfg is not None:
-            entry["workers"] = workers if workers > 1 and not hasattr(policy, "stats") else 1
+            entry["workers"] = min(workers, len(specs)) if spread else 1
         doc["policies"].append(entry)
         results[label] = result
         if progress:

@@ -58,12 +58,16 @@ class EvalResult:
     def concatenate(cls, parts: list[EvalResult]) -> EvalResult:
         """One result of the parts' runs, in order (parts of one evaluation: same dt and T)."""
         first = parts[0]
-        series = {f.name: np.concatenate([getattr(p, f.name) for p in parts])
-                  for f in dataclasses.fields(cls) if f.name not in ("specs", "dt_s", "perception")}  # fmt: skip
+        series = {name: np.concatenate([getattr(p, name) for p in parts]) for name in cls.series_names()}
         perception = None
         if first.perception is not None:
             perception = {k: np.concatenate([p.perception[k] for p in parts]) for k in first.perception}
         return cls(specs=[s for p in parts for s in p.specs], dt_s=first.dt_s, perception=perception, **series)
+
+    @classmethod
+    def series_names(cls) -> list[str]:
+        """The (B, T, ...) time-series fields (not the specs, dt or the perception dict)."""
+        return [f.name for f in dataclasses.fields(cls) if f.name not in ("specs", "dt_s", "perception")]
 
     @property
     def t_s(self) -> np.ndarray:
@@ -73,9 +77,7 @@ class EvalResult:
     def arrays(self) -> dict[str, np.ndarray]:
         """Every series and the per-run spec columns, as saved in a suite's ``POLICY.npz``."""
         out = {"t_s": self.t_s}
-        for f in dataclasses.fields(self):
-            if f.name not in ("specs", "dt_s", "perception"):
-                out[f.name] = getattr(self, f.name)
+        out.update({name: getattr(self, name) for name in self.series_names()})
         out.update({f"perception_{k}": v for k, v in (self.perception or {}).items()})
         out["trajectory"] = np.array([s.trajectory for s in self.specs])
         out["speed_mps"] = np.array([s.speed_mps for s in self.specs], dtype=np.float64)

@@ -193,9 +193,10 @@ def draw_sensor(
     if cfg.harsh_fraction > 0.0:  # later, noisier, more dropout: every lane's top is the harder end
         u = _harder(u, harsh_agents(cfg, key, step), (1, 1, 1, 1))
     lat = cfg.sensor_latency_steps or (sensor.latency_steps, sensor.latency_steps)
-    latency = (
-        (lat[0] + torch.floor(u[:, 0] * (lat[1] - lat[0] + 1))).long().clamp(max=min(lat[1], sensor.latency_steps))
-    )
+    if lat[1] > sensor.latency_steps:  # a shorter buffer would hand an agent another step's frame
+        raise ValueError(f"sensor buffer of {sensor.latency_steps} steps is shorter than the drawn latency "
+                         f"{lat[1]}: build the sensor with RandomisationConfig.sensor_buffer")  # fmt: skip
+    latency = (lat[0] + torch.floor(u[:, 0] * (lat[1] - lat[0] + 1))).long().clamp(max=lat[1])
 
     def span(rng: tuple[float, float] | None, default: float, lane: int) -> Tensor:
         lo, hi = rng or (default, default)

@@ -52,7 +52,8 @@ def _run(cfg: PerceptionConfig, draw: SensorDraw | None, key: torch.Tensor, step
     state, seen = perception_reset(cfg, DT_S, quads[0], targets[0], vel, key, draw=draw)
     out = [seen]
     for k in range(1, steps + 1):
-        state, seen = perception_step(cfg, CameraConfig(), DT_S, state, quads[k], targets[k], key, torch.full_like(key, k))
+        step = torch.full_like(key, k)
+        state, seen = perception_step(cfg, CameraConfig(), DT_S, state, quads[k], targets[k], key, step)
         out.append(seen)
     return out
 
@@ -84,7 +85,8 @@ def test_a_draw_of_the_configs_own_values_changes_nothing() -> None:
     n = key.shape[0]
     s = REAL.sensor
     same = SensorDraw(torch.full((n,), s.latency_steps), torch.full((n,), s.pixel_noise_px),
-                      torch.full((n,), s.range_noise_frac), torch.full((n,), s.dropout_prob, dtype=torch.float64))  # fmt: skip
+                      torch.full((n,), s.range_noise_frac),
+                      torch.full((n,), s.dropout_prob, dtype=torch.float64))  # fmt: skip
     for a, b in zip(_run(REAL, same, key), _run(REAL, None, key), strict=True):
         assert torch.equal(a.detection.valid, b.detection.valid)
         assert torch.equal(a.tgt_pos_w, b.tgt_pos_w) and torch.equal(a.tgt_cov, b.tgt_cov)
@@ -112,6 +114,9 @@ def test_draws_stay_in_their_ranges_cover_every_latency_and_depend_on_key_and_st
     only_latency = draw_sensor(RandomisationConfig(sensor_latency_steps=(1, 2)), sensor, key, 0 * key, torch.float32)
     assert only_latency is not None and torch.all(only_latency.pixel_noise_px == sensor.pixel_noise_px)
     assert draw_sensor(RandomisationConfig(), sensor, key, 0 * key, torch.float32) is None
+    # A buffer shorter than the longest drawn latency is refused, not silently wrapped around.
+    with pytest.raises(ValueError, match="sensor buffer of 2 steps is shorter than the drawn latency 3"):
+        draw_sensor(RANGES, SensorConfig(kind="realistic"), key, 0 * key, torch.float32)
 
 
 def test_bad_sensor_ranges_are_one_line_errors_naming_the_key() -> None:
@@ -163,7 +168,8 @@ def test_harsh_agents_draw_the_harder_half_of_every_range_and_always_sense() -> 
     plain = draw_world(dataclasses.replace(cfg, harsh_fraction=0.0), 0.033, key, step, torch.float32)
     assert torch.equal(plain.plant.mass_scale[~harsh], p.mass_scale[~harsh])
     # In a task with the sensor on 10 % of the agents, every harsh agent observes through it.
-    task_cfg = TaskConfig(num_scenes=50, agents_per_scene=8, perception=REAL, randomisation=cfg, perception_fraction=0.1)
+    task_cfg = TaskConfig(num_scenes=50, agents_per_scene=8, perception=REAL, randomisation=cfg,
+                          perception_fraction=0.1)
     task = TrackingTask(task_cfg, generator=torch.Generator().manual_seed(3))
     state, _ = task.reset()
     h = harsh_agents(cfg, state.noise_key, state.noise_step)
