@@ -23,25 +23,35 @@ ONNX_OPSET = 17
 def export_onnx(checkpoint: str | Path, onnx_path: str | Path, check_atol: float = 1e-5) -> float:
     """Write ``onnx_path``; returns the max |onnxruntime - torch| on random observations."""
     actor = LearnedPolicy.load(checkpoint).actor.eval()
-    onnx_path = Path(onnx_path)
-    onnx_path.parent.mkdir(parents=True, exist_ok=True)
-    example = torch.zeros(1, obs_dim_of(actor))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the TorchScript exporter's deprecation notice
-        torch.onnx.export(
-            actor,
-            (example,),
-            str(onnx_path),
-            dynamo=False,
-            opset_version=ONNX_OPSET,
-            input_names=["obs"],
-            output_names=["action"],
-            dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}},
-        )
-    err = max_abs_difference(actor, onnx_path)
+    export_module(actor, {"obs": np.zeros((1, obs_dim_of(actor)), np.float32)}, ["action"], onnx_path, batch=True)
+    err = max_abs_difference(actor, Path(onnx_path))
     if not err <= check_atol:
         raise StableTrackerError(f"ONNX output differs from torch by {err:.2e} (> {check_atol:.0e})")
     return err
+
+
+def export_module(module: torch.nn.Module, example: dict[str, np.ndarray], outputs: list[str], onnx_path: str | Path,
+                  batch: bool = False, check_atol: float = 1e-5) -> None:  # fmt: skip
+    """Write ``module`` called on the named ``example`` inputs as ONNX (the batch dimension of
+    every input and output dynamic with ``batch``), checked on the example against torch."""
+    import onnxruntime as ort
+
+    onnx_path = Path(onnx_path)
+    onnx_path.parent.mkdir(parents=True, exist_ok=True)
+    args = tuple(torch.from_numpy(v) for v in example.values())
+    axes = {name: {0: "batch"} for name in [*example, *outputs]} if batch else None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the TorchScript exporter's deprecation notice
+        torch.onnx.export(module, args, str(onnx_path), dynamo=False, opset_version=ONNX_OPSET,
+                          input_names=list(example), output_names=outputs, dynamic_axes=axes)  # fmt: skip
+    with torch.no_grad():
+        want = module(*args)
+    want = want if isinstance(want, tuple) else (want,)
+    got = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"]).run(None, example)
+    err = max(float(np.abs(g - w.numpy()).max()) for g, w in zip(got, want, strict=True))
+    if not err <= check_atol:
+        raise StableTrackerError(f"ONNX output of {onnx_path.name} differs from torch by {err:.2e} "
+                                 f"(> {check_atol:.0e})")
 
 
 def obs_dim_of(actor: torch.nn.Module) -> int:

@@ -20,6 +20,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"{s['cycles']} cycles over {s['duration_s']:.2f} s (vehicle time)")
     if s["cycles"]:
         print(f"loop latency p50 {s['latency_p50_ms']:.2f} ms, p99 {s['latency_p99_ms']:.2f} ms")
+    for name, (p50, p99) in s["stages"].items():
+        print(f"  {name}: p50 {p50:.3f} ms, p99 {p99:.3f} ms")
     for line in s["events"]:
         print(f"event: {line}")
     if args.plot:

@@ -44,10 +44,13 @@ def quat_ned_enu(q: np.ndarray) -> np.ndarray:
 
 
 def rotate_wxyz(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Vector (3,) rotated by the unit quaternion (4,) wxyz (body -> world)."""
-    w, u = q[0], np.asarray(q[1:], dtype=np.float64)
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    """Vector (3,) rotated by the unit quaternion (4,) wxyz (body -> world):
+    ``v + w t + u x t`` with ``t = 2 u x v``. Written out in floats: it runs every control cycle,
+    and two ``np.cross`` calls on 3-vectors cost ten times this."""
+    w, x, y, z = (float(c) for c in q)
+    vx, vy, vz = (float(c) for c in v)
+    tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
+    return np.array([vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz), vz + w * tz + (x * ty - y * tx)])
 
 
 def geodetic_to_ned(lat_deg: float, lon_deg: float, alt_m: float, origin: tuple[float, float, float]) -> np.ndarray:

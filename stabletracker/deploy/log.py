@@ -1,8 +1,9 @@
 """The fly node's log: one JSON line per control cycle (and one per event), and its summary.
 
-A cycle line: ``{"t_s", "phase", "obs", "action", "thrust", "rates_frd_radps", "latency_ms"}``
-(vehicle time s, the policy's observation and action, the normalised thrust and FRD body rates
-sent, state-in to setpoint-out ms); an event line: ``{"event": "..."}``. ``stabletracker flylog``
+A cycle line: ``{"t_s", "phase", "obs", "action", "thrust", "rates_frd_radps", "latency_ms",
+"stages_ms"}`` (vehicle time s, the policy's observation and action, the normalised thrust and FRD
+body rates sent, state-in to setpoint-out ms, and that latency in its parts: ``{"wait",
+"obs_policy", "send"}`` ms, deploy/node.py's STAGES); an event line: ``{"event": "..."}``. ``stabletracker flylog``
 prints the summary and plots it.
 """
 
@@ -28,12 +29,16 @@ class FlightLog:
             raise StableTrackerError(f"cannot write the flight log {path}: {exc.strerror}") from None
 
     def cycle(self, t_s: float, phase: str, obs: np.ndarray, action: np.ndarray, thrust: float,
-              rates_frd_radps: np.ndarray, latency_ms: float) -> None:  # fmt: skip
-        self._write({
+              rates_frd_radps: np.ndarray, latency_ms: float,
+              stages_ms: dict[str, float] | None = None) -> None:  # fmt: skip
+        record = {
             "t_s": round(t_s, 6), "phase": phase, "obs": [float(x) for x in obs], "action": [float(x) for x in action],
             "thrust": float(thrust), "rates_frd_radps": [float(x) for x in rates_frd_radps],
             "latency_ms": round(latency_ms, 4),
-        })  # fmt: skip
+        }  # fmt: skip
+        if stages_ms is not None:
+            record["stages_ms"] = {k: round(v, 4) for k, v in stages_ms.items()}
+        self._write(record)
 
     def event(self, line: str) -> None:
         self._write({"event": line})
@@ -79,14 +84,23 @@ def _is_cycle(rec: Any) -> bool:
 
 
 def summarize_log(path: str | Path) -> dict[str, Any]:
-    """Cycles, flown time, latency p50/p99 (ms) and the events of a flight log."""
+    """Cycles, flown time, latency p50/p99 (ms), the p50/p99 of each part of it (``stages``: name
+    -> (p50, p99) ms, over the cycles that record their parts) and the events of a flight log."""
     cycles, events = read_log(path)
     lat = np.array([c["latency_ms"] for c in cycles], dtype=np.float64)
     t = [c["t_s"] for c in cycles]
+    parts: dict[str, list[float]] = {}
+    for c in cycles:
+        stages = c.get("stages_ms")
+        if isinstance(stages, dict):
+            for name, ms in stages.items():
+                if isinstance(ms, (int, float)) and not isinstance(ms, bool):
+                    parts.setdefault(str(name), []).append(float(ms))
     return {
         "cycles": len(cycles), "duration_s": (t[-1] - t[0]) if t else 0.0,
         "latency_p50_ms": float(np.percentile(lat, 50)) if len(lat) else None,
         "latency_p99_ms": float(np.percentile(lat, 99)) if len(lat) else None,
+        "stages": {name: tuple(float(x) for x in np.percentile(v, [50, 99])) for name, v in parts.items()},
         "events": events,
     }  # fmt: skip
 

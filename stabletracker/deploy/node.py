@@ -17,7 +17,7 @@ vehicle state was ever received: there is no vehicle to command) and no rate set
 | stop | safe command | exit code |
 |---|---|---|
 | vehicle state older than ``stale_odometry_ms`` | ``failsafe`` (hold, or land) | 3 |
-| a non-finite observation (checked before the policy runs) or action (never sent) | ``failsafe`` | 4 |
+| a non-finite observation or action (checked before anything is sent) | ``failsafe`` | 4 |
 | target older than ``stale_target_ms`` | hold | 5 |
 | flight duration reached, Ctrl-C | hold | 0 |
 | no vehicle state or target within ``wait_s`` (then a StableTrackerError) | ``failsafe`` / hold | 2 |
@@ -44,6 +44,10 @@ SAFE_COMMANDS = ("hold", "land")
 # per failsafe so that a script supervising the flight can tell them apart; 2 is the CLI's code
 # for a user error, which "nothing received within --wait-s" also raises.
 EXIT_CODES = {"end": 0, "nothing_received": 2, "stale_state": 3, "non_finite": 4, "stale_target": 5}
+# One cycle's latency in parts (ms; they add up to it): from the state's arrival to the cycle's
+# start (the fault checks and any other samples of the same read), the observation and the policy
+# (one graph, deploy/policy.py), and the checks, thrust map and send of the setpoint.
+STAGES = ("wait", "obs_policy", "send")
 
 
 class Link(Protocol):
@@ -93,6 +97,7 @@ class FlyReport:
     safe_command: str  # "" when none was sent (no vehicle state was ever received)
     latency_ms: np.ndarray  # (cycles,) state received -> setpoint sent
     exit_code: int = 0  # EXIT_CODES of the stop
+    stages_ms: np.ndarray | None = None  # (cycles, len(STAGES)) the latency in its parts
 
     def stop_line(self) -> str:
         sent = f"vehicle sent {self.safe_command.upper()}" if self.safe_command else NOTHING_SENT
@@ -102,7 +107,11 @@ class FlyReport:
         if not len(self.latency_ms):
             return "no control cycles"
         p50, p99 = np.percentile(self.latency_ms, [50, 99])
-        return f"{self.cycles} cycles, loop latency (state in -> setpoint out) p50 {p50:.2f} ms, p99 {p99:.2f} ms"
+        line = f"{self.cycles} cycles, loop latency (state in -> setpoint out) p50 {p50:.2f} ms, p99 {p99:.2f} ms"
+        if self.stages_ms is not None and len(self.stages_ms):
+            parts = np.percentile(self.stages_ms, 50, axis=0)
+            line += " (p50 " + ", ".join(f"{n} {v:.2f}" for n, v in zip(STAGES, parts, strict=True)) + " ms)"
+        return line
 
 
 NOTHING_SENT = "no vehicle state was ever received, so no command was sent"
@@ -122,6 +131,7 @@ class FlyNode:
         self.target: TargetSample | None = None
         self._target_vel = np.zeros(3)
         self._latency_ms: list[float] = []
+        self._stages_ms: list[tuple[float, ...]] = []
         self._tick_s = -math.inf  # the next control tick, node clock s
         self._prestream_start_s: float | None = None
         self._flight_start_usec: int | None = None
@@ -144,7 +154,7 @@ class FlyNode:
 
     def report(self) -> FlyReport:
         return FlyReport(len(self._latency_ms), self.stop_reason, self.safe_command, np.array(self._latency_ms),
-                         self.exit_code)  # fmt: skip
+                         self.exit_code, np.array(self._stages_ms).reshape(-1, len(STAGES)))  # fmt: skip
 
     def handle(self, sample: VehicleSample | TargetSample) -> None:
         if self.phase == "stopped":
@@ -169,28 +179,34 @@ class FlyNode:
 
     def _cycle(self, vehicle: VehicleSample) -> None:
         assert self.target is not None
+        start_s = self.clock()
         # Control ticks one period apart; a state up to a quarter period early or late is on time
         # (message jitter), a later one (or the first) restarts the ticks from itself.
         dt_s = self.controller.ctrl_dt_s
         if vehicle.recv_s - self._tick_s > 0.25 * dt_s:
             self._tick_s = vehicle.recv_s
         self._tick_s += dt_s
-        obs = self.controller.observation(vehicle, self.target, self._target_vel)
-        if not np.all(np.isfinite(obs)):  # a NaN/inf in a state or target sample: the policy never sees it
+        obs, action = self.controller.step(vehicle, self.target, self._target_vel)
+        policy_done_s = self.clock()
+        if not np.all(np.isfinite(obs)):  # a NaN/inf in a state or target sample: its action is never sent
             bad = np.flatnonzero(~np.isfinite(obs)).tolist()
             self.stop(f"non-finite observation (entries {bad} of {obs.size}, from the vehicle state or the target)",
                       self.cfg.failsafe, "non_finite")  # fmt: skip
             return
-        action = self.controller.action(obs)
         if not np.all(np.isfinite(action)):
             self.stop(f"non-finite action {action.tolist()} (the policy's output)", self.cfg.failsafe, "non_finite")
             return
         thrust, rates_frd = self.controller.thrust_map.setpoint(action)
         self.link.send_rates(vehicle.time_usec, thrust, rates_frd)
-        latency_ms = (self.clock() - vehicle.recv_s) * 1e3
+        sent_s = self.clock()
+        marks = (vehicle.recv_s, start_s, policy_done_s, sent_s)
+        stages_ms = tuple((b - a) * 1e3 for a, b in zip(marks[:-1], marks[1:], strict=True))
+        latency_ms = (sent_s - vehicle.recv_s) * 1e3
         self._latency_ms.append(latency_ms)
+        self._stages_ms.append(stages_ms)
         if self.log is not None:
-            self.log.cycle(vehicle.time_usec * 1e-6, self.phase, obs, action, thrust, rates_frd, latency_ms)
+            self.log.cycle(vehicle.time_usec * 1e-6, self.phase, obs, action, thrust, rates_frd, latency_ms,
+                           dict(zip(STAGES, stages_ms, strict=True)))  # fmt: skip
         self._advance_phase(vehicle)
 
     def _advance_phase(self, vehicle: VehicleSample) -> None:

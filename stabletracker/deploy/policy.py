@@ -1,14 +1,23 @@
 """A shipped policy as a single-observation controller: the observation exactly as in training,
-built from MAVLink-frame samples, and the action from torch or onnxruntime."""
+built from MAVLink-frame samples, and the action from torch or onnxruntime.
+
+One control cycle is one pre-built graph (:class:`CycleGraph`, docs/deploy.md "Per-cycle cost"):
+from a 13-number vehicle state and a 6-number target, the training task's own
+:func:`~stabletracker.task.observation.observation` and history functions, then the actor.
+``torch`` runs it traced (TorchScript: no Python per tensor op), ``onnx`` in onnxruntime. Run
+eagerly op by op, the ~130 small tensor ops of the observation cost more than the actor itself.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
 import torch
+from torch import Tensor
 
 from stabletracker.deploy.frames import frd_flu, ned_enu, quat_ned_enu, rotate_wxyz
 from stabletracker.deploy.samples import TargetSample, VehicleSample
@@ -21,23 +30,69 @@ from stabletracker.task import history as hist
 from stabletracker.task.observation import observation
 
 RUNTIMES = ("torch", "onnx")
+STATE_DIM = 13  # [p_W (3, m), q_W (4, wxyz), v_W (3, m/s), Omega_B (3, rad/s)] in our frames (ENU / FLU)
+TARGET_DIM = 6  # [p^t_W (3, m), v^t_W (3, m/s)], ENU
 
 
-def quad_state_enu(vehicle: VehicleSample) -> QuadState:
-    """(1-agent) float32 QuadState in our frames of a MAVLink-frame vehicle sample. Only the
-    fields the observation reads carry values (rotor thrusts, command queue and drag are zero)."""
+def state_row(vehicle: VehicleSample) -> np.ndarray:
+    """(1, 13) float32 vehicle state in our frames of a MAVLink-frame vehicle sample."""
     vel_ned = vehicle.vel_ned_mps
     if vehicle.vel_in_body:  # ODOMETRY from PX4: velocity in the body (child) frame, FRD
         vel_ned = rotate_wxyz(vehicle.quat_ned_frd, vel_ned)
+    parts = (ned_enu(vehicle.pos_ned_m), quat_ned_enu(vehicle.quat_ned_frd), ned_enu(vel_ned),
+             frd_flu(vehicle.omega_frd_radps))  # fmt: skip
+    return np.concatenate(parts).astype(np.float32).reshape(1, STATE_DIM)
 
-    def row(v: np.ndarray) -> torch.Tensor:
-        return torch.as_tensor(np.asarray(v, dtype=np.float32)).reshape(1, -1)
 
-    zeros3 = torch.zeros(1, 3)
-    return QuadState(
-        row(ned_enu(vehicle.pos_ned_m)), row(quat_ned_enu(vehicle.quat_ned_frd)), row(ned_enu(vel_ned)),
-        row(frd_flu(vehicle.omega_frd_radps)), torch.zeros(1, 4), torch.zeros(1, 0, 4), zeros3, zeros3,
-    )  # fmt: skip
+def target_row(target: TargetSample, target_vel_ned_mps: np.ndarray) -> np.ndarray:
+    """(1, 6) float32 target position and velocity in ENU."""
+    return np.concatenate((ned_enu(target.pos_ned_m), ned_enu(target_vel_ned_mps))).astype(np.float32).reshape(1, 6)
+
+
+class CycleGraph(torch.nn.Module):
+    """One vehicle's observation and the actor's action, as one module (traceable, ONNX-exportable).
+
+    Inputs: ``state`` (1, 13), ``target`` (1, 6), ``distance`` (1,) m; for a policy with memory
+    also ``history`` (1, k, 10), ``last_action`` (1, 4) and ``fresh`` (1,) (> 0: begin the history
+    from this state, as a reset in training does). Outputs the observation (1, obs_dim), the
+    deterministic action (1, 4) and, with memory, the history the observation carries (the next
+    cycle's input)."""
+
+    def __init__(self, obs_keys: dict, hover_action: Tensor, actor: torch.nn.Module) -> None:
+        super().__init__()
+        self.use_distance = bool(obs_keys.get("obs_distance"))
+        self.attitude = obs_keys.get("obs_attitude", "world")
+        self.history_steps = int(obs_keys.get("obs_history_steps", 0))
+        self.register_buffer("hover_action", hover_action.reshape(1, -1).float())
+        self.actor = actor
+
+    def forward(self, state: Tensor, target: Tensor, distance: Tensor, history: Tensor | None = None,
+                last_action: Tensor | None = None, fresh: Tensor | None = None):  # fmt: skip
+        zeros3 = torch.zeros(1, 3)  # rotor thrusts, command queue and drag: the observation never reads them
+        quad = QuadState(state[:, 0:3], state[:, 3:7], state[:, 7:10], state[:, 10:13], torch.zeros(1, 4),
+                         torch.zeros(1, 0, 4), zeros3, zeros3)  # fmt: skip
+        obs = observation(quad, target[:, :3], target[:, 3:], None, distance if self.use_distance else None,
+                          self.attitude)  # fmt: skip
+        if not self.history_steps:
+            return obs, self.actor(obs)
+        assert history is not None and last_action is not None and fresh is not None
+        begun = hist.fresh(obs, self.hover_action, self.history_steps)
+        history = torch.where(fresh.reshape(1, 1, 1) > 0, begun, hist.push(history, obs, last_action))
+        obs = hist.with_history(obs, history)
+        return obs, self.actor(obs), history
+
+
+def _trace(module: torch.nn.Module, example: tuple[Tensor, ...]) -> torch.nn.Module:
+    """``module`` traced on ``example`` (and frozen: its weights become constants) and checked
+    against itself there; the eager module where tracing fails (a torch without TorchScript)."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # TorchScript's deprecation and constant-branch notices
+            traced = torch.jit.freeze(torch.jit.trace(module, example, check_trace=False).eval())
+    except Exception:  # noqa: BLE001 - any failure to trace keeps the (slower, same) eager path
+        return module
+    pairs = zip(module(*example), traced(*example), strict=True)
+    return traced if all(torch.allclose(a, b, atol=1e-6) for a, b in pairs) else module
 
 
 class PolicyController:
@@ -56,64 +111,69 @@ class PolicyController:
         self.obs_keys = dict(policy.obs_keys)
         self.task: TaskConfig = dataclasses.replace(task_config_for([name], [policy]), **self.obs_keys)
         self.ctrl_dt_s = self.task.sim.ctrl_dt_s
-        self.distance_m = torch.tensor([distance_m], dtype=torch.float32)
         airframe = Airframe.builtin(self.task.airframe)
         self.thrust_map = ThrustMap.for_airframe(airframe, self.task.sim.gravity_mps2, hover_throttle)
         self.actor = policy.actor.eval()
         # The policy's memory (task/history.py), kept exactly as the training task keeps it.
         self.history_steps = int(self.obs_keys.get("obs_history_steps", 0))
         self._hover_action = Quadrotor(airframe, self.task.sim).hover_action
-        self._history: torch.Tensor | None = None
-        self._last_action: torch.Tensor | None = None
+        self._history: Tensor | None = None
+        self._last_action: Tensor | None = None
+        self._distance = np.array([distance_m], dtype=np.float32)
         self.runtime = runtime
-        self._session = self._onnx_session(name) if runtime == "onnx" else None
+        self.graph = CycleGraph(self.obs_keys, self._hover_action, self.actor).eval()
+        graph = self.graph
+        example = self._graph_inputs(np.zeros((1, STATE_DIM), np.float32), np.zeros((1, TARGET_DIM), np.float32))
+        example["state"][0, 3] = 1.0  # a unit quaternion
+        if runtime == "onnx":
+            self._session = self._onnx_session(graph, example)
+        else:
+            with torch.inference_mode():
+                self._graph = _trace(graph, tuple(torch.from_numpy(v) for v in example.values()))
 
-    def _onnx_session(self, name: str):
-        """The policy exported to ONNX (checked against torch by export_onnx), one thread. The
-        file lives in a temporary folder removed with the controller."""
+    def _graph_inputs(self, state: np.ndarray, target: np.ndarray) -> dict[str, np.ndarray]:
+        feed = {"state": state, "target": target, "distance": self._distance}
+        if self.history_steps:
+            fresh = self._history is None or self._last_action is None
+            k = self.history_steps
+            feed["history"] = np.zeros((1, k, hist.ROW_DIM), np.float32) if fresh else self._history.numpy()
+            feed["last_action"] = np.zeros((1, 4), np.float32) if fresh else self._last_action.numpy()
+            feed["fresh"] = np.array([1.0 if fresh else 0.0], np.float32)
+        return feed
+
+    def _onnx_session(self, graph: CycleGraph, example: dict[str, np.ndarray]):
+        """The cycle graph exported to ONNX (checked against torch by the export), one thread.
+        The file lives in a temporary folder removed with the controller."""
         import onnxruntime as ort
 
-        from stabletracker.algorithms.common.policy import policy_file
-        from stabletracker.export import export_onnx
+        from stabletracker.export import export_module
 
-        checkpoint = policy_file(name)  # as load_policy reads it
         self._onnx_dir = tempfile.TemporaryDirectory(prefix="stabletracker_fly_")
-        path = Path(self._onnx_dir.name) / "policy.onnx"
-        export_onnx(checkpoint, path)
+        path = Path(self._onnx_dir.name) / "cycle.onnx"
+        outputs = ["obs", "action", "next_history"] if self.history_steps else ["obs", "action"]
+        export_module(graph, example, outputs, path)
         opts = ort.SessionOptions()
-        opts.intra_op_num_threads = 1
+        opts.intra_op_num_threads = opts.inter_op_num_threads = 1
         return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
 
-    def observation(self, vehicle: VehicleSample, target: TargetSample, target_vel_ned_mps: np.ndarray) -> np.ndarray:
-        """(obs_dim,) float32: :func:`stabletracker.task.observation.observation` without noise, and
-        for a policy with memory its history (task/history.py): begun afresh on the first call
-        after :meth:`reset_memory`, then the last action sent and this own state pushed in."""
-        quad = quad_state_enu(vehicle)
-        tgt_p = torch.as_tensor(ned_enu(target.pos_ned_m), dtype=torch.float32).reshape(1, 3)
-        tgt_v = torch.as_tensor(ned_enu(target_vel_ned_mps), dtype=torch.float32).reshape(1, 3)
-        distance = self.distance_m if self.obs_keys.get("obs_distance") else None
-        obs = observation(quad, tgt_p, tgt_v, None, distance, self.obs_keys.get("obs_attitude", "world"))
+    def step(self, vehicle: VehicleSample, target: TargetSample, target_vel_ned_mps: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """(obs (obs_dim,), action (4,)) float32 of one cycle: the observation is
+        :func:`stabletracker.task.observation.observation` without noise and, for a policy with
+        memory, its history (task/history.py: begun afresh on the first call after
+        :meth:`reset_memory`, then the last action and this own state pushed in); the action is
+        the deterministic one, remembered as the history's next row. Call it once per cycle."""
+        feed = self._graph_inputs(state_row(vehicle), target_row(target, target_vel_ned_mps))
+        if self.runtime == "onnx":
+            out = [torch.from_numpy(x) for x in self._session.run(None, feed)]
+        else:
+            with torch.inference_mode():
+                out = list(self._graph(*(torch.from_numpy(v) for v in feed.values())))
         if self.history_steps:
-            if self._history is None or self._last_action is None:
-                self._history = hist.fresh(obs, self._hover_action, self.history_steps)
-            else:
-                self._history = hist.push(self._history, obs, self._last_action)
-            obs = hist.with_history(obs, self._history)
-        return obs[0].numpy()
+            self._history, self._last_action = out[2], out[1]
+        return out[0][0].numpy(), out[1][0].numpy()
 
     def reset_memory(self) -> None:
         """Forget the history: the next observation begins it as a reset in training does (on
         engage: what happened before the policy flew is not its own past)."""
         self._history, self._last_action = None, None
-
-    @torch.inference_mode()
-    def action(self, obs: np.ndarray) -> np.ndarray:
-        """(4,) CTBR action of one observation; remembered as the last action sent (the history's
-        next row), so call it once per cycle with the observation just built."""
-        if self._session is not None:
-            act = self._session.run(None, {"obs": obs.reshape(1, -1)})[0][0]
-        else:
-            act = self.actor(torch.from_numpy(obs).reshape(1, -1))[0].numpy()
-        if self.history_steps:
-            self._last_action = torch.as_tensor(np.asarray(act, dtype=np.float32)).reshape(1, -1)
-        return act

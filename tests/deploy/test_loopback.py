@@ -15,6 +15,7 @@ import pytest
 import torch
 
 from stabletracker.cli import main
+from stabletracker.deploy.node import STAGES
 from stabletracker.evaluation.policies import load_policy
 from stabletracker.evaluation.rollout import evaluate
 from stabletracker.evaluation.spec import RunSpec
@@ -76,6 +77,12 @@ def test_closed_loop_circle_agrees_with_eval(tmp_path, port, shipped, capsys, on
     assert len(cycles) >= 667 and np.isfinite(latencies).all() and (latencies > 0).all()
     p50 = float(summary.split("latency p50 ")[1].split(" ms")[0])
     assert abs(p50 - np.median(latencies)) <= 0.01 + 0.01 * p50
+    # Its parts (deploy/node.py STAGES) add up to it, and the summary prints each one's median.
+    parts = np.array([[c["stages_ms"][k] for k in STAGES] for c in cycles])
+    assert (parts >= 0).all() and np.abs(parts.sum(axis=1) - latencies).max() <= 1e-3
+    for k, name in enumerate(STAGES):
+        line = next(x for x in summary.splitlines() if x.strip().startswith(f"{name}: p50 "))
+        assert abs(float(line.split("p50 ")[1].split(" ms")[0]) - np.median(parts[:, k])) <= 1e-3 + 0.01 * p50
 
 
 @pytest.mark.parametrize(

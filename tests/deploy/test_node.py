@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from stabletracker.deploy.frames import frd_flu, ned_enu, quat_ned_enu, rotate_wxyz
-from stabletracker.deploy.node import FlyConfig, FlyNode
+from stabletracker.deploy.node import STAGES, FlyConfig, FlyNode
 from stabletracker.deploy.policy import PolicyController
 from stabletracker.deploy.samples import TargetSample, VehicleSample
 from stabletracker.errors import StableTrackerError
@@ -113,16 +113,13 @@ def test_non_finite_action_or_observation_is_never_sent(controller, bad, monkeyp
     n.handle(target(clock.t))
     n.handle(vehicle(0.0, clock.t))
     clock.t += 0.03
-    policy_runs = []
-    action = controller.action
-    monkeypatch.setattr(controller, "action", lambda obs: (policy_runs.append(obs), action(obs))[1])
     if bad == "action":
-        monkeypatch.setattr(controller, "action", lambda obs: np.array([0.0, np.nan, 0.0, 0.0], dtype=np.float32))
+        step = controller.step
+        monkeypatch.setattr(controller, "step", lambda *a: (step(*a)[0], np.array([0.0, np.nan, 0.0, 0.0], np.float32)))
         n.handle(vehicle(0.03, clock.t))
         reason = "non-finite action [0.0, nan, 0.0, 0.0] (the policy's output)"
     else:
         n.handle(vehicle(0.03, clock.t, pos_ned=(np.nan, 0.0, -1.0)))
-        assert policy_runs == []  # the policy never ran on the bad observation
         reason = "non-finite observation (entries [10, 11, 12, 17] of 18, from the vehicle state or the target)"
     assert [s[0] for s in link.sent] == ["rates", "command"] and link.sent[-1] == ("command", "land")
     assert n.stop_reason == reason and n.report().exit_code == 4  # as docs/deploy.md states them
@@ -227,13 +224,40 @@ def test_observation_is_the_tasks_for_the_same_state(controller) -> None:
     sample = VehicleSample(0.0, 0, ned_enu(q.pos_w[0].double().numpy()), vel_frd, quat_ned,
                            frd_flu(q.omega_b[0].double().numpy()), vel_in_body=True)  # fmt: skip
     tgt = task.target_state(state.time_s)
-    got = controller.observation(sample, target(0.0, 0.0, ned_enu(tgt.pos_w[0].double().numpy())),
-                                 ned_enu(tgt.vel_w[0].double().numpy()))  # fmt: skip
+    got, _ = controller.step(sample, target(0.0, 0.0, ned_enu(tgt.pos_w[0].double().numpy())),
+                             ned_enu(tgt.vel_w[0].double().numpy()))  # fmt: skip
     assert got.shape == (18,)
     np.testing.assert_allclose(got, expected, atol=2e-6)
 
 
-def test_onnx_runtime_gives_the_torch_action(shipped) -> None:
+def test_onnx_runtime_gives_the_torch_observation_and_action(shipped) -> None:
     torch_ctrl, onnx_ctrl = PolicyController(shipped), PolicyController(shipped, runtime="onnx")
-    obs = torch_ctrl.observation(vehicle(0.0, 0.0), target(0.0), np.array([1.5, 0.0, 0.0]))
-    np.testing.assert_allclose(onnx_ctrl.action(obs), torch_ctrl.action(obs), atol=1e-5)
+    for k in range(3):
+        sample = vehicle(0.03 * k, 0.0, pos_ned=(0.2 * k, -0.1, -1.0))
+        want, got = (c.step(sample, target(0.0), np.array([1.5, 0.0, 0.0])) for c in (torch_ctrl, onnx_ctrl))
+        np.testing.assert_allclose(got[0], want[0], atol=1e-5)
+        np.testing.assert_allclose(got[1], want[1], atol=1e-5)
+    # and the graph's action is the policy's own on that observation
+    with torch.no_grad():
+        np.testing.assert_allclose(want[1], torch_ctrl.actor(torch.from_numpy(want[0]).reshape(1, -1))[0].numpy(),
+                                   atol=1e-6)  # fmt: skip
+
+
+def test_the_latency_parts_add_up_and_the_report_names_them(controller) -> None:
+    class Ticking(Clock):  # every reading 1 ms after the last: each part has a known size
+        def __call__(self) -> float:
+            self.t += 0.001
+            return self.t
+
+    link, clock = FakeLink(), Ticking()
+    n = FlyNode(controller, link, FlyConfig(), clock=clock, say=lambda line: None)
+    n.handle(target(clock.t))
+    for k in range(3):
+        n.handle(vehicle(k * 0.03, clock.t))
+        clock.t += 0.03
+    report = n.report()
+    assert report.cycles == 3 and report.stages_ms.shape == (3, len(STAGES))
+    np.testing.assert_allclose(report.stages_ms.sum(axis=1), report.latency_ms, atol=1e-9)
+    # one reading by the fault check before the cycle, then one at each mark: 2, 1, 1 ms
+    np.testing.assert_allclose(report.stages_ms, [[2.0, 1.0, 1.0]] * 3, atol=1e-9)
+    assert "(p50 wait 2.00, obs_policy 1.00, send 1.00 ms)" in report.latency_line()

@@ -43,17 +43,19 @@ def test_the_controller_builds_the_history_the_task_builds(memory_policy: Path) 
     ctl = PolicyController(str(memory_policy))
     obs, actions = [], []
     for k in range(4):
-        o = ctl.observation(_vehicle(k), TARGET, np.zeros(3))
+        o, a = ctl.step(_vehicle(k), TARGET, np.zeros(3))
         obs.append(torch.from_numpy(o).reshape(1, -1))
-        actions.append(torch.from_numpy(np.asarray(ctl.action(o), dtype=np.float32)).reshape(1, -1))
+        actions.append(torch.from_numpy(a).reshape(1, -1))
     assert obs[0].shape == (1, 48)
     # By the task's own functions: begun with hover rows, then (own state now, action before) pushed in.
     history = hist.fresh(obs[0][:, :18], ctl._hover_action, 3)
     for k in range(1, 4):
         history = hist.push(history, obs[k][:, :18], actions[k - 1])
     assert torch.equal(obs[3], hist.with_history(obs[3][:, :18], history))
+    with torch.no_grad():  # each action is the actor's on its observation
+        assert torch.allclose(torch.cat(actions), ctl.actor(torch.cat(obs)), atol=1e-6)
     ctl.reset_memory()
-    again = torch.from_numpy(ctl.observation(_vehicle(5), TARGET, np.zeros(3))).reshape(1, -1)
+    again = torch.from_numpy(ctl.step(_vehicle(5), TARGET, np.zeros(3))[0]).reshape(1, -1)
     assert torch.equal(again[:, 18:], hist.fresh(again[:, :18], ctl._hover_action, 3).reshape(1, -1))
 
 
@@ -95,10 +97,8 @@ def test_onnx_matches_torch_for_a_policy_with_memory(memory_policy: Path, tmp_pa
     onnx_ctl = PolicyController(str(memory_policy), runtime="onnx")
     torch_ctl = PolicyController(str(memory_policy))
     for k in range(3):
-        o1 = onnx_ctl.observation(_vehicle(k), TARGET, np.zeros(3))
-        o2 = torch_ctl.observation(_vehicle(k), TARGET, np.zeros(3))
-        assert np.abs(o1 - o2).max() <= 1e-5
-        assert np.abs(onnx_ctl.action(o1) - torch_ctl.action(o2)).max() <= 1e-5
+        (o1, a1), (o2, a2) = (c.step(_vehicle(k), TARGET, np.zeros(3)) for c in (onnx_ctl, torch_ctl))
+        assert np.abs(o1 - o2).max() <= 1e-5 and np.abs(a1 - a2).max() <= 1e-5
 
 
 def test_a_trimmed_policy_with_memory_leaves_its_history_untouched(memory_policy: Path) -> None:
