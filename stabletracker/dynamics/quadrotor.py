@@ -194,7 +194,9 @@ class Quadrotor:
             vel_w=col(vel_w if vel_w is not None else zeros3()),
             omega_b=col(omega_b if omega_b is not None else zeros3()),
             motor_thrust_n=col(self.hover_rotor_thrust_n),
-            cmd_queue=fill.to(**kw).expand(n, delay, 4).clone(),
+            # repeat, not expand + clone: with no delay that keeps the (N, 0, 4) queue's strides
+            # (0, 0, 1), and compiled code guarded on them re-compiles once the step's (4, 4, 1) come.
+            cmd_queue=fill.to(**kw).reshape(1, 1, 4).repeat(n, delay, 1),
             drag_lin_nspm=col(torch.as_tensor(self.airframe.drag_lin_nspm, **kw) * scale.to(**kw)),
             drag_quad_ns2pm2=col(torch.as_tensor(self.airframe.drag_quad_ns2pm2, **kw) * scale.to(**kw)),
         )
@@ -307,10 +309,13 @@ class Quadrotor:
         if depth == 0:
             return command, state.cmd_queue
         queue = torch.cat((state.cmd_queue, command.unsqueeze(1)), dim=1)  # (N, D + 1, 4), oldest first
+        # The kept part as a tensor of its own (not a view into the longer one): laid out as a
+        # fresh queue is, so compiled code guarded on its strides never re-specialises.
+        kept = queue[:, 1:].contiguous()
         if delay_steps is None:
-            return queue[:, 0], queue[:, 1:]
+            return queue[:, 0], kept
         idx = (depth - delay_steps.clamp(0, depth)).reshape(-1, 1, 1).expand(-1, 1, queue.shape[-1])
-        return queue.gather(1, idx).squeeze(1), queue[:, 1:]
+        return queue.gather(1, idx).squeeze(1), kept
 
     def _controlled_substep_eager(
         self, x: _Parts, thrust_n: Tensor, omega_des: Parts, wind: Parts | None = None, body: _Body | None = None

@@ -332,6 +332,17 @@ def test_command_delay_shifts_by_two_steps(mode: str) -> None:
     assert not torch.equal(s_d.pos_w, delayed.initial_state(3).pos_w)  # it did move
 
 
+@pytest.mark.parametrize("delay", [0, 2])
+def test_a_fresh_command_queue_has_the_strides_a_stepped_one_has(delay: int) -> None:
+    # torch.compile (dynamic=False) guards on strides, even of an empty (N, 0, 4) queue: a fresh
+    # queue laid out unlike the one the step returns compiles the task's step math twice.
+    quad = _quad(sim=SimConfig(command_delay_steps=delay))
+    fresh = quad.initial_state(3)
+    stepped = quad.step_ctbr(fresh, quad.hover_action.expand(3, 4))
+    mixed = torch.where(torch.ones(3, 1, 1, dtype=torch.bool), fresh.cmd_queue, stepped.cmd_queue)
+    assert fresh.cmd_queue.stride() == stepped.cmd_queue.stride() == mixed.stride()
+
+
 # ---------------------------------------------------------------------------- allocation
 def test_allocation_matrix_entries() -> None:
     a, k = 0.075 / math.sqrt(2), 0.016
