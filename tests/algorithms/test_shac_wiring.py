@@ -26,12 +26,13 @@ OBS_DIM = 16  # the tiny preset's observation
 
 class ToyState(NamedTuple):
     quad: QuadState  # the trainer's gradient decay acts on state.quad
+    prev_action: torch.Tensor  # and its window start on both (trainer.grad_leaves)
 
 
 def _toy_state(x: torch.Tensor) -> ToyState:
     n = x.shape[0]
     z = torch.zeros(n, 1, dtype=x.dtype)
-    return ToyState(QuadState(x, z, z, z, z, torch.zeros(n, 0, 4), z, z))
+    return ToyState(QuadState(x, z, z, z, z, torch.zeros(n, 0, 4), z, z), torch.zeros(n, 4))
 
 
 class ScriptedTask:
@@ -45,7 +46,7 @@ class ScriptedTask:
         self.t = 0
 
     def cut(self, state: ToyState) -> ToyState:
-        return state if self.keep_graph else ToyState(state.quad.detach())
+        return state if self.keep_graph else ToyState(state.quad.detach(), state.prev_action.detach())
 
     def step(self, state: ToyState, action: torch.Tensor) -> StepResult:
         t, n = self.t, self.num_agents
