@@ -1,8 +1,7 @@
-seed: 0
-command: stabletracker train --preset robust --seed 0 --threads 1 --out runs/cand/d3sens_s0
-  --quiet 'task.randomisation.command_delay_steps=[0,3]' 'task.randomisation.sensor_latency_steps=[0,3]'
-  'task.randomisation.pixel_noise_px=[1.0,4.0]' 'task.randomisation.range_noise_frac=[0.02,0.1]'
-  'task.randomisation.dropout_prob=[0.0,0.15]'
+seed: 2
+command: 'stabletracker train --preset robust --seed 2 --out /work/main/runs/sweep_robust2/s2
+  [in: stabletracker sweep --preset robust --seeds 0-9 --jobs 2 --threads 1 --out
+  /work/main/runs/sweep_robust2]'
 airframe_record:
   name: visfly
   parameters:
@@ -163,6 +162,7 @@ task:
     dropout_prob:
     - 0.0
     - 0.15
+    harsh_fraction: 0.0
   obs_history_steps: 0
   agile_fraction: 0.25
   agile:
