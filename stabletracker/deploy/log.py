@@ -3,8 +3,8 @@
 A cycle line: ``{"t_s", "phase", "obs", "action", "thrust", "rates_frd_radps", "latency_ms",
 "stages_ms"}`` (vehicle time s, the policy's observation and action, the normalised thrust and FRD
 body rates sent, state-in to setpoint-out ms, and that latency in its parts: ``{"wait",
-"obs_policy", "send"}`` ms, deploy/node.py's STAGES); an event line: ``{"event": "..."}``. ``stabletracker flylog``
-prints the summary and plots it.
+"obs_policy", "send"}`` ms, deploy/node.py's STAGES); an event line: ``{"event": "..."}``.
+``stabletracker flylog`` prints the summary and plots it.
 """
 
 from __future__ import annotations

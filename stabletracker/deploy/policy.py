@@ -46,7 +46,7 @@ def state_row(vehicle: VehicleSample) -> np.ndarray:
 
 def target_row(target: TargetSample, target_vel_ned_mps: np.ndarray) -> np.ndarray:
     """(1, 6) float32 target position and velocity in ENU."""
-    return np.concatenate((ned_enu(target.pos_ned_m), ned_enu(target_vel_ned_mps))).astype(np.float32).reshape(1, 6)
+    return np.concatenate((ned_enu(target.pos_ned_m), ned_enu(target_vel_ned_mps))).astype(np.float32).reshape(1, TARGET_DIM)
 
 
 class CycleGraph(torch.nn.Module):
@@ -121,15 +121,14 @@ class PolicyController:
         self._last_action: Tensor | None = None
         self._distance = np.array([distance_m], dtype=np.float32)
         self.runtime = runtime
-        self.graph = CycleGraph(self.obs_keys, self._hover_action, self.actor).eval()
-        graph = self.graph
+        self.graph = CycleGraph(self.obs_keys, self._hover_action, self.actor).eval()  # the eager module
         example = self._graph_inputs(np.zeros((1, STATE_DIM), np.float32), np.zeros((1, TARGET_DIM), np.float32))
         example["state"][0, 3] = 1.0  # a unit quaternion
         if runtime == "onnx":
-            self._session = self._onnx_session(graph, example)
+            self._session = self._onnx_session(self.graph, example)
         else:
             with torch.inference_mode():
-                self._graph = _trace(graph, tuple(torch.from_numpy(v) for v in example.values()))
+                self._graph = _trace(self.graph, tuple(torch.from_numpy(v) for v in example.values()))
 
     def _graph_inputs(self, state: np.ndarray, target: np.ndarray) -> dict[str, np.ndarray]:
         feed = {"state": state, "target": target, "distance": self._distance}
