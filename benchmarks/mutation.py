@@ -66,6 +66,11 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
             "tests/targets/test_csv_path.py",
         ],
     ),
+    "deploy": (
+        ["stabletracker/deploy/policy.py", "stabletracker/deploy/node.py", "stabletracker/deploy/log.py",
+         "stabletracker/deploy/frames.py", "stabletracker/deploy/thrust.py"],
+        ["tests/deploy"],
+    ),
 }
 
 

@@ -91,6 +91,8 @@ def _trace(module: torch.nn.Module, example: tuple[Tensor, ...]) -> torch.nn.Mod
             traced = torch.jit.freeze(torch.jit.trace(module, example, check_trace=False).eval())
     except Exception:  # noqa: BLE001 - any failure to trace keeps the (slower, same) eager path
         return module
+    for _ in range(2):  # TorchScript optimises a graph on its first calls (~15 ms here): not in flight
+        traced(*example)
     pairs = zip(module(*example), traced(*example), strict=True)
     return traced if all(torch.allclose(a, b, atol=1e-6) for a, b in pairs) else module
 

@@ -63,8 +63,12 @@ def test_vehicle_gone_mid_flight_ends_the_node_in_its_failsafe(port, shipped) ->
     vehicle = SimVehicle(f"udpout:127.0.0.1:{port}", RunSpec("circle", 1.5, duration_s=1.0), cfg=cfg)
     thread = threading.Thread(target=vehicle.run, daemon=True)
     thread.start()
+    # Generous stale limits: both ends share one process (and, under mutmut, a line tracer), so a
+    # slow machine's wall clock must not read as a dead link before the vehicle is gone.
     node = FlyNode(PolicyController(shipped), link, FlyConfig(prestream_s=0.1, offboard=True, lockstep=True,
-                                                              failsafe="land", wait_s=20), say=lambda line: None)
+                                                              failsafe="land", wait_s=20, stale_odometry_ms=1000,
+                                                              stale_target_ms=3000),
+                   say=lambda line: None)  # fmt: skip
     report = node.run()
     link.close()
     thread.join(timeout=20)
