@@ -46,7 +46,8 @@ def state_row(vehicle: VehicleSample) -> np.ndarray:
 
 def target_row(target: TargetSample, target_vel_ned_mps: np.ndarray) -> np.ndarray:
     """(1, 6) float32 target position and velocity in ENU."""
-    return np.concatenate((ned_enu(target.pos_ned_m), ned_enu(target_vel_ned_mps))).astype(np.float32).reshape(1, TARGET_DIM)
+    row = np.concatenate((ned_enu(target.pos_ned_m), ned_enu(target_vel_ned_mps)))
+    return row.astype(np.float32).reshape(1, TARGET_DIM)
 
 
 class CycleGraph(torch.nn.Module):
