@@ -39,7 +39,8 @@ def seed(text: str) -> int:
     return value
 
 
-# Processes or threads one machine may run for a command (eval --workers); more is a typo.
+# Processes or threads one machine may run for a command (eval --workers, sweep --jobs and
+# --threads); more is a typo, not a machine.
 MAX_PROCESSES = 256
 
 

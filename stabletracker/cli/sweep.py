@@ -5,11 +5,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from stabletracker.cli._args import run_seconds
+from stabletracker.cli._args import MAX_PROCESSES, run_seconds
 from stabletracker.cli._common import command_line
 from stabletracker.errors import StableTrackerError
-
-MAX_JOBS = 256  # trainings at once (or threads each) on one machine; more is a typo, not a machine
 
 
 def add_parser(sub) -> None:
@@ -40,8 +38,8 @@ def run(args: argparse.Namespace) -> int:
     from stabletracker.config import apply_overrides, load_yaml
     from stabletracker.sweep import parse_seeds, run_sweep
 
-    if not (1 <= args.jobs <= MAX_JOBS and 0 <= args.threads <= MAX_JOBS):
-        raise StableTrackerError(f"--jobs must be in 1..{MAX_JOBS} and --threads in 0..{MAX_JOBS}, "
+    if not (1 <= args.jobs <= MAX_PROCESSES and 0 <= args.threads <= MAX_PROCESSES):
+        raise StableTrackerError(f"--jobs must be in 1..{MAX_PROCESSES} and --threads in 0..{MAX_PROCESSES}, "
                                  f"got {args.jobs} and {args.threads}")  # fmt: skip
     threads = args.threads or (2 if args.jobs == 1 else 1)
     overrides = apply_overrides(load_yaml(args.config) if args.config else {}, args.overrides)

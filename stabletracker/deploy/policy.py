@@ -117,14 +117,14 @@ class PolicyController:
         airframe = Airframe.builtin(self.task.airframe)
         self.thrust_map = ThrustMap.for_airframe(airframe, self.task.sim.gravity_mps2, hover_throttle)
         self.actor = policy.actor.eval()
-        # The policy's memory (task/history.py), kept exactly as the training task keeps it.
-        self.history_steps = int(self.obs_keys.get("obs_history_steps", 0))
         self._hover_action = Quadrotor(airframe, self.task.sim).hover_action
+        self.graph = CycleGraph(self.obs_keys, self._hover_action, self.actor).eval()  # the eager module
+        # The policy's memory (task/history.py), kept exactly as the training task keeps it.
+        self.history_steps = self.graph.history_steps
         self._history: Tensor | None = None
         self._last_action: Tensor | None = None
         self._distance = np.array([distance_m], dtype=np.float32)
         self.runtime = runtime
-        self.graph = CycleGraph(self.obs_keys, self._hover_action, self.actor).eval()  # the eager module
         example = self._graph_inputs(np.zeros((1, STATE_DIM), np.float32), np.zeros((1, TARGET_DIM), np.float32))
         example["state"][0, 3] = 1.0  # a unit quaternion
         if runtime == "onnx":
