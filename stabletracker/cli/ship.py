@@ -19,6 +19,8 @@ def add_parser(sub) -> None:
     sh.add_argument("--sweep", help="sweep.json of the recipe's seeds: its per-seed table goes into the card")
     sh.add_argument("--why", help="one line for the card: how this policy was chosen among the seeds (a rule on "
                     "held-out suites, never on 8/B/D)")  # fmt: skip
+    sh.add_argument("--notes", help="a markdown file of further measurements for the card (e.g. every seed under "
+                    "the robustness conditions), added as a section of its own")  # fmt: skip
     sh.add_argument("--shared-machine", action="store_true", help="the training (and the sweep's trials) shared the "
                     "machine with other work: the card gives none of their wall times")  # fmt: skip
     sh.set_defaults(func=run)
@@ -28,10 +30,19 @@ def run(args: argparse.Namespace) -> int:
     """Copy a run's policy into a shippable folder with a model card and its measured bar."""
     from pathlib import Path
 
+    from stabletracker.errors import StableTrackerError
     from stabletracker.report.model_card import ship_policy
 
+    notes = None
+    if args.notes:  # read before the bar runs: a bad path costs nothing
+        try:
+            notes = Path(args.notes).read_text(encoding="utf-8")
+        except OSError as exc:
+            raise StableTrackerError(f"--notes {args.notes}: cannot read it ({exc.strerror})") from None
+        except UnicodeDecodeError:
+            raise StableTrackerError(f"--notes {args.notes}: not UTF-8 text") from None
     _, card = ship_policy(Path(args.run_dir), Path(args.out), Path(args.policy) if args.policy else None,
                           args.duration, Path(args.sweep) if args.sweep else None, args.why, args.force,
-                          timed_alone=not args.shared_machine)  # fmt: skip
+                          timed_alone=not args.shared_machine, notes=notes)  # fmt: skip
     print(card)
     return 0

@@ -93,8 +93,10 @@ def training_curve_lines(metrics_csv: Path) -> list[str]:
 def model_card(name: str, policy_file: dict[str, Any], config: dict[str, Any], summary: dict[str, Any],
                runs: list[dict[str, Any]], bar: dict[str, Any], selection: dict | None = None,
                sweep: dict | None = None, shipped_dir: str = "", why: str | None = None,
-               metrics_csv: Path | None = None, timed_alone: bool = True) -> str:  # fmt: skip
+               metrics_csv: Path | None = None, timed_alone: bool = True, notes: str | None = None) -> str:  # fmt: skip
     """MODEL_CARD.md text. ``why``: how this policy was chosen among the recipe's seeds (one line);
+    ``notes``: markdown of the shipper's own measurements (e.g. every seed under other conditions),
+    a section of its own;
     ``metrics_csv``: the training record of the curve (default ``shipped_dir/metrics.csv``);
     ``timed_alone`` False: the trainings shared the machine, so the card gives none of their wall
     times (they would not be speed figures)."""
@@ -160,6 +162,8 @@ def model_card(name: str, policy_file: dict[str, Any], config: dict[str, Any], s
     if sweep is not None:
         lines += ["", "## Every seed of the recipe (`sweep.json`; final policies, none chosen)", ""]
         lines += sweep_table(sweep, timed_alone).splitlines()[2:]
+    if notes:
+        lines += ["", "## Notes (given to `ship --notes`)", "", notes.strip()]
     lines += [
         "",
         "Per-run numbers: `bar_eval.json`. Re-check: "
@@ -187,7 +191,8 @@ def check_ship_folder(out: Path, force: bool, sources: tuple[Path, ...] = ()) ->
 
 def ship_policy(run: Path, out: Path, policy_path: Path | None = None, duration_s: float = 30.0,
                 sweep_json: Path | None = None, why: str | None = None,
-                force: bool = False, timed_alone: bool = True) -> tuple[dict[str, Any], str]:  # fmt: skip
+                force: bool = False, timed_alone: bool = True, notes: str | None = None,
+                ) -> tuple[dict[str, Any], str]:  # fmt: skip
     """Evaluate ``policy_path`` (default ``run/policy.pt``) on the ``bar`` suite, copy it and the
     run's record to ``out`` and write the model card (``why``: how the policy was chosen, a line
     of the card); returns (bar, card text). An ``out`` that holds anything is refused unless
@@ -213,7 +218,7 @@ def ship_policy(run: Path, out: Path, policy_path: Path | None = None, duration_
     # The card names the folder by its final name (its files are written at a temporary one) and
     # draws the curve from the run's metrics.csv, the one copied.
     card = model_card(out.name, data, config, summary, runs, bar, selection, sweep, str(out), why,
-                      run / "metrics.csv", timed_alone)  # fmt: skip
+                      run / "metrics.csv", timed_alone, notes)  # fmt: skip
 
     def write(folder: Path) -> None:
         shutil.copyfile(policy_path, folder / "policy.pt")

@@ -108,3 +108,15 @@ def test_a_card_of_a_training_that_shared_the_machine_gives_no_wall_times(run_di
         assert ("987 s" in card and "| s1 | 877 |" in card) == timed, card
         assert ("min on " in card) == timed and ("wall time: not given" in card) != timed
         assert "| s0 |" in card and "| s1 |" in card  # every seed's row either way
+
+
+def test_notes_become_a_section_of_the_card_and_a_missing_file_is_one_line(run_dir: Path, tmp_path: Path, cli) -> None:
+    (tmp_path / "notes.md").write_text("| seed | combined |\n|---|---|\n| 0 | 6.0 % |\n| 1 | 1.4 % |\n")
+    out = tmp_path / "shipped"
+    code, _, err = cli(["ship", str(run_dir), "--out", str(out), "--notes", str(tmp_path / "notes.md")])
+    assert code == 0, err
+    card = (out / "MODEL_CARD.md").read_text()
+    assert "## Notes (given to `ship --notes`)\n\n| seed | combined |" in card and "| 1 | 1.4 % |" in card
+    code, _, err = cli(["ship", str(run_dir), "--out", str(tmp_path / "other"), "--notes", str(tmp_path / "nope.md")])
+    assert code == 2 and err.count("\n") == 1 and "No such file" in err
+    assert not (tmp_path / "other" / "MODEL_CARD.md").exists()
