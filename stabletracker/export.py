@@ -47,7 +47,9 @@ def export_module(module: torch.nn.Module, example: dict[str, np.ndarray], outpu
     with torch.no_grad():
         want = module(*args)
     want = want if isinstance(want, tuple) else (want,)
-    got = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"]).run(None, example)
+    session = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    read = {i.name for i in session.get_inputs()}  # the exporter drops inputs the graph never reads
+    got = session.run(None, {k: v for k, v in example.items() if k in read})
     err = max(float(np.abs(g - w.numpy()).max()) for g, w in zip(got, want, strict=True))
     if not err <= check_atol:
         raise StableTrackerError(f"ONNX output of {onnx_path.name} differs from torch by {err:.2e} "

@@ -156,7 +156,10 @@ class PolicyController:
         export_module(graph, example, outputs, path)
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = opts.inter_op_num_threads = 1
-        return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        # The export drops inputs the graph never reads (d, for a policy trained at a fixed d).
+        self._onnx_inputs = {i.name for i in session.get_inputs()}
+        return session
 
     def step(self, vehicle: VehicleSample, target: TargetSample, target_vel_ned_mps: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
@@ -167,6 +170,7 @@ class PolicyController:
         the deterministic one, remembered as the history's next row. Call it once per cycle."""
         feed = self._graph_inputs(state_row(vehicle), target_row(target, target_vel_ned_mps))
         if self.runtime == "onnx":
+            feed = {k: v for k, v in feed.items() if k in self._onnx_inputs}
             out = [torch.from_numpy(x) for x in self._session.run(None, feed)]
         else:
             with torch.inference_mode():
