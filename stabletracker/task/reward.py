@@ -11,6 +11,9 @@ s(x) = sqrt(x^2 + delta^2) - delta (``image_smooth_rad`` = delta), which is L1-l
 Why the second: R_per = cos(angle) is quadratic near its optimum, so a steady offset of a few
 degrees costs almost nothing and its gradient vanishes; the L1-like term keeps a constant pull
 towards the image centre in each axis separately (docs/training.md, the vertical offset).
+Two more of ours, off by default: a penalty on the velocity relative to the target, and a ground
+barrier -c_g max(0, margin - (z - z_crash + T min(v_z, 0))) on the height looked ahead by the
+sink rate (a crash is a discrete end that no gradient sees; docs/robustness.md, "Crashes").
 """
 
 from __future__ import annotations
@@ -64,6 +67,14 @@ class RewardWeights:
     # Not in the paper (0 = off): per m/s of the drone's velocity relative to the target. The
     # image term alone taught policies to orbit the target at ~1 rad/s (docs/training.md).
     relative_velocity: float = 0.0
+    # Not in the paper (0 = off): per m that the drone's height, looked ahead by its sinking
+    # speed, lies below ``ground_margin_m`` above the crash height (TaskConfig.min_height_m):
+    # -c_g max(0, margin - (z - z_crash + T min(v_z, 0))). A crash ends an agent's episode by a
+    # discrete test that no gradient passes through, so BPTT alone never learns to stay off the
+    # ground; this barrier is what the gradient sees of it (docs/robustness.md, "Crashes").
+    ground: float = 0.0
+    ground_margin_m: float = 0.5
+    ground_lookahead_s: float = 0.5
 
     def __post_init__(self) -> None:
         for f in fields(self):  # an inf weight gives an inf reward and NaN gradients
@@ -73,6 +84,8 @@ class RewardWeights:
             raise ConfigError("reward tilt must be >= 0 and tilt_free_deg in [0, 180]")
         if self.relative_velocity < 0:
             raise ConfigError("reward relative_velocity must be >= 0")
+        if self.ground < 0 or self.ground_margin_m < 0 or self.ground_lookahead_s < 0:
+            raise ConfigError("reward ground, ground_margin_m and ground_lookahead_s must be >= 0")
         if self.image < 0 or not self.image_smooth_rad > 0:
             raise ConfigError("reward image must be >= 0 and image_smooth_rad > 0")
         if self.image_slow_vertical < 0 or not 0 <= self.image_slow_speed_mps < self.image_fast_speed_mps:
@@ -93,11 +106,12 @@ class RewardTerms(NamedTuple):
     tilt: Tensor
     image: Tensor
     relative_velocity: Tensor
+    ground: Tensor
 
     def total(self) -> Tensor:
         return (
             self.perception + self.distance + self.velocity + self.body_rate + self.action_change + self.alive
-            + self.tilt + self.image + self.relative_velocity
+            + self.tilt + self.image + self.relative_velocity + self.ground
         )
 
 
@@ -118,11 +132,13 @@ def reward_terms(
     prev_action: Tensor,
     target_cam: Tensor | None = None,
     target_vel_w: Tensor | None = None,
+    crash_height_m: float = 0.0,
 ) -> RewardTerms:
     """Weighted reward terms for N agents. Shapes: (N, 3)/(N, 4), ``distance_m`` scalar or (N,);
     ``target_cam`` (N, 3) m, the target in the camera frame (right, down, depth), needed only
     when ``w.image`` > 0; ``target_vel_w`` (N, 3) m/s, needed only when ``w.relative_velocity``
-    or ``w.image_slow_vertical`` > 0; returns (N,) each.
+    or ``w.image_slow_vertical`` > 0; ``crash_height_m`` the height below which the task ends the
+    agent (the ground term's reference); returns (N,) each.
 
     ``|Omega|`` is the same in body and world frame, so the body rates are used directly.
     """
@@ -156,6 +172,12 @@ def reward_terms(
         rel_vel = -w.relative_velocity * safe_norm(vel_w - target_vel_w)
     else:
         rel_vel = torch.zeros_like(dist_m)
+    if w.ground > 0:
+        sink_mps = vel_w[..., 2].clamp(max=0.0)
+        ahead_m = pos_w[..., 2] - crash_height_m + w.ground_lookahead_s * sink_mps
+        ground = -w.ground * (w.ground_margin_m - ahead_m).clamp(min=0.0)
+    else:
+        ground = torch.zeros_like(dist_m)
     return RewardTerms(
         perception=w.perception * r_per,
         distance=-w.distance * (dist_m - distance_m).abs(),
@@ -166,4 +188,5 @@ def reward_terms(
         tilt=-w.tilt * (math.cos(math.radians(w.tilt_free_deg)) - cos_tilt).clamp(min=0.0),
         image=image,
         relative_velocity=rel_vel,
+        ground=ground,
     )

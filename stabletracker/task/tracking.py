@@ -354,7 +354,7 @@ class TrackingTask:
         cam = target_in_camera(c.camera, quad.pos_w, quad.quat_wxyz, tgt_pos_w) if c.reward.image > 0 else None
         terms = reward_terms(
             c.reward, distance_m, quad.pos_w, quad.quat_wxyz, quad.vel_w, quad.omega_b, tgt_pos_w, action, prev_action,
-            cam, tgt_vel_w,
+            cam, tgt_vel_w, c.min_height_m,
         )
         finite = quad.is_finite() & torch.isfinite(action).all(-1)
         dist = (tgt_pos_w - quad.pos_w).detach().norm(dim=-1)

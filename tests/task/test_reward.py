@@ -307,3 +307,45 @@ def test_relative_velocity_term_is_the_norm_of_the_velocity_difference() -> None
         RewardWeights(relative_velocity=-1.0)
     with pytest.raises(ValueError, match="target_vel_w"):
         reward_terms(w, 3.0, ZERO3, IDENTITY, ZERO3, ZERO3, _v(3.0, 0.0, 0.0), ZERO4, ZERO4)
+
+
+@pytest.mark.parametrize(
+    ("z_m", "vz_mps", "want"),
+    [
+        (2.0, 0.0, 0.0),  # high and level: no cost
+        (0.3, 0.0, -2.0 * (0.5 - 0.3)),  # 0.2 m inside the margin
+        (1.0, -2.0, -2.0 * (0.5 - (1.0 - 0.5 * 2.0))),  # sinking at 2 m/s: looks 1 m ahead -> 0 m
+        (0.3, 3.0, -2.0 * (0.5 - 0.3)),  # climbing: no look-ahead credit, the height alone counts
+        (1.4, -1.0, 0.0),  # looks ahead to 0.9 m, above the margin
+    ],
+)
+def test_ground_term_is_a_hinge_on_the_height_looked_ahead(z_m: float, vz_mps: float, want: float) -> None:
+    # -c_g max(0, margin - (z - z_crash + T min(v_z, 0))), c_g = 2 per m, margin 0.5 m, T 0.5 s.
+    w = RewardWeights(ground=2.0, ground_margin_m=0.5, ground_lookahead_s=0.5)
+    pos = _v(0.0, 0.0, z_m)
+    t = reward_terms(w, 3.0, pos, IDENTITY, _v(0.0, 0.0, vz_mps), ZERO3, _v(3.0, 0.0, z_m), ZERO4, ZERO4)
+    _close(t.ground, want)
+    _close(t.total() - t.ground, (t.total() - t.ground).item())
+    # The crash height moves the reference: 1 m higher ground sees z = 2 m as 1 m up.
+    raised = reward_terms(w, 3.0, _v(0.0, 0.0, z_m + 1.0), IDENTITY, _v(0.0, 0.0, vz_mps), ZERO3,
+                          _v(3.0, 0.0, z_m), ZERO4, ZERO4, crash_height_m=1.0)  # fmt: skip
+    _close(raised.ground, want)
+
+
+def test_ground_term_gradient_pushes_up_and_against_the_sink_rate() -> None:
+    # Inside the margin d/dz = +c_g and d/dv_z = +c_g T (sinking); the other terms are off.
+    w = RewardWeights(alive=0.0, perception=0.0, distance=0.0, velocity=0.0, body_rate=0.0, action_change=0.0,
+                      ground=2.0, ground_margin_m=0.5, ground_lookahead_s=0.4)  # fmt: skip
+    pos = _v(0.0, 0.0, 0.6).requires_grad_(True)
+    vel = _v(0.0, 0.0, -1.0).requires_grad_(True)
+    t = reward_terms(w, 3.0, pos, IDENTITY, vel, ZERO3, _v(3.0, 0.0, 1.0), ZERO4, ZERO4)
+    _close(t.ground, -2.0 * (0.5 - (0.6 - 0.4)))
+    t.total().sum().backward()
+    assert torch.allclose(pos.grad, _v(0.0, 0.0, 2.0)) and torch.allclose(vel.grad, _v(0.0, 0.0, 0.8))
+
+
+def test_ground_term_is_off_by_default_and_checked() -> None:
+    assert _terms(pos=_v(0.0, 0.0, 0.01), target=(3.0, 0.0, 0.01)).ground.item() == 0.0
+    for bad in ({"ground": -1.0}, {"ground_margin_m": -0.1}, {"ground_lookahead_s": -1.0}):
+        with pytest.raises(ConfigError, match="^reward ground, ground_margin_m and ground_lookahead_s must be >= 0$"):
+            RewardWeights(**bad)

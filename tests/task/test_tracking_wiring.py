@@ -181,3 +181,17 @@ def test_a_restart_in_training_starts_at_the_targets_velocity_with_the_after_res
     expected = observation(res.state.quad, tgt.pos_w, tgt.vel_w, after_reset)
     assert torch.equal(res.obs, expected)
     assert not torch.allclose(res.obs, observation(res.state.quad, tgt.pos_w, tgt.vel_w), atol=1e-4)
+
+
+def test_ground_term_is_measured_from_the_task_crash_height() -> None:
+    """The task hands its own crash height (TaskConfig.min_height_m) to the ground term: with the
+    floor 0.2 m below the target's height H, a 0.5 m margin and no look-ahead, an agent flying at
+    height z pays -(0.5 - (z - (H - 0.2))) per step, ~-0.3; measured from z = 0 it would pay 0."""
+    w = RewardWeights(ground=1.0, ground_margin_m=0.5, ground_lookahead_s=0.0)
+    task = _line_task(2, reward=w, min_height_m=H - 0.2, obs_noise_pos_m=0.0, obs_noise_vel_mps=0.0)
+    state, _ = task.reset_at(torch.zeros(2), torch.full((2,), 3.0))
+    res = task.step(state, task.quad.hover_action.expand(2, -1))
+    z_m = res.state.quad.pos_w[:, 2]
+    assert not res.terminated.any()
+    assert torch.allclose(res.terms.ground, -(0.5 - (z_m - (H - 0.2))), rtol=0, atol=1e-6), res.terms.ground
+    assert (res.terms.ground < -0.25).all()

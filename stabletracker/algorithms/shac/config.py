@@ -156,10 +156,15 @@ def _robust() -> SHACConfig:
     # No memory in the input (obs_history_steps 0): on held-out loops (robust_validation, seed 0,
     # six conditions) the last 3 steps in the input gave a summed 3 m/s lost fraction of 29.0 %
     # against 26.3 % without, and 6 steps 251 % (docs/robustness.md, "Memory").
+    # The ground barrier (reward.ground 1 per m, 0.5 m margin, 0.5 s look-ahead): the combined
+    # case's long losses were crashes (a late, weak drone overshooting into a tight turn and
+    # diving into the ground), which no gradient sees. On robust_validation, six-condition sum:
+    # seed 0 21.9 -> 2.4 %, seed 1 28.9 -> 1.9 % (docs/robustness.md, "Crashes").
     base = _quick()
     task = dataclasses.replace(
         base.task, randomisation=ROBUST_RANDOMISATION, agile_fraction=0.25,
         perception=PerceptionConfig(sensor=SensorConfig(kind="realistic")), perception_fraction=0.3,
+        reward=dataclasses.replace(base.task.reward, ground=1.0),
     )  # fmt: skip
     return dataclasses.replace(base, task=task, total_steps=6_000_000)
 
