@@ -133,7 +133,8 @@ def run_condition_suite(args: argparse.Namespace, suite: str, specs, names: list
         if getattr(args, flag):
             raise StableTrackerError(f"--suite {suite} sets the sensor and perturbation per condition; drop --{flag}")
     doc = evaluate_robust(names, specs, suite=suite, seed=args.seed, progress=not args.json and sys.stderr.isatty(),
-                          allow_airframe_change=args.allow_airframe_change, out_dir=out)  # fmt: skip
+                          allow_airframe_change=args.allow_airframe_change, out_dir=out,
+                          airframe=args.airframe)  # fmt: skip
     if args.json:
         print(results_json(doc, indent=2))  # NaN/inf: a one-line error
         return 0

@@ -44,17 +44,17 @@ def add_parser(sub) -> None:
     e.add_argument("--force", action="store_true", help="replace the evaluation already in --out")
     e.add_argument("--workers", type=processes, default=1,
                    help="with --sim rotorpy: processes to spread its runs over (default 1; our simulator batches)")
-    e.add_argument("--bar", action="store_true",
-                   help="also check the acceptance bar (evaluation/bar.py, with the centring check) on these runs; "
-                   "--suite bar is its grid")
+    e.add_argument("--bar", action="store_true", help="also check the acceptance bar (evaluation/bar.py, with the "
+                   "centring check) on these runs; --suite bar is its grid")
     e.add_argument("--allow-airframe-change", action="store_true",
                    help="fly a policy whose airframe file changed since it was trained (a warning, not an error)")
+    e.add_argument("--airframe", help="fly the runs on this airframe (built-in name or YAML path) with its own "
+                   "flight controller, instead of the one the policy was trained on (docs/robustness.md)")
     e.set_defaults(func=run)
 
 
-# The custom grid's defaults, for every flag not given.
 GRID = {"trajectory": ["8"], "speed": [1.5], "distance": [3.0], "perspective": [0.0], "duration": 30.0,
-        "distance_schedule": None}  # fmt: skip
+        "distance_schedule": None}  # the custom grid's defaults, for every flag not given  # fmt: skip
 
 
 def _specs(args: argparse.Namespace):
@@ -107,10 +107,10 @@ def run(args: argparse.Namespace) -> int:
         check_results_dir(out, "eval.json", args.force)
     if suite in CONDITION_SUITES:
         return run_condition_suite(args, suite, specs, names, out)
-    doc = evaluate_policies(names, specs, suite=suite, seed=args.seed, out_dir=out,
-                            progress=not args.json and sys.stderr.isatty(),
-                            allow_airframe_change=args.allow_airframe_change,
-                            sensor=args.sensor, sim=args.sim, perturb=args.perturb, workers=args.workers)
+    doc = evaluate_policies(names, specs, suite=suite, seed=args.seed, out_dir=out, airframe=args.airframe,
+                            progress=not args.json and sys.stderr.isatty(), sensor=args.sensor, sim=args.sim,
+                            allow_airframe_change=args.allow_airframe_change, perturb=args.perturb,
+                            workers=args.workers)  # fmt: skip
     if args.bar:
         from stabletracker.evaluation.bar import check_bar
 

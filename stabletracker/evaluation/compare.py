@@ -7,12 +7,14 @@ Every policy runs the whole list of runs as one batch with the same seed (see
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 from stabletracker.config import check_unique_keys
+from stabletracker.dynamics import Airframe
 from stabletracker.dynamics.rotorpy_sim import parse_sim
 from stabletracker.errors import ConfigError
 from stabletracker.evaluation.output import EvalResult, aggregate, camera_block, save_evaluation
@@ -36,6 +38,7 @@ def evaluate_policies(
     sim: str | None = None,
     perturb: list[str] | Perturbation | None = None,
     workers: int = 1,
+    airframe: str | None = None,
 ) -> dict[str, Any]:
     """Evaluate every policy in ``names`` on ``specs``; write ``out_dir`` if given; return the doc.
     ``allow_airframe_change``: fly a policy whose airframe file changed since training (a warning
@@ -49,6 +52,9 @@ def evaluate_policies(
     policies were told (evaluation/perturb.py); recorded in the doc as the changed keys; our
     simulator only. ``workers``: with ``sim`` RotorPy, its runs are split over this many processes
     (RotorPy flies one vehicle at a time in numpy; our simulator batches all runs and ignores it).
+    ``airframe``: fly every run on this airframe (a built-in name or YAML path) instead of the one
+    the policies were trained on, with its own flight controller (CTBR thrust map and rate limits,
+    as PX4 set up for that vehicle would have); recorded in the doc. None: the policies' own.
 
     All policies are loaded (and checked for a compatible task) before any simulation starts, so a
     bad name fails in a second, not after an hour of evaluation.
@@ -67,6 +73,9 @@ def evaluate_policies(
     policies = [load_policy(n, allow_airframe_change) for n in names]
     labels = labels_for(names, policies)
     task_cfg = task_config_for(names, policies)
+    if airframe is not None:
+        Airframe.builtin(airframe)  # an unknown name or a bad file: a one-line error before any run
+        task_cfg = dataclasses.replace(task_cfg, airframe=airframe)
     doc: dict[str, Any] = {
         "suite": suite,
         "seed": seed,
@@ -76,6 +85,7 @@ def evaluate_policies(
         "sensor": sensor,
         **({"sim": sim_cfg.spec} if sim_cfg is not None else {}),
         "perturbation": perturbation.changes(),
+        **({"airframe": airframe} if airframe is not None else {}),
         "policies": [],
     }
     results: dict[str, EvalResult] = {}

@@ -84,19 +84,21 @@ def condition_checks(runs: list[dict[str, Any]], lost_fast_max: float) -> dict[s
 def evaluate_robust(
     names: list[str], specs: list[RunSpec], suite: str = "robust", seed: int = 0, progress: bool = False,
     allow_airframe_change: bool = False, out_dir: Path | None = None,
-    conditions: tuple[Condition, ...] = ROBUST_CONDITIONS,
+    conditions: tuple[Condition, ...] = ROBUST_CONDITIONS, airframe: str | None = None,
 ) -> dict[str, Any]:  # fmt: skip
     """Every policy in ``names`` on ``specs`` under each condition. Returns ``{"suite", "seed",
     "conditions": [{"name", "perturbation", "sensor", "policies": [{"label", "policy", "runs",
-    "bar"}]}]}``; with ``out_dir`` each condition's eval.json lands in ``out_dir/<k>_<name>/``."""
-    doc: dict[str, Any] = {"suite": suite, "seed": seed, "conditions": []}
+    "bar"}]}]}``; with ``out_dir`` each condition's eval.json lands in ``out_dir/<k>_<name>/``;
+    ``airframe``: flown on another airframe than the policies' (see evaluate_policies)."""
+    doc: dict[str, Any] = {"suite": suite, "seed": seed, **({"airframe": airframe} if airframe else {}),
+                           "conditions": []}
     for k, cond in enumerate(conditions):
         if progress:
             print(f"condition {k + 1}/{len(conditions)}: {cond.name}", file=sys.stderr)
         sub = None if out_dir is None else Path(out_dir) / f"{k}_{_slug(cond.name)}"
         ev = evaluate_policies(names, specs, suite=suite, seed=seed, out_dir=sub, progress=progress,
                                allow_airframe_change=allow_airframe_change, sensor=cond.sensor,
-                               perturb=list(cond.perturb))  # fmt: skip
+                               perturb=list(cond.perturb), airframe=airframe)  # fmt: skip
         doc["conditions"].append({
             "name": cond.name, "perturbation": ev["perturbation"], "sensor": ev["sensor"],
             "policies": [{"label": e["label"], "policy": e["policy"], "runs": e["runs"],

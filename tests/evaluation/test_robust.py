@@ -74,3 +74,27 @@ def test_evaluation_flies_the_runs_conditions_not_the_training_randomisation() -
     trained = TaskConfig(randomisation=RandomisationConfig(mass_scale=(0.8, 1.2)), agile_fraction=0.5)
     task, state, _ = _eval_task(load_policy(SHIPPED), [RunSpec("8", 1.5)], trained, 10, 0, "cpu")
     assert task.randomisation is None and state.world is None and task.target.names == ("8",)
+
+
+def test_another_airframe_reaches_the_simulator_and_the_record() -> None:
+    """``eval --airframe`` flies the runs on that vehicle (its own mass, rotors and flight
+    controller): the same runs as the rollout given a task on that airframe, unlike the policy's
+    own; recorded in the doc and passed through each robustness condition; a bad name is refused
+    before any run."""
+    from dataclasses import replace
+
+    from stabletracker.errors import ConfigError
+    from stabletracker.evaluation.policies import task_config_for
+
+    specs = [RunSpec("8", 3.0, 3.0, 0.0, 2.0), RunSpec("D", 1.0, 3.0, 90.0, 2.0)]
+    other = evaluate_policies([SHIPPED], specs, seed=1, airframe="tracker1kg")
+    own = evaluate_policies([SHIPPED], specs, seed=1)
+    policy = load_policy(SHIPPED)
+    task = replace(task_config_for([SHIPPED], [policy]), airframe="tracker1kg")
+    direct = evaluate(policy, specs, task_cfg=task, seed=1).summary()
+    assert other["policies"][0]["runs"] == direct and other["airframe"] == "tracker1kg"
+    assert own["policies"][0]["runs"] != direct and "airframe" not in own
+    doc = evaluate_robust([SHIPPED], specs, seed=1, conditions=ROBUST_CONDITIONS[:1], airframe="tracker1kg")
+    assert doc["conditions"][0]["policies"][0]["runs"] == direct and doc["airframe"] == "tracker1kg"
+    with pytest.raises(ConfigError, match="^unknown airframe 'nope'"):
+        evaluate_policies([SHIPPED], specs, airframe="nope")
