@@ -1,7 +1,6 @@
-seed: 2
-command: 'stabletracker train --preset robust --seed 2 --out /work/main/runs/sweep_robust2/s2
-  [in: stabletracker sweep --preset robust --seeds 0-9 --jobs 2 --threads 1 --out
-  /work/main/runs/sweep_robust2]'
+seed: 1
+command: stabletracker train --preset robust --seed 1 --threads 1 --quiet --out runs/cand/g1_s1
+  task.reward.ground=1.0
 airframe_record:
   name: visfly
   parameters:
@@ -82,6 +81,9 @@ task:
     image_slow_speed_mps: 1.5
     image_fast_speed_mps: 2.5
     relative_velocity: 0.02
+    ground: 1.0
+    ground_margin_m: 0.5
+    ground_lookahead_s: 0.5
   camera:
     width_px: 640
     height_px: 480
