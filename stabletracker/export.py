@@ -31,9 +31,11 @@ def export_onnx(checkpoint: str | Path, onnx_path: str | Path, check_atol: float
 
 
 def export_module(module: torch.nn.Module, example: dict[str, np.ndarray], outputs: list[str], onnx_path: str | Path,
-                  batch: bool = False, check_atol: float = 1e-5) -> None:  # fmt: skip
+                  batch: bool = False, check_atol: float = 1e-5) -> set[str]:  # fmt: skip
     """Write ``module`` called on the named ``example`` inputs as ONNX (the batch dimension of
-    every input and output dynamic with ``batch``), checked on the example against torch."""
+    every input and output dynamic with ``batch``), checked on the example against torch. Returns
+    the names of the inputs the written graph takes: the exporter drops those it never reads (d,
+    for a policy trained at a fixed d), and a session refuses a feed that names them."""
     import onnxruntime as ort
 
     onnx_path = Path(onnx_path)
@@ -48,12 +50,13 @@ def export_module(module: torch.nn.Module, example: dict[str, np.ndarray], outpu
         want = module(*args)
     want = want if isinstance(want, tuple) else (want,)
     session = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
-    read = {i.name for i in session.get_inputs()}  # the exporter drops inputs the graph never reads
+    read = {i.name for i in session.get_inputs()}
     got = session.run(None, {k: v for k, v in example.items() if k in read})
     err = max(float(np.abs(g - w.numpy()).max()) for g, w in zip(got, want, strict=True))
     if not err <= check_atol:
         raise StableTrackerError(f"ONNX output of {onnx_path.name} differs from torch by {err:.2e} "
                                  f"(> {check_atol:.0e})")
+    return read
 
 
 def obs_dim_of(actor: torch.nn.Module) -> int:

@@ -153,13 +153,10 @@ class PolicyController:
         self._onnx_dir = tempfile.TemporaryDirectory(prefix="stabletracker_fly_")
         path = Path(self._onnx_dir.name) / "cycle.onnx"
         outputs = ["obs", "action", "next_history"] if self.history_steps else ["obs", "action"]
-        export_module(graph, example, outputs, path)
+        self._onnx_inputs = export_module(graph, example, outputs, path)  # what each cycle may feed
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = opts.inter_op_num_threads = 1
-        session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-        # The export drops inputs the graph never reads (d, for a policy trained at a fixed d).
-        self._onnx_inputs = {i.name for i in session.get_inputs()}
-        return session
+        return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
 
     def step(self, vehicle: VehicleSample, target: TargetSample, target_vel_ned_mps: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip

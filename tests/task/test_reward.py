@@ -325,7 +325,6 @@ def test_ground_term_is_a_hinge_on_the_height_looked_ahead(z_m: float, vz_mps: f
     pos = _v(0.0, 0.0, z_m)
     t = reward_terms(w, 3.0, pos, IDENTITY, _v(0.0, 0.0, vz_mps), ZERO3, _v(3.0, 0.0, z_m), ZERO4, ZERO4)
     _close(t.ground, want)
-    _close(t.total() - t.ground, (t.total() - t.ground).item())
     # The crash height moves the reference: 1 m higher ground sees z = 2 m as 1 m up.
     raised = reward_terms(w, 3.0, _v(0.0, 0.0, z_m + 1.0), IDENTITY, _v(0.0, 0.0, vz_mps), ZERO3,
                           _v(3.0, 0.0, z_m), ZERO4, ZERO4, crash_height_m=1.0)  # fmt: skip
