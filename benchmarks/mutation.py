@@ -71,6 +71,39 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
          "stabletracker/deploy/frames.py", "stabletracker/deploy/thrust.py"],
         ["tests/deploy"],
     ),
+    # The groups below cover the rest of the package (issue 23, item 5). Their test selections
+    # are the files that import the group's modules, minus the slow CLI and training runs.
+    "sensing": (
+        ["stabletracker/task/sensing.py", "stabletracker/task/estimator.py", "stabletracker/task/perception.py",
+         "stabletracker/task/noise.py"],
+        ["tests/task/test_sensing.py", "tests/task/test_estimator.py", "tests/task/test_sensor_draw.py",
+         "tests/task/test_task_perception.py", "tests/task/test_noise.py", "tests/evaluation/test_perception_eval.py"],
+    ),
+    "perturb": (
+        ["stabletracker/evaluation/perturb.py", "stabletracker/task/randomisation.py", "stabletracker/task/wind.py"],
+        ["tests/evaluation/test_perturb.py", "tests/task/test_randomisation.py", "tests/task/test_sensor_draw.py",
+         "tests/dynamics/test_agent_plant.py", "tests/dynamics/test_plant_wind.py", "tests/test_value_bounds.py"],
+    ),
+    "policy": (
+        ["stabletracker/algorithms/common/networks.py", "stabletracker/algorithms/common/policy.py",
+         "stabletracker/task/history.py", "stabletracker/evaluation/trim.py"],
+        ["tests/algorithms/test_policy_files.py", "tests/algorithms/test_trim_actor.py", "tests/task/test_history.py",
+         "tests/deploy/test_policy_memory.py", "tests/deploy/test_policy_inputs.py", "tests/evaluation/test_trim.py",
+         "tests/test_export.py"],
+    ),
+    "runs": (
+        ["stabletracker/sweep.py", "stabletracker/algorithms/run_folder.py", "stabletracker/algorithms/session.py",
+         "stabletracker/algorithms/common/checkpoint.py"],
+        ["tests/test_sweep.py", "tests/algorithms/test_run_folder.py", "tests/algorithms/test_run_folder_safety.py",
+         "tests/algorithms/test_ctrl_c.py", "tests/test_atomic.py"],
+    ),
+    "rollout": (
+        ["stabletracker/evaluation/rollout.py", "stabletracker/baselines/planner/cost.py",
+         "stabletracker/baselines/planner/minco.py", "stabletracker/baselines/planner/optimizer.py",
+         "stabletracker/baselines/planner/policy.py", "stabletracker/baselines/planner/prediction.py"],
+        ["tests/evaluation/test_rollout.py", "tests/evaluation/test_robust.py", "tests/baselines/test_planner.py",
+         "tests/baselines/test_follower.py"],
+    ),
 }
 
 
