@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 RUN_KEYS = {
-    "trajectory", "speed", "distance", "perspective_deg", "duration_s", "start_tilt_deg", "mae", "std", "lost_fraction"
+    "trajectory", "speed", "distance", "perspective_deg", "duration_s", "start_tilt_deg", "mae", "std", "lost_fraction",
+    "motion",
 }
 
 
@@ -29,7 +30,8 @@ def _check_doc(doc: dict, trajectories: list[str]) -> None:
         assert set(run) == RUN_KEYS
         assert set(run["mae"]) == set(run["std"]) == {"e_H", "e_V", "e_d"}
         assert run["speed"] == 1.5 and run["distance"] == 3.0 and run["duration_s"] == 2.0
-        assert all(isinstance(run[k], float) for k in RUN_KEYS - {"trajectory", "mae", "std"})
+        assert all(isinstance(run[k], float) for k in RUN_KEYS - {"trajectory", "mae", "std", "motion"})
+        assert set(run["motion"]) == {"rel_speed_mps", "height_above_target_m"}
         assert 0.0 <= run["lost_fraction"] <= 1.0
 
 

@@ -8,6 +8,9 @@ At every other distance in the runs (the recipe issue: 1.5 and 4.5 m):
 * speeds <= 1.5 m/s: mean |e_d| <= 0.3 m, mean |e_H| <= 0.10, mean |e_V| <= 0.10;
 * never lost at <= 2.0 m/s.
 With ``centring=True`` (the distance-conditioned recipe): slow mean |e_V| <= 0.05 at d = 3 m.
+Ours, at every distance, where the runs record it (``motion``, evaluation/output.py): speeds
+<= 1.5 m/s: mean speed relative to the target <= 1.5 m/s. A tracker that orbits the target keeps
+it centred at the right range and passes every other check (docs/evaluation.md, "Orbits").
 Means are over all runs in each group (each run's mean over its duration). Runs without a
 ``distance`` key count as d = 3 m (eval documents before distances were recorded).
 """
@@ -22,6 +25,9 @@ IMAGE_SLOW_MAX, IMAGE_ALL_MAX = 0.10, 0.15
 RANGE_ALL_MAX_M, LOST_FAST_MAX = 0.5, 0.02
 RANGE_SLOW_OTHER_D_MAX_M = 0.3
 CENTRED_E_V_MAX = 0.05
+# Slow runs' mean speed relative to the target, per distance, on held-out loops: orbiting policies
+# 2.9-6.0 m/s, the shipped (following) ones 0.36-0.78 m/s (docs/evaluation.md, "Orbits").
+REL_SPEED_SLOW_MAX_MPS = 1.5
 _TOL = 1e-9
 
 
@@ -62,6 +68,9 @@ def check_bar(runs: list[dict[str, Any]], centring: bool = False) -> dict[str, A
             add("mean lost fraction at 3.0 m/s", _mean([r["lost_fraction"] for r in fast]), LOST_FAST_MAX, bool(fast))
             if centring:
                 add("centred: slow (<=1.5 m/s) mean |e_V|", mae(slow, "e_V"), CENTRED_E_V_MAX, bool(slow))
+        moving = [r["motion"]["rel_speed_mps"] for r in slow if "motion" in r]
+        add(f"{tag}no orbit: slow (<=1.5 m/s) mean speed relative to the target (m/s)", _mean(moving),
+            REL_SPEED_SLOW_MAX_MPS, bool(slow) and len(moving) == len(slow))  # fmt: skip
         add(
             f"{tag}max lost fraction at <=2.0 m/s",
             max((r["lost_fraction"] for r in upto2), default=0.0),

@@ -112,11 +112,21 @@ class EvalResult:
                         "e_d": float(s.std_e_d[i]),
                     },
                     "lost_fraction": float(s.lost_fraction[i]),
+                    "motion": self._motion_summary(i),
                     **({"distance_response": responses[i]} if spec.distance_schedule else {}),
                     **({"perception": self._perception_summary(i)} if self.perception is not None else {}),
                 }
             )
         return runs
+
+    def _motion_summary(self, i: int) -> dict[str, float]:
+        """Run ``i``'s mean speed relative to the target (m/s) and mean height above it (m). A
+        tracker that circles the target (from above, nose pitched at it: the tilted thrust is the
+        centripetal force) keeps it centred at the right range and passes every image and range
+        check; these two numbers show it (docs/evaluation.md, "Orbits")."""
+        rel_speed = np.linalg.norm(self.drone_vel_w[i] - self.target_vel_w[i], axis=-1)
+        above = self.drone_pos_w[i, :, 2] - self.target_pos_w[i, :, 2]
+        return {"rel_speed_mps": float(rel_speed.mean()), "height_above_target_m": float(above.mean())}
 
     def _perception_summary(self, i: int) -> dict[str, float]:
         """Run ``i``'s detector and estimator figures: fraction of steps with a detection delivered,

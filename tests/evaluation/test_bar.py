@@ -6,6 +6,8 @@ import pytest
 
 from stabletracker.evaluation.bar import check_bar
 
+ORBIT = "no orbit: slow (<=1.5 m/s) mean speed relative to the target (m/s)"
+
 
 def _run(speed: float, eh: float, ev: float, ed: float, lost: float) -> dict:
     return {"speed": speed, "mae": {"e_H": eh, "e_V": ev, "e_d": ed}, "lost_fraction": lost}
@@ -42,10 +44,12 @@ def _grid(at: dict | None = None) -> list[dict]:
     runs = []
     for d, speeds in ((3.0, (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)), (1.5, (0.5, 1.0, 1.5, 2.0)), (4.5, (0.5, 1.0, 1.5, 2.0))):
         for v in speeds:
-            r = {**_run(v, 0.02, 0.02, 0.1, 0.0), "distance": d}
+            r = {**_run(v, 0.02, 0.02, 0.1, 0.0), "distance": d, "motion": {"rel_speed_mps": 0.5}}
             for key, value in (at or {}).get((d, v), {}).items():
                 if key == "lost":
                     r["lost_fraction"] = value
+                elif key == "rel_speed":
+                    r["motion"] = {"rel_speed_mps": value}
                 else:
                     r["mae"] = {**r["mae"], key: value}
             runs.append(r)
@@ -72,11 +76,15 @@ def _grid(at: dict | None = None) -> list[dict]:
         ({(4.5, 1.0): {"e_H": 0.27}}, "d 4.5 m: slow (<=1.5 m/s) mean |e_H|"),
         ({(4.5, 1.5): {"e_V": 0.27}}, "d 4.5 m: slow (<=1.5 m/s) mean |e_V|"),
         ({(1.5, 2.0): {"lost": 1e-4}}, "d 1.5 m: max lost fraction at <=2.0 m/s"),
+        # The orbit check, slow runs only: (3.6 + 0.5 + 0.5)/3 = 1.533 > 1.5 m/s; a fast run may move more.
+        ({(3.0, 0.5): {"rel_speed": 3.6}}, ORBIT),
+        ({(4.5, 1.5): {"rel_speed": 3.6}}, "d 4.5 m: " + ORBIT),
     ],
 )
 def test_every_limit_of_the_distance_bar(at: dict, failing: str | tuple[str, ...]) -> None:
     ok = check_bar(_grid(), centring=True)
-    assert ok["pass"] and len(ok["checks"]) == 16  # 8 at 3 m (with centring) + 4 at each other d
+    assert ok["pass"] and len(ok["checks"]) == 19  # 9 at 3 m (with centring) + 5 at each other d
+    assert check_bar(_grid({(3.0, 2.0): {"rel_speed": 9.0}}), centring=True)["pass"]  # not a slow run
     bar = check_bar(_grid(at), centring=True)
     want = list(failing) if isinstance(failing, tuple) else [failing]
     assert [name for name, c in bar["checks"].items() if not c["pass"]] == want
@@ -123,3 +131,12 @@ def test_each_all_speed_limit_just_under_and_just_over(key, speed, under, over, 
     at3 = [r for r in _grid({(3.0, speed): {key: over}}) if r["distance"] == 3.0]
     old = [{k: v for k, v in r.items() if k != "distance"} for r in at3]
     assert not check_bar(old)["checks"][name]["pass"]
+
+
+def test_the_orbit_check_needs_every_slow_run_to_record_its_motion() -> None:
+    """Records written before runs recorded ``motion`` are judged without the check (at that d)."""
+    runs = _grid({(3.0, 0.5): {"rel_speed": 9.0}})
+    del runs[1]["motion"]  # d = 3 m, 1.0 m/s
+    checks = check_bar(runs)["checks"]
+    assert ORBIT not in checks
+    assert checks["d 1.5 m: " + ORBIT]["value"] == 0.5

@@ -93,9 +93,11 @@ def test_summary_schema_and_types() -> None:
     assert len(runs) == 2
     keys = {
         "trajectory", "speed", "distance", "perspective_deg", "duration_s", "start_tilt_deg", "mae", "std",
-        "lost_fraction",
+        "lost_fraction", "motion",
     }  # fmt: skip
     for run, spec in zip(runs, specs, strict=True):
+        motion_types = {k: type(v) for k, v in run["motion"].items()}
+        assert motion_types == {"rel_speed_mps": float, "height_above_target_m": float}
         assert set(run) == keys
         assert type(run["trajectory"]) is str and run["trajectory"] == spec.trajectory
         for k in ("speed", "distance", "perspective_deg", "duration_s", "start_tilt_deg", "lost_fraction"):
