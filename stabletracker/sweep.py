@@ -188,7 +188,7 @@ def run_trial(trial: Trial, preset: str, base_overrides: dict[str, Any], out_dir
             wall_s = meta.get("wall_time_s")
             if cfg.trim:  # the recipe's candidate at this point is the trimmed snapshot
                 trimmed = run_dir / "snapshots_trimmed" / snap.name
-                trim_s = trim_policy(snap, trimmed)["wall_time_s"]
+                trim_s = trim_policy(snap, trimmed, range_trim=cfg.trim_range)["wall_time_s"]
                 snap, wall_s = trimmed, (wall_s + trim_s if wall_s is not None else None)
             check = bar_of_policy(snap, bar_duration_s)
             checked.append({"snapshot": snap.name, "agent_steps": meta.get("global_steps"),

@@ -94,7 +94,7 @@ def finish_recipe(cfg: Any, run_dir: Path, summary: dict[str, Any], progress: bo
         return summary
     from stabletracker.evaluation.trim import print_record, trim_run
 
-    record = trim_run(run_dir)
+    record = trim_run(run_dir, range_trim=cfg.trim_range)
     if progress:
         print_record(record)
     summary = {**summary, "trim_wall_time_s": record["wall_time_s"],

@@ -75,7 +75,7 @@ def test_a_trimmed_distance_policy_exports_with_its_trim(tmp_path: Path) -> None
         actor.net[-1].weight.normal_(0, 0.3)
     cfg = TaskConfig(obs_distance=True, obs_attitude="heading")
     save_policy(tmp_path / "plain.pt", actor, "shac", (32, 32), True, cfg)
-    actor.set_trim([1.0, 3.0, 6.0], [0.05, 0.2, 0.6], [1.5, 2.5])
+    actor.set_trim([1.0, 3.0, 6.0], [0.05, 0.2, 0.6], [1.5, 2.5], [-0.3, 0.1, 0.4])  # with a range trim
     save_policy(tmp_path / "trimmed.pt", actor, "shac", (32, 32), True, cfg)
     assert export_onnx(tmp_path / "trimmed.pt", tmp_path / "t.onnx") <= 1e-5
     obs = _random_obs(40, 18, seed=2) * 0.3  # slow targets (the trim acts) and some faster

@@ -14,6 +14,8 @@ def add_parser(sub) -> None:
     tr.add_argument("policy", help="a run folder (its policy.pt is trimmed in place) or a policy file")
     tr.add_argument("--output", help="where a policy file's trimmed copy goes (default: NAME_trimmed.pt beside it)")
     tr.add_argument("--seed", type=seed, default=0, help="observation-noise seed of the calibration runs")
+    tr.add_argument("--range", action="store_true", dest="range_trim",
+                    help="also the range trim: ask for d + r where the policy settles r short of d (twice as long)")
     tr.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
     tr.add_argument("--force", action="store_true", help="replace the --output file if it exists")
     tr.set_defaults(func=run, output_files={"output": "--output"})
@@ -32,11 +34,11 @@ def run(args: argparse.Namespace) -> int:
     if src.is_dir():
         if args.output:
             raise StableTrackerError("--output is for a policy file; a run folder's policy.pt is trimmed in place")
-        record = trim_run(src, args.seed)
+        record = trim_run(src, args.seed, args.range_trim)
         written = src / "policy.pt"
     elif src.is_file():
         written = Path(args.output) if args.output else src.with_name(f"{src.stem}_trimmed.pt")
-        record = trim_policy(src, written, args.seed)
+        record = trim_policy(src, written, args.seed, args.range_trim)
     else:
         raise StableTrackerError(f"policy not found: {src}")
     print_record(record)

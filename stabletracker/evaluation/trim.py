@@ -76,45 +76,71 @@ def measure_offsets(policy: LearnedPolicy, seed: int = 0) -> dict[str, Any]:
             "distance_m": d,
             "down_m": float(result.target_cam[at_d == d, first:, 1][seen].mean()) if seen.any() else None,
             "signed_e_v": float(e_v[seen].mean()) if seen.any() else None,
+            "signed_e_d_m": float(result.e_d[at_d == d, first:][seen].mean()) if seen.any() else None,
             "abs_e_v": float(np.abs(e_v).mean()),
             "lost_fraction": float(lost.mean()),
         })  # fmt: skip
     return {"runs": len(specs), "settle_s": SETTLE_S, "seed": seed, "distances": rows}
 
 
-def _shift_at(policy: LearnedPolicy, distances: tuple[float, ...]) -> list[float]:
-    """The policy's present trim (m) at each of ``distances`` (zeros when it has none)."""
+def _trim_at(policy: LearnedPolicy, distances: tuple[float, ...]) -> tuple[list[float], list[float]]:
+    """The policy's present vertical and range trims (m) at each of ``distances`` (zeros where
+    it has none)."""
     actor = policy.actor
+    zeros = [0.0] * len(distances)
     if not actor.trim_shift_m.numel():
-        return [0.0] * len(distances)
+        return zeros, zeros
     obs = torch.zeros(len(distances), actor.norm.mean.shape[0])
     if obs.shape[1] > OBS_DESIRED_DISTANCE:
         obs[:, OBS_DESIRED_DISTANCE] = torch.tensor(distances)
-    return actor.trim_shift(obs).tolist()
+    return actor.trim_shift(obs).tolist(), actor.trim_range(obs).tolist() if actor.trim_range_m.numel() else zeros
 
 
-def trim_policy(src: str | Path, dst: str | Path, seed: int = 0) -> dict[str, Any]:
+def _range_bounds(policy: LearnedPolicy, distances: tuple[float, ...]) -> tuple[float, float]:
+    """The desired distances the policy was trained on (the range trim never asks for more)."""
+    trained = policy.task.get("distance_range_m")
+    return (float(trained[0]), float(trained[1])) if trained else (min(distances), max(distances))
+
+
+def trim_policy(src: str | Path, dst: str | Path, seed: int = 0, range_trim: bool = False) -> dict[str, Any]:
     """Calibrate the trim of the policy file ``src`` and write the trimmed file to ``dst`` (may be
     ``src``; written atomically). Returns the record: the offsets measured before, the trim, the
     wall time. Distances where the target was never in view are left out of the trim (it holds
     the nearest measured point there); with none measured the policy is written as it was and the
-    record's trim is None."""
+    record's trim is None.
+
+    ``range_trim`` (a policy that observes d): also the range trim, d + r observed where the
+    policy settles short of d by r (``signed_e_d_m``, kept within the trained range of d). The
+    closed loop does not shift exactly with the asked-for d as it does with height (a policy
+    answers a change of d by 0.7-0.8 of it, docs/robustness.md), so the calibration runs twice,
+    the second pass measuring and correcting what the first left (``after``)."""
     t0 = time.perf_counter()
     data = {k: v for k, v in load_checkpoint(src, expect_kind="policy").items() if k != "format_version"}
     policy = LearnedPolicy.load(src)
-    before = measure_offsets(policy, seed)
-    measured = [r for r in before["distances"] if r["down_m"] is not None]
-    if measured:
+    range_trim = range_trim and bool(policy.obs_keys["obs_distance"])
+    record: dict[str, Any] = {"trim": None}
+    for n in range(2 if range_trim else 1):
+        offsets = measure_offsets(policy, seed)
+        record["before" if n == 0 else "after"] = offsets
+        measured = [r for r in offsets["distances"] if r["down_m"] is not None]
+        if not measured:
+            break
         distances = tuple(r["distance_m"] for r in measured)
-        shift = [s + r["down_m"] for s, r in zip(_shift_at(policy, distances), measured, strict=True)]
-        policy.actor.set_trim(list(distances), shift, list(FADE_MPS))  # checks the numbers before anything is written
-        data["trim"] = trim_record(policy.actor)
-    record = {"before": before, "trim": data.get("trim") if measured else None, "wall_time_s": time.perf_counter() - t0}
+        shift_now, range_now = _trim_at(policy, distances)
+        shift = [s + r["down_m"] for s, r in zip(shift_now, measured, strict=True)]
+        ranges = None
+        if range_trim:
+            lo, hi = _range_bounds(policy, distances)
+            ranges = [min(max(q - r["signed_e_d_m"], lo - r["distance_m"]), hi - r["distance_m"])
+                      for q, r in zip(range_now, measured, strict=True)]  # fmt: skip
+        policy.actor.set_trim(list(distances), shift, list(FADE_MPS), ranges)  # checks them before anything is written
+        data["trim"] = record["trim"] = trim_record(policy.actor)
+    record["wall_time_s"] = time.perf_counter() - t0
     save_atomic(data, dst)
     return record
 
 
-def trim_run(run_dir: str | Path, seed: int = 0) -> dict[str, Any]:
+def trim_run(run_dir: str | Path, seed: int = 0, range_trim: bool = False) -> dict[str, Any]:
     """Trim a run's final policy in place: the trainer's ``policy.pt`` is kept as
     ``policy_untrimmed.pt``, the trimmed policy replaces ``policy.pt``, and ``trim.json`` records
     the calibration. A ``policy.pt`` that is trimmed already is refined (the copy stays)."""
@@ -124,24 +150,34 @@ def trim_run(run_dir: str | Path, seed: int = 0) -> dict[str, Any]:
         raise StableTrackerError(f"trim: no policy.pt in {run_dir} (train the run first)")
     if "trim" not in load_checkpoint(policy, expect_kind="policy"):  # the trainer's own (a resume rewrites it)
         copy_atomic(policy, run_dir / UNTRIMMED)
-    record = trim_policy(policy, policy, seed)
+    record = trim_policy(policy, policy, seed, range_trim)
     write_atomic(run_dir / "trim.json", lambda tmp: tmp.write_text(results_json(record)))
     return record
 
 
 def print_record(record: dict[str, Any], file=None) -> None:
-    """The calibration as a small table: per d the offset removed and the trim now in force
-    (to ``file``, default standard error)."""
+    """The calibration as a small table: per d the offset removed and the trim now in force; with
+    a range trim also the signed range error measured before and after the first pass and the
+    range trim in force (to ``file``, default standard error)."""
     file = file or sys.stderr
-    trim = dict(zip(record["trim"]["distance_m"], record["trim"]["shift_m"], strict=True)) if record["trim"] else {}
+    t = record["trim"]
+    trim = dict(zip(t["distance_m"], t["shift_m"], strict=True)) if t else {}
+    ranges = dict(zip(t["distance_m"], t["range_m"], strict=True)) if t and "range_m" in t else {}
+    after = {r["distance_m"]: r for r in record.get("after", {}).get("distances", [])}
     print(f"trim ({record['before']['runs']} runs, {record['wall_time_s']:.1f} s): d m | offset down m | "
-          "slow e_V signed / abs | trim m", file=file)  # fmt: skip
+          "slow e_V signed / abs | trim m" + (" | e_d m before / after pass 1 | range trim m" if ranges else ""),
+          file=file)  # fmt: skip
     for r in record["before"]["distances"]:
+        d = r["distance_m"]
         if r["down_m"] is None:
-            print(f"  {r['distance_m']:4.1f} | target never in view: not measured", file=file)
+            print(f"  {d:4.1f} | target never in view: not measured", file=file)
             continue
-        print(f"  {r['distance_m']:4.1f} | {r['down_m']:+.3f} | {r['signed_e_v']:+.4f} / {r['abs_e_v']:.4f} | "
-              f"{trim[r['distance_m']]:+.3f}", file=file)  # fmt: skip
+        line = f"  {d:4.1f} | {r['down_m']:+.3f} | {r['signed_e_v']:+.4f} / {r['abs_e_v']:.4f} | {trim[d]:+.3f}"
+        if d in ranges:
+            residual = after.get(d, {}).get("signed_e_d_m")
+            line += f" | {r['signed_e_d_m']:+.3f} / " + (f"{residual:+.3f}" if residual is not None else "-")
+            line += f" | {ranges[d]:+.3f}"
+        print(line, file=file)
     if not trim:
         print("  no trim: the target was never in view (the policy is unchanged)", file=file)
 

@@ -114,3 +114,37 @@ def test_the_policy_file_carries_the_trim_and_the_state_dict_does_not(tmp_path: 
                 tmp_path / "bad.pt")  # fmt: skip
     with pytest.raises(StableTrackerError, match="policy trim is malformed"):
         LearnedPolicy.load(tmp_path / "bad.pt")
+
+
+def test_the_range_trim_asks_for_another_distance_consistently() -> None:
+    """The range trim moves the observed d by r (interpolated in d, faded by speed like the
+    vertical trim) and the range error by -r: the actor sees exactly the observation of the same
+    scene flown for d + r, target lowered by the vertical trim."""
+    d = torch.tensor([1.0, 2.0, 3.5, 4.5, 6.0, 2.5])
+    quad, tgt_pos, tgt_vel, obs = _scene(6, 1.0, d)
+    actor = _actor()
+    actor.set_trim([1.0, 3.0, 6.0], [0.05, 0.2, 0.6], None, [-0.2, 0.1, 0.4])
+    r = actor.trim_range(obs)
+    torch.testing.assert_close(r, torch.tensor([-0.2, -0.05, 0.15, 0.25, 0.4, 0.025]), rtol=0, atol=1e-6)
+    lowered = tgt_pos - actor.trim_shift(obs)[:, None] * torch.tensor([0.0, 0.0, 1.0])
+    asked = observation(quad, lowered, tgt_vel, None, d + r, "heading")
+    torch.testing.assert_close(actor._trimmed(obs), asked, rtol=0, atol=1e-5)
+    fast = _scene(6, 3.0, d)[3]  # past the fade: no range trim either
+    actor.set_trim([1.0, 3.0, 6.0], [0.05, 0.2, 0.6], [1.5, 2.5], [-0.2, 0.1, 0.4])
+    torch.testing.assert_close(actor.trim_range(fast), torch.zeros(6))
+    for bad in ([0.1], [0.1, float("inf"), 0.0]):
+        with pytest.raises(ConfigError, match="range_m"):
+            actor.set_trim([1.0, 3.0, 6.0], [0.0, 0.0, 0.0], None, bad)
+
+
+def test_the_policy_file_carries_the_range_trim(tmp_path: Path) -> None:
+    actor = _actor()
+    cfg = TaskConfig(obs_distance=True, obs_attitude="heading")
+    actor.set_trim([1.0, 6.0], [0.0, 0.4], [1.5, 2.5], [0.1, -0.3])
+    save_policy(tmp_path / "ranged.pt", actor, "shac", (32, 32), True, cfg)
+    assert load_checkpoint(tmp_path / "ranged.pt")["trim"]["range_m"] == [pytest.approx(0.1), pytest.approx(-0.3)]
+    loaded = LearnedPolicy.load(tmp_path / "ranged.pt").actor
+    obs = torch.randn(9, OBS18).abs() * torch.tensor([0.2] * 16 + [3.0, 1.0])
+    assert torch.equal(loaded(obs), actor.eval()(obs))
+    actor.set_trim([1.0, 6.0], [0.0, 0.4], [1.5, 2.5])  # without it, another flight
+    assert not torch.allclose(loaded(obs), actor(obs), atol=1e-4)

@@ -166,3 +166,40 @@ def test_distances_never_in_view_are_left_out_of_the_trim(tiny_run: Path, tmp_pa
     record = trim_policy(src, tmp_path / "none.pt")
     assert record["trim"] is None
     assert "trim" not in load_checkpoint(tmp_path / "none.pt", expect_kind="policy")
+
+
+def test_the_range_trim_corrects_what_each_pass_measures_within_the_trained_range(tmp_path, monkeypatch) -> None:
+    """Calibration arithmetic (measurements given): pass 1 asks for d - e_d, pass 2 adds what is
+    left; d + r stays in the trained 1-6 m; a policy that does not observe d gets no range trim."""
+    import stabletracker.evaluation.trim as trim_module
+
+    passes = iter([{1.0: 0.5, 3.0: -0.1, 4.5: -0.3, 6.0: -0.6}, {1.0: 0.5, 3.0: -0.02, 4.5: -0.07, 6.0: -0.6}])
+
+    def offsets(policy, seed=0) -> dict:
+        rows = [{"distance_m": d, "down_m": 0.0, "signed_e_v": 0.0, "abs_e_v": 0.0, "lost_fraction": 0.0,
+                 "signed_e_d_m": e} for d, e in next(passes).items()]  # fmt: skip
+        return {"runs": 60, "settle_s": SETTLE_S, "seed": 0, "distances": rows}
+
+    monkeypatch.setattr(trim_module, "measure_offsets", offsets)
+    raw = _untrimmed_copy(SHIPPED, tmp_path / "raw.pt")
+    record = trim_policy(raw, tmp_path / "ranged.pt", range_trim=True)
+    # d = 1 m (too far) and 6 m (too short) would ask for d outside 1-6 m: held at the bound.
+    assert record["trim"]["range_m"] == pytest.approx([0.0, 0.12, 0.37, 0.0])
+    assert [r["signed_e_d_m"] for r in record["after"]["distances"]] == [0.5, -0.02, -0.07, -0.6]
+    assert load_checkpoint(tmp_path / "ranged.pt", expect_kind="policy")["trim"] == record["trim"]
+    passes = iter([{1.0: 0.5, 3.0: -0.1, 4.5: -0.3, 6.0: -0.6}])
+    assert "range_m" not in trim_policy(raw, tmp_path / "plain.pt")["trim"]  # not asked for: one pass, no range
+
+
+@pytest.mark.slow  # ~2 min; make test-all
+def test_the_range_trim_brings_the_flown_range_to_d(tmp_path: Path) -> None:
+    """On the shipped quick policy (trim off), which settles 0.1-0.2 m short at 3-4.5 m on the trim
+    loops: with the range trim the measured signed range error at 2, 3 and 4.5 m is within 3 cm."""
+    raw = _untrimmed_copy(SHIPPED, tmp_path / "raw.pt")
+    record = trim_policy(raw, tmp_path / "ranged.pt", range_trim=True)
+    before = {r["distance_m"]: r["signed_e_d_m"] for r in record["before"]["distances"]}
+    flown = measure_offsets(LearnedPolicy.load(tmp_path / "ranged.pt"))["distances"]
+    after = {r["distance_m"]: r["signed_e_d_m"] for r in flown}
+    assert before[4.5] < -0.08
+    for d in (2.0, 3.0, 4.5):
+        assert abs(after[d]) < 0.03, (d, before[d], after[d])

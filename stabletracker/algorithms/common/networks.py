@@ -97,8 +97,13 @@ class GaussianActor(nn.Module):
         self.register_buffer("trim_distance_m", torch.zeros(0), persistent=False)
         self.register_buffer("trim_shift_m", torch.zeros(0), persistent=False)
         self.register_buffer("trim_fade_mps", torch.zeros(0), persistent=False)
+        # The range trim, on the same distances: how far the observed desired distance is moved.
+        self.register_buffer("trim_range_m", torch.zeros(0), persistent=False)
 
-    def set_trim(self, distance_m: list[float], shift_m: list[float], fade_mps: list[float] | None = None) -> None:
+    def set_trim(
+        self, distance_m: list[float], shift_m: list[float], fade_mps: list[float] | None = None,
+        range_m: list[float] | None = None,
+    ) -> None:  # fmt: skip
         """Lower the target the actor observes by ``shift_m`` (m), interpolated linearly in the
         observed desired distance between the points ``distance_m`` (m, increasing) and held
         constant beyond them; one point (or an actor without d in its observation): a constant.
@@ -106,7 +111,9 @@ class GaussianActor(nn.Module):
         relative velocity, as observed) is slower than ``full`` m/s, none from ``zero`` m/s,
         linear between; None: at every speed. Empty lists remove the trim. The range error is
         recomputed from the shifted position, so the actor sees exactly the observation of a
-        target that much lower."""
+        target that much lower. ``range_m`` (same points and fade; None: none) moves the desired
+        distance the actor observes by that much, the range error with it (|p^t| - d stays
+        consistent): the actor is asked for d + range_m where it settles short of d by range_m."""
         x, y = torch.tensor(distance_m, dtype=torch.float32), torch.tensor(shift_m, dtype=torch.float32)
         fade = torch.tensor(fade_mps if fade_mps is not None else [], dtype=torch.float32)
         if x.shape != y.shape or x.ndim != 1:
@@ -115,12 +122,24 @@ class GaussianActor(nn.Module):
             raise ConfigError(f"trim distances must be finite and increasing, shifts finite: {distance_m}, {shift_m}")
         if fade.numel() and not (fade.shape == (2,) and torch.isfinite(fade).all() and 0 <= fade[0] < fade[1]):
             raise ConfigError(f"trim fade must be two speeds 0 <= full < zero (m/s), got {fade_mps}")
+        r = torch.tensor(range_m if range_m is not None else [], dtype=torch.float32)
+        if r.numel() and not (r.shape == x.shape and torch.isfinite(r).all()):
+            raise ConfigError(f"trim range_m must be finite, one per distance, got {range_m} for {distance_m}")
         device = self.action_bias.device
         self.trim_distance_m, self.trim_shift_m, self.trim_fade_mps = x.to(device), y.to(device), fade.to(device)
+        self.trim_range_m = r.to(device)
 
     def trim_shift(self, obs: Tensor) -> Tensor:
         """(N,) m, how far the trim lowers the observed target for each row of ``obs`` (N, obs_dim)."""
-        x, y = self.trim_distance_m.to(obs.dtype), self.trim_shift_m.to(obs.dtype)
+        return self._trim_at(obs, self.trim_shift_m)
+
+    def trim_range(self, obs: Tensor) -> Tensor:
+        """(N,) m, how far the range trim moves the observed desired distance for each row of ``obs``."""
+        return self._trim_at(obs, self.trim_range_m)
+
+    def _trim_at(self, obs: Tensor, values: Tensor) -> Tensor:
+        """(N,) the trim ``values`` (one per trim distance) at each row's observed d, faded by speed."""
+        x, y = self.trim_distance_m.to(obs.dtype), values.to(obs.dtype)
         if x.numel() == 1 or obs.shape[-1] <= OBS_DESIRED_DISTANCE:
             shift = y[0].expand(obs.shape[:-1])
         else:  # piecewise linear as a sum of clamped ramps: plain tensor ops, so that it exports to ONNX
@@ -142,7 +161,9 @@ class GaussianActor(nn.Module):
             # safe_norm: the norm the observation's range error is computed with (tracking.observation)
             change = safe_norm(torch.cat((obs[..., z - 2 : z], rel_z), -1)) - safe_norm(obs[..., z - 2 : z + 1])
             d = OBS_DESIRED_DISTANCE
-            parts += [obs[..., z + 1 : d + 1], obs[..., d + 1 : d + 2] + change.unsqueeze(-1)]
+            # The range trim asks for d + r: the observed d and the range error move together.
+            r = self.trim_range(obs).unsqueeze(-1) if self.trim_range_m.numel() else torch.zeros_like(rel_z)
+            parts += [obs[..., z + 1 : d], obs[..., d : d + 1] + r, obs[..., d + 1 : d + 2] + change.unsqueeze(-1) - r]
             if obs.shape[-1] > d + 2:  # the history (task/history.py) holds no target position: unchanged
                 parts.append(obs[..., d + 2 :])
         else:

@@ -65,7 +65,8 @@ def trim_record(actor: GaussianActor) -> dict[str, list[float]]:
     """The actor's vertical trim as a policy file stores it (evaluation/trim.py)."""
     fade = actor.trim_fade_mps.tolist()
     return {"distance_m": actor.trim_distance_m.tolist(), "shift_m": actor.trim_shift_m.tolist(),
-            "fade_mps": fade or None}  # fmt: skip
+            "fade_mps": fade or None,
+            **({"range_m": actor.trim_range_m.tolist()} if actor.trim_range_m.numel() else {})}  # fmt: skip
 
 
 def check_airframe(path: str | Path, data: dict[str, Any], allow_change: bool = False) -> bool:
@@ -121,7 +122,7 @@ def actor_from_policy_file(data: dict[str, Any]) -> GaussianActor:
     trim = data.get("trim")
     if trim:
         try:
-            actor.set_trim(list(trim["distance_m"]), list(trim["shift_m"]), trim.get("fade_mps"))
+            actor.set_trim(list(trim["distance_m"]), list(trim["shift_m"]), trim.get("fade_mps"), trim.get("range_m"))
         except (KeyError, TypeError) as exc:
             raise StableTrackerError(f"policy trim is malformed ({exc!r}): need lists distance_m, shift_m") from None
     actor.eval()

@@ -58,6 +58,9 @@ class SHACConfig:
     # After training, calibrate the final policy's vertical trim on held-out loops
     # (evaluation/trim.py): `stabletracker train` and `sweep` do it, the trainer never evaluates.
     trim: bool = False
+    # With ``trim``, also the range trim (a policy that observes d): the desired distance it
+    # observes is moved where it settles short of or beyond d (evaluation/trim.py).
+    trim_range: bool = False
 
     def __post_init__(self) -> None:
         if self.horizon < 1 or self.total_steps < 1:
@@ -160,13 +163,21 @@ def _robust() -> SHACConfig:
     # case's long losses were crashes (a late, weak drone overshooting into a tight turn and
     # diving into the ground), which no gradient sees. On robust_validation, six-condition sum:
     # seed 0 21.9 -> 2.4 %, seed 1 28.9 -> 1.9 % (docs/robustness.md, "Crashes").
+    # The range trim (trim_range): with the barrier, 4 of 10 seeds settled 0.30-0.38 m short of
+    # d = 4.5 m on slow targets (the bar allows 0.3). Weighting the range more in training made
+    # the policy orbit the target from above, and a larger relative-velocity penalty (which stops
+    # the orbit) compressed the range towards 3 m and lost more at 3 m/s; asking the trained
+    # policy for the distance it flies short of, calibrated on the trim loops like the vertical
+    # trim, changes nothing in training. On the relative-velocity candidate (seeds 0 and 8) it
+    # took slow |e_d| on validation_bar from 0.32 / 0.28 m to 0.08 m at 4.5 m and from 0.36 / 0.38
+    # to 0.24 / 0.26 m at 1.5 m (docs/robustness.md, "The range at 4.5 m").
     base = _quick()
     task = dataclasses.replace(
         base.task, randomisation=ROBUST_RANDOMISATION, agile_fraction=0.25,
         perception=PerceptionConfig(sensor=SensorConfig(kind="realistic")), perception_fraction=0.3,
         reward=dataclasses.replace(base.task.reward, ground=1.0),
     )  # fmt: skip
-    return dataclasses.replace(base, task=task, total_steps=6_000_000)
+    return dataclasses.replace(base, task=task, total_steps=6_000_000, trim_range=True)
 
 
 def _paper() -> SHACConfig:
