@@ -139,6 +139,9 @@ def model_card(name: str, policy_file: dict[str, Any], config: dict[str, Any], s
             f"- vertical trim (`stabletracker trim`, on held-out slow loops, never 8/B/D): the observed target "
             f"is lowered by {points}"
             + (f", whole up to {fade[0]:g} m/s of target speed and none from {fade[1]:g} m/s" if fade else "")
+            + ("; range trim (`trim --range`): the observed desired distance is moved by "
+               + ", ".join(f"{r:+.3f} m at {d:g} m" for d, r in zip(trim["distance_m"], trim["range_m"], strict=True))
+               if trim.get("range_m") else "")
             + (f"; {summary['trim_wall_time_s']:.1f} s, so the recipe took {summary['recipe_wall_time_s']:.0f} s"
                if "recipe_wall_time_s" in summary and timed_alone else "")
             + " (`trim.json`)"

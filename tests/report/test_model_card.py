@@ -120,3 +120,19 @@ def test_notes_become_a_section_of_the_card_and_a_missing_file_is_one_line(run_d
     code, _, err = cli(["ship", str(run_dir), "--out", str(tmp_path / "other"), "--notes", str(tmp_path / "nope.md")])
     assert code == 2 and err.count("\n") == 1 and "No such file" in err
     assert not (tmp_path / "other" / "MODEL_CARD.md").exists()
+
+
+def test_the_card_states_the_range_trim_when_the_policy_has_one() -> None:
+    import yaml
+
+    from stabletracker.algorithms.common.checkpoint import load_checkpoint
+    from stabletracker.report.model_card import model_card
+
+    shipped = Path(__file__).resolve().parents[2] / "checkpoints" / "shac_robust"
+    policy = load_checkpoint(shipped / "policy.pt", expect_kind="policy")
+    config = yaml.safe_load((shipped / "config.yaml").read_text())
+    card = lambda p: model_card("x", p, config, {}, [], {"checks": {}, "pass": True}, shipped_dir=str(shipped))  # noqa: E731
+    assert "range trim" not in card(policy)
+    ranged = {**policy, "trim": {**policy["trim"], "range_m": [0.0, -0.25, 0.0, 0.3, 0.0]}}
+    assert "range trim (`trim --range`): the observed desired distance is moved by +0.000 m at 1 m, -0.250 m at 2 m" \
+        in card(ranged)
