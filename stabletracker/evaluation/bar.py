@@ -25,8 +25,8 @@ IMAGE_SLOW_MAX, IMAGE_ALL_MAX = 0.10, 0.15
 RANGE_ALL_MAX_M, LOST_FAST_MAX = 0.5, 0.02
 RANGE_SLOW_OTHER_D_MAX_M = 0.3
 CENTRED_E_V_MAX = 0.05
-# Slow runs' mean speed relative to the target, per distance, on held-out loops: orbiting policies
-# 2.9-6.0 m/s, the shipped (following) ones 0.36-0.78 m/s (docs/evaluation.md, "Orbits").
+# Slow runs' mean speed relative to the target, per distance: orbiting policies 1.9-6.0 m/s, the
+# shipped (following) ones 0.36-0.78 m/s (docs/evaluation.md, "Orbits").
 REL_SPEED_SLOW_MAX_MPS = 1.5
 _TOL = 1e-9
 
