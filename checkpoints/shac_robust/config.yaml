@@ -1,6 +1,7 @@
 seed: 1
-command: stabletracker train --preset robust --seed 1 --threads 1 --quiet --out runs/cand/g1_s1
-  task.reward.ground=1.0
+command: 'stabletracker train --preset robust --seed 1 --out runs/sweep_robust5/s1
+  [in: stabletracker sweep --preset robust --seeds 0-9 --jobs 2 --threads 1 --out
+  runs/sweep_robust5]'
 airframe_record:
   name: visfly
   parameters:
@@ -222,3 +223,4 @@ test_steps: 300
 checkpoint_every_steps: 1000000
 compile_dynamics: true
 trim: true
+trim_range: true

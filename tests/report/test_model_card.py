@@ -132,7 +132,8 @@ def test_the_card_states_the_range_trim_when_the_policy_has_one() -> None:
     policy = load_checkpoint(shipped / "policy.pt", expect_kind="policy")
     config = yaml.safe_load((shipped / "config.yaml").read_text())
     card = lambda p: model_card("x", p, config, {}, [], {"checks": {}, "pass": True}, shipped_dir=str(shipped))  # noqa: E731
-    assert "range trim" not in card(policy)
-    ranged = {**policy, "trim": {**policy["trim"], "range_m": [0.0, -0.25, 0.0, 0.3, 0.0]}}
+    vertical = {k: v for k, v in policy["trim"].items() if k != "range_m"}
+    assert "range trim" not in card({**policy, "trim": vertical})
+    ranged = {**policy, "trim": {**vertical, "range_m": [0.0, -0.25, 0.0, 0.3, 0.0]}}
     assert "range trim (`trim --range`): the observed desired distance is moved by +0.000 m at 1 m, -0.250 m at 2 m" \
         in card(ranged)
