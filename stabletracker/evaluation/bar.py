@@ -25,8 +25,9 @@ IMAGE_SLOW_MAX, IMAGE_ALL_MAX = 0.10, 0.15
 RANGE_ALL_MAX_M, LOST_FAST_MAX = 0.5, 0.02
 RANGE_SLOW_OTHER_D_MAX_M = 0.3
 CENTRED_E_V_MAX = 0.05
-# Slow runs' mean speed relative to the target, per distance: orbiting policies 1.9-6.0 m/s, the
-# shipped (following) ones 0.36-0.78 m/s (docs/evaluation.md, "Orbits").
+# Slow runs' mean speed relative to the target, per distance: following policies 0.36-1.27 m/s,
+# orbiting ones 1.41-6.0 m/s (one orbiter's 1.41 at 4.5 m under the line): a spread, so the line
+# is a judgement (docs/evaluation.md, "Orbits").
 REL_SPEED_SLOW_MAX_MPS = 1.5
 _TOL = 1e-9
 

@@ -93,13 +93,7 @@ def _trim_at(policy: LearnedPolicy, distances: tuple[float, ...]) -> tuple[list[
     obs = torch.zeros(len(distances), actor.norm.mean.shape[0])
     if obs.shape[1] > OBS_DESIRED_DISTANCE:
         obs[:, OBS_DESIRED_DISTANCE] = torch.tensor(distances)
-    return actor.trim_shift(obs).tolist(), actor.trim_range(obs).tolist() if actor.trim_range_m.numel() else zeros
-
-
-def _range_bounds(policy: LearnedPolicy, distances: tuple[float, ...]) -> tuple[float, float]:
-    """The desired distances the policy was trained on (the range trim never asks for more)."""
-    trained = policy.task.get("distance_range_m")
-    return (float(trained[0]), float(trained[1])) if trained else (min(distances), max(distances))
+    return actor.trim_shift(obs).tolist(), actor.trim_range(obs).tolist()
 
 
 def trim_policy(src: str | Path, dst: str | Path, seed: int = 0, range_trim: bool = False) -> dict[str, Any]:
@@ -109,15 +103,18 @@ def trim_policy(src: str | Path, dst: str | Path, seed: int = 0, range_trim: boo
     the nearest measured point there); with none measured the policy is written as it was and the
     record's trim is None.
 
-    ``range_trim`` (a policy that observes d): also the range trim, d + r observed where the
-    policy settles short of d by r (``signed_e_d_m``, kept within the trained range of d). The
-    closed loop does not shift exactly with the asked-for d as it does with height (a policy
-    answers a change of d by 0.7-0.8 of it, docs/robustness.md), so the calibration runs twice,
-    the second pass measuring and correcting what the first left (``after``)."""
+    ``range_trim`` (a policy that observes d, trained over a range of it): also the range trim,
+    d + r observed where the policy settles short of d by r (``signed_e_d_m``; d + r kept within
+    the trained range of d). The closed loop does not shift exactly with the asked-for d as it
+    does with height (a policy answers a change of d by 0.7-0.8 of it, docs/robustness.md), so
+    the calibration runs twice, the second pass measuring and correcting what the first left
+    (``after``)."""
     t0 = time.perf_counter()
     data = {k: v for k, v in load_checkpoint(src, expect_kind="policy").items() if k != "format_version"}
     policy = LearnedPolicy.load(src)
-    range_trim = range_trim and bool(policy.obs_keys["obs_distance"])
+    # Only a policy that observes d and was trained over a range of it can be asked for another d.
+    trained_d = policy.task.get("distance_range_m") if policy.obs_keys["obs_distance"] else None
+    range_trim = range_trim and trained_d is not None
     record: dict[str, Any] = {"trim": None}
     for n in range(2 if range_trim else 1):
         offsets = measure_offsets(policy, seed)
@@ -130,7 +127,7 @@ def trim_policy(src: str | Path, dst: str | Path, seed: int = 0, range_trim: boo
         shift = [s + r["down_m"] for s, r in zip(shift_now, measured, strict=True)]
         ranges = None
         if range_trim:
-            lo, hi = _range_bounds(policy, distances)
+            lo, hi = float(trained_d[0]), float(trained_d[1])
             ranges = [min(max(q - r["signed_e_d_m"], lo - r["distance_m"]), hi - r["distance_m"])
                       for q, r in zip(range_now, measured, strict=True)]  # fmt: skip
         policy.actor.set_trim(list(distances), shift, list(FADE_MPS), ranges)  # checks them before anything is written

@@ -193,8 +193,9 @@ def test_the_range_trim_corrects_what_each_pass_measures_within_the_trained_rang
 
 @pytest.mark.slow  # ~2 min; make test-all
 def test_the_range_trim_brings_the_flown_range_to_d(tmp_path: Path) -> None:
-    """On the shipped quick policy (trim off), which settles 0.1-0.2 m short at 3-4.5 m on the trim
-    loops: with the range trim the measured signed range error at 2, 3 and 4.5 m is within 3 cm."""
+    """On the shipped quick policy (trim off), which settles 0.10-0.16 m short at 2-4.5 m on the trim
+    loops: with the range trim the measured signed range error at 2, 3 and 4.5 m is within 3 cm
+    (measured 2026-12-24: within 1 mm)."""
     raw = _untrimmed_copy(SHIPPED, tmp_path / "raw.pt")
     record = trim_policy(raw, tmp_path / "ranged.pt", range_trim=True)
     before = {r["distance_m"]: r["signed_e_d_m"] for r in record["before"]["distances"]}

@@ -134,7 +134,10 @@ class GaussianActor(nn.Module):
         return self._trim_at(obs, self.trim_shift_m)
 
     def trim_range(self, obs: Tensor) -> Tensor:
-        """(N,) m, how far the range trim moves the observed desired distance for each row of ``obs``."""
+        """(N,) m, how far the range trim moves the observed desired distance for each row of ``obs``
+        (zeros without a range trim)."""
+        if not self.trim_range_m.numel():
+            return torch.zeros(obs.shape[:-1], dtype=obs.dtype, device=obs.device)
         return self._trim_at(obs, self.trim_range_m)
 
     def _trim_at(self, obs: Tensor, values: Tensor) -> Tensor:
@@ -162,7 +165,7 @@ class GaussianActor(nn.Module):
             change = safe_norm(torch.cat((obs[..., z - 2 : z], rel_z), -1)) - safe_norm(obs[..., z - 2 : z + 1])
             d = OBS_DESIRED_DISTANCE
             # The range trim asks for d + r: the observed d and the range error move together.
-            r = self.trim_range(obs).unsqueeze(-1) if self.trim_range_m.numel() else torch.zeros_like(rel_z)
+            r = self.trim_range(obs).unsqueeze(-1)
             parts += [obs[..., z + 1 : d], obs[..., d : d + 1] + r, obs[..., d + 1 : d + 2] + change.unsqueeze(-1) - r]
             if obs.shape[-1] > d + 2:  # the history (task/history.py) holds no target position: unchanged
                 parts.append(obs[..., d + 2 :])
