@@ -67,6 +67,11 @@ class RewardWeights:
     # Not in the paper (0 = off): per m/s of the drone's velocity relative to the target. The
     # image term alone taught policies to orbit the target at ~1 rad/s (docs/training.md).
     relative_velocity: float = 0.0
+    # Not in the paper (0 = off): an extra per m/s of relative velocity while the target is slow,
+    # fading over the same speeds as ``image_slow_vertical``. A larger relative-velocity weight at
+    # every speed stopped the robust recipe's slow orbits but lost more in 3 m/s turns, which need
+    # relative motion (docs/robustness.md, "The range at 4.5 m").
+    relative_velocity_slow: float = 0.0
     # Not in the paper (0 = off): per m that the drone's height, looked ahead by its sinking
     # speed, lies below ``ground_margin_m`` above the crash height (TaskConfig.min_height_m):
     # -c_g max(0, margin - (z - z_crash + T min(v_z, 0))). A crash ends an agent's episode by a
@@ -82,8 +87,8 @@ class RewardWeights:
                 raise ConfigError(f"reward {f.name} must be finite, got {getattr(self, f.name)}")
         if self.tilt < 0 or not 0 <= self.tilt_free_deg <= 180:
             raise ConfigError("reward tilt must be >= 0 and tilt_free_deg in [0, 180]")
-        if self.relative_velocity < 0:
-            raise ConfigError("reward relative_velocity must be >= 0")
+        if self.relative_velocity < 0 or self.relative_velocity_slow < 0:
+            raise ConfigError("reward relative_velocity and relative_velocity_slow must be >= 0")
         if self.ground < 0 or self.ground_margin_m < 0 or self.ground_lookahead_s < 0:
             raise ConfigError("reward ground, ground_margin_m and ground_lookahead_s must be >= 0")
         if self.image < 0 or not self.image_smooth_rad > 0:
@@ -136,9 +141,9 @@ def reward_terms(
 ) -> RewardTerms:
     """Weighted reward terms for N agents. Shapes: (N, 3)/(N, 4), ``distance_m`` scalar or (N,);
     ``target_cam`` (N, 3) m, the target in the camera frame (right, down, depth), needed only
-    when ``w.image`` > 0; ``target_vel_w`` (N, 3) m/s, needed only when ``w.relative_velocity``
-    or ``w.image_slow_vertical`` > 0; ``crash_height_m`` the height below which the task ends the
-    agent (the ground term's reference); returns (N,) each.
+    when ``w.image`` > 0; ``target_vel_w`` (N, 3) m/s, needed only when ``w.relative_velocity``,
+    ``w.relative_velocity_slow`` or ``w.image_slow_vertical`` > 0; ``crash_height_m`` the height
+    below which the task ends the agent (the ground term's reference); returns (N,) each.
 
     ``|Omega|`` is the same in body and world frame, so the body rates are used directly.
     """
@@ -148,6 +153,12 @@ def reward_terms(
     x_body_w = rot[..., :, 0]
     cos_tilt = rot[..., 2, 2]  # world z component of body z
     r_per = (x_body_w * rel_w).sum(-1) / dist_m
+    if w.image_slow_vertical > 0 or w.relative_velocity_slow > 0:
+        if target_vel_w is None:
+            raise ValueError("reward image_slow_vertical or relative_velocity_slow > 0 needs target_vel_w")
+        # 1 up to image_slow_speed_mps of target speed, linear to 0 at image_fast_speed_mps.
+        span = w.image_fast_speed_mps - w.image_slow_speed_mps
+        slow = ((w.image_fast_speed_mps - safe_norm(target_vel_w)) / span).clamp(0.0, 1.0)
     if w.image > 0:
         if target_cam is None:
             raise ValueError("reward image > 0 needs target_cam")
@@ -159,17 +170,14 @@ def reward_terms(
         off_v = smooth_abs(torch.atan2(down, depth), w.image_smooth_rad)
         image = -w.image * (smooth_abs(torch.atan2(right, depth), w.image_smooth_rad) + off_v)
         if w.image_slow_vertical > 0:
-            if target_vel_w is None:
-                raise ValueError("reward image_slow_vertical > 0 needs target_vel_w")
-            span = w.image_fast_speed_mps - w.image_slow_speed_mps
-            slow = ((w.image_fast_speed_mps - safe_norm(target_vel_w)) / span).clamp(0.0, 1.0)
             image = image - w.image_slow_vertical * slow * off_v
     else:
         image = torch.zeros_like(dist_m)
-    if w.relative_velocity > 0:
+    if w.relative_velocity > 0 or w.relative_velocity_slow > 0:
         if target_vel_w is None:
             raise ValueError("reward relative_velocity > 0 needs target_vel_w")
-        rel_vel = -w.relative_velocity * safe_norm(vel_w - target_vel_w)
+        weight = w.relative_velocity + (w.relative_velocity_slow * slow if w.relative_velocity_slow > 0 else 0.0)
+        rel_vel = -weight * safe_norm(vel_w - target_vel_w)
     else:
         rel_vel = torch.zeros_like(dist_m)
     if w.ground > 0:

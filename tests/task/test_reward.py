@@ -292,6 +292,28 @@ def test_slow_vertical_pull_is_checked_and_needs_the_target_velocity() -> None:
         reward_terms(w, 3.0, ZERO3, IDENTITY, ZERO3, ZERO3, _v(3.0, 0.0, 0.0), ZERO4, ZERO4, _cam(0.0, 0.1, 3.0))
 
 
+@pytest.mark.parametrize(
+    ("target_speed_mps", "weight"),
+    # 0.02 at every speed plus 0.03 up to 1.5 m/s of target speed, linear to 0 at 2.5 m/s.
+    [(0.0, 0.05), (1.5, 0.05), (2.0, 0.035), (2.25, 0.0275), (2.5, 0.02), (4.0, 0.02)],
+)
+def test_slow_relative_velocity_weight_fades_with_the_target_speed(target_speed_mps: float, weight: float) -> None:
+    w = RewardWeights(relative_velocity=0.02, relative_velocity_slow=0.03)
+    target_vel = _v(0.6 * target_speed_mps, 0.0, -0.8 * target_speed_mps)  # only the speed counts
+    drone_vel = target_vel + _v(0.0, 2.0, 2.0)  # 2.828 m/s relative to the target
+    t = reward_terms(w, 3.0, ZERO3, IDENTITY, drone_vel, ZERO3, _v(3.0, 0.0, 0.0), ZERO4, ZERO4,
+                     target_vel_w=target_vel)  # fmt: skip
+    _close(t.relative_velocity, -weight * math.sqrt(8.0), tol=1e-9)
+    alone = RewardWeights(relative_velocity_slow=0.03)  # the slow pull alone, without the base weight
+    t = reward_terms(alone, 3.0, ZERO3, IDENTITY, drone_vel, ZERO3, _v(3.0, 0.0, 0.0), ZERO4, ZERO4,
+                     target_vel_w=target_vel)  # fmt: skip
+    _close(t.relative_velocity, -(weight - 0.02) * math.sqrt(8.0), tol=1e-9)
+    with pytest.raises(ConfigError, match="relative_velocity_slow"):
+        RewardWeights(relative_velocity_slow=-0.1)
+    with pytest.raises(ValueError, match="target_vel_w"):
+        reward_terms(alone, 3.0, ZERO3, IDENTITY, ZERO3, ZERO3, _v(3.0, 0.0, 0.0), ZERO4, ZERO4)
+
+
 def test_relative_velocity_term_is_the_norm_of_the_velocity_difference() -> None:
     # Drone (1, 2, 2) m/s, target (1, 0, 0) m/s: |v - v_t| = |(0, 2, 2)| = 2.828 m/s; c = 0.02.
     w = RewardWeights(relative_velocity=0.02)
