@@ -75,6 +75,8 @@ class SHACConfig:
             raise ConfigError("final_std must lie in [0, init_std] (0: learned std)")
         if self.critic_minibatches < 1 or self.critic_iterations < 0:
             raise ConfigError("critic_minibatches must be >= 1 and critic_iterations >= 0")
+        if self.trim_range and not self.trim:  # the range trim is calibrated in the vertical trim's pass
+            raise ConfigError("trim_range=true needs trim=true (the range trim runs with the vertical trim)")
         self._check_optimiser()
         for name in ("checkpoint_every_steps", "test_every_steps", "test_steps", "max_bad_updates"):
             if getattr(self, name) < 1:
