@@ -42,7 +42,8 @@ mutation: $(STAMP)
 	$(BIN)/python benchmarks/mutation.py
 
 # One group: make mutation-dynamics, mutation-task, mutation-shac, mutation-evaluation,
-# mutation-deploy, mutation-sensing, mutation-perturb, mutation-policy, mutation-runs, mutation-rollout.
+# mutation-deploy, mutation-sensing, mutation-perturb, mutation-policy, mutation-trim, mutation-runs,
+# mutation-rollout.
 mutation-%: $(STAMP)
 	$(BIN)/python -m pip install --quiet mutmut==3.10.0
 	$(BIN)/python benchmarks/mutation.py $*

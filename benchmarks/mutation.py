@@ -77,20 +77,28 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
         ["stabletracker/task/sensing.py", "stabletracker/task/estimator.py", "stabletracker/task/perception.py",
          "stabletracker/task/noise.py"],
         ["tests/task/test_sensing.py", "tests/task/test_estimator.py", "tests/task/test_sensor_draw.py",
-         "tests/task/test_task_perception.py", "tests/task/test_noise.py", "tests/evaluation/test_perception_eval.py"],
+         "tests/task/test_task_perception.py", "tests/task/test_noise.py", "tests/evaluation/test_perception_eval.py",
+         "tests/task/test_sensing_gaps.py", "tests/task/test_sensing_gaps_estimator.py",
+         "tests/task/test_sensing_gaps_perception.py", "tests/task/test_sensing_gaps_noise.py"],
     ),
     "perturb": (
         ["stabletracker/evaluation/perturb.py", "stabletracker/task/randomisation.py", "stabletracker/task/wind.py"],
         ["tests/evaluation/test_perturb.py", "tests/task/test_randomisation.py", "tests/task/test_sensor_draw.py",
-         "tests/dynamics/test_agent_plant.py", "tests/dynamics/test_plant_wind.py", "tests/test_value_bounds.py"],
+         "tests/dynamics/test_agent_plant.py", "tests/dynamics/test_plant_wind.py", "tests/test_value_bounds.py",
+         "tests/evaluation/test_perturb_gaps.py", "tests/task/test_perturb_gaps_randomisation.py",
+         "tests/task/test_perturb_gaps_wind.py"],
     ),
+    # The trim's calibration is its own group: its tests fly the policy (4.5 and 10.8 s), and in
+    # one group with the networks every surviving network mutant re-ran them.
     "policy": (
         ["stabletracker/algorithms/common/networks.py", "stabletracker/algorithms/common/policy.py",
-         "stabletracker/task/history.py", "stabletracker/evaluation/trim.py"],
+         "stabletracker/task/history.py"],
         ["tests/algorithms/test_policy_files.py", "tests/algorithms/test_trim_actor.py", "tests/task/test_history.py",
-         "tests/deploy/test_policy_memory.py", "tests/deploy/test_policy_inputs.py", "tests/evaluation/test_trim.py",
-         "tests/test_export.py"],
+         "tests/deploy/test_policy_memory.py", "tests/deploy/test_policy_inputs.py", "tests/test_export.py",
+         "tests/algorithms/test_policyfile_gaps.py", "tests/algorithms/test_networks_gaps.py",
+         "tests/algorithms/test_networks_gaps_trim.py", "tests/task/test_networks_gaps_history.py"],
     ),
+    "trim": (["stabletracker/evaluation/trim.py"], ["tests/evaluation/test_trim.py"]),
     "runs": (
         ["stabletracker/sweep.py", "stabletracker/algorithms/run_folder.py", "stabletracker/algorithms/session.py",
          "stabletracker/algorithms/common/checkpoint.py"],

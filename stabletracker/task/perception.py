@@ -120,7 +120,7 @@ def perception_reset(
     a reset within a run passes its own, so that every restart of an agent draws a new filter start."""
     step = torch.zeros_like(key) if step is None else step
     lag_s = (
-        cfg.sensor.latency_steps * dt_s if draw is None else (draw.latency_steps * dt_s).to(tgt_pos_w.dtype)[:, None]
+        cfg.sensor.latency_steps * dt_s if draw is None else (draw.latency_steps.to(tgt_pos_w.dtype) * dt_s)[:, None]
     )
     kalman = initial_kalman(cfg.estimator, tgt_pos_w - lag_s * tgt_vel_w, tgt_vel_w, key, step)
     sensor = initial_sensor_state(cfg.sensor, quad.pos_w.shape[0], quad.pos_w)

@@ -175,3 +175,20 @@ def test_harsh_agents_draw_the_harder_half_of_every_range_and_always_sense() -> 
     h = harsh_agents(cfg, state.noise_key, state.noise_step)
     assert h.any() and bool(state.perception.active[h].all())
     assert 0.3 < state.perception.active.float().mean() < 0.5  # 10 % + 90 % x 30 %
+
+
+def test_a_draw_of_the_configs_own_latency_starts_a_float64_filter_where_the_config_does() -> None:
+    # The filter's start is the target carried back by the latency; in a float64 task the drawn
+    # latency's seconds must be float64 too (an int tensor times a Python float is float32).
+    key = torch.arange(3)
+    quads, targets = _flight(3, 1)
+    quad = records.map_tensors(lambda x: x.double() if x.is_floating_point() else x, quads[0])
+    tgt, vel = targets[0].double(), torch.tensor([[0.0, 1.7, 0.3]], dtype=torch.float64).repeat(3, 1)
+    s = REAL.sensor
+    same = SensorDraw(torch.full((3,), s.latency_steps), torch.full((3,), s.pixel_noise_px, dtype=torch.float64),
+                      torch.full((3,), s.range_noise_frac, dtype=torch.float64),
+                      torch.full((3,), s.dropout_prob, dtype=torch.float64))  # fmt: skip
+    drawn = perception_reset(REAL, DT_S, quad, tgt, vel, key, draw=same)[1]
+    configured = perception_reset(REAL, DT_S, quad, tgt, vel, key)[1]
+    assert drawn.tgt_pos_w.dtype == torch.float64
+    assert torch.equal(drawn.tgt_pos_w, configured.tgt_pos_w)
