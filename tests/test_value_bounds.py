@@ -36,7 +36,7 @@ TRAIN_OVERRIDES = {  # override: what the one line says
     "task.reward.distance=-.inf": "reward distance must be finite, got -inf",
     "task.perception.sensor.latency_steps=1000000": "sensor.latency_steps must be an integer in 0..100 (3 s)",
     "task.sim.command_delay_steps=1000000": "command_delay_steps must lie in 0..100 control steps",
-    "task.reward.relative_velocity_slow=-1": "reward relative_velocity and relative_velocity_slow must be >= 0",
+    "task.reward.relative_velocity_slow=-1": "reward relative_velocity_slow must be >= 0",
     # the tiny preset has no trim: a range trim alone would be silently ignored
     "trim_range=true": "trim_range=true needs trim=true",
 }

@@ -87,8 +87,9 @@ class RewardWeights:
                 raise ConfigError(f"reward {f.name} must be finite, got {getattr(self, f.name)}")
         if self.tilt < 0 or not 0 <= self.tilt_free_deg <= 180:
             raise ConfigError("reward tilt must be >= 0 and tilt_free_deg in [0, 180]")
-        if self.relative_velocity < 0 or self.relative_velocity_slow < 0:
-            raise ConfigError("reward relative_velocity and relative_velocity_slow must be >= 0")
+        for name in ("relative_velocity", "relative_velocity_slow"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"reward {name} must be >= 0")
         if self.ground < 0 or self.ground_margin_m < 0 or self.ground_lookahead_s < 0:
             raise ConfigError("reward ground, ground_margin_m and ground_lookahead_s must be >= 0")
         if self.image < 0 or not self.image_smooth_rad > 0:
@@ -155,7 +156,8 @@ def reward_terms(
     r_per = (x_body_w * rel_w).sum(-1) / dist_m
     if w.image_slow_vertical > 0 or w.relative_velocity_slow > 0:
         if target_vel_w is None:
-            raise ValueError("reward image_slow_vertical or relative_velocity_slow > 0 needs target_vel_w")
+            term = "image_slow_vertical" if w.image_slow_vertical > 0 else "relative_velocity_slow"
+            raise ValueError(f"reward {term} > 0 needs target_vel_w")
         # 1 up to image_slow_speed_mps of target speed, linear to 0 at image_fast_speed_mps.
         span = w.image_fast_speed_mps - w.image_slow_speed_mps
         slow = ((w.image_fast_speed_mps - safe_norm(target_vel_w)) / span).clamp(0.0, 1.0)

@@ -79,9 +79,9 @@ def test_a_trimmed_actor_without_d_sees_only_the_target_lowered() -> None:
 
 
 TRIMS = {
-    "one point": ([3.0], [0.25], None, None),
-    "three points, fade": ([1.0, 3.0, 6.0], [0.05, 0.2, 0.6], [1.0, 3.0], None),
-    "three points, fade, range": ([1.0, 3.0, 6.0], [0.05, 0.2, 0.6], [1.0, 3.0], [-0.2, 0.1, 0.4]),
+    "one_point": ([3.0], [0.25], None, None),
+    "three_points_fade": ([1.0, 3.0, 6.0], [0.05, 0.2, 0.6], [1.0, 3.0], None),
+    "three_points_fade_range": ([1.0, 3.0, 6.0], [0.05, 0.2, 0.6], [1.0, 3.0], [-0.2, 0.1, 0.4]),
 }
 
 

@@ -56,6 +56,7 @@ def test_a_target_in_the_lens_plane_is_a_quarter_turn_off() -> None:
         (RewardWeights(image=0.1), "^reward image > 0 needs target_cam$"),
         (RewardWeights(image=0.1, image_slow_vertical=0.1), "^reward image_slow_vertical > 0 needs target_vel_w$"),
         (RewardWeights(relative_velocity=0.1), "^reward relative_velocity > 0 needs target_vel_w$"),
+        (RewardWeights(relative_velocity_slow=0.1), "^reward relative_velocity_slow > 0 needs target_vel_w$"),
     ],
 )
 def test_a_term_without_its_input_names_it(weights: RewardWeights, needs: str) -> None:
