@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from test_trim_actor import _actor  # a non-trivial network, as after training
 
 from stabletracker.algorithms.common.networks import GaussianActor
 from stabletracker.algorithms.common.policy import trim_record
@@ -16,15 +17,6 @@ from stabletracker.task import ACT_DIM
 from stabletracker.task.reward import safe_norm
 
 TRIM_NAMES = ("trim_distance_m", "trim_shift_m", "trim_fade_mps", "trim_range_m")
-
-
-def _actor(obs_dim: int = 18) -> GaussianActor:
-    torch.manual_seed(0)
-    actor = GaussianActor(obs_dim, ACT_DIM, (32, 32))
-    with torch.no_grad():  # a non-trivial network, as after training
-        actor.norm.update(torch.randn(400, obs_dim) * 2 + 0.5)
-        actor.net[-1].weight.normal_(0, 0.3)
-    return actor
 
 
 def _obs(n: int, obs_dim: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
