@@ -83,7 +83,7 @@ def measure_offsets(policy: LearnedPolicy, seed: int = 0) -> dict[str, Any]:
     return {"runs": len(specs), "settle_s": SETTLE_S, "seed": seed, "distances": rows}
 
 
-def _trim_at(policy: LearnedPolicy, distances: tuple[float, ...]) -> tuple[list[float], list[float]]:
+def _trims_in_force(policy: LearnedPolicy, distances: tuple[float, ...]) -> tuple[list[float], list[float]]:
     """The policy's present vertical and range trims (m) at each of ``distances`` (zeros where
     it has none)."""
     actor = policy.actor
@@ -123,7 +123,7 @@ def trim_policy(src: str | Path, dst: str | Path, seed: int = 0, range_trim: boo
         if not measured:
             break
         distances = tuple(r["distance_m"] for r in measured)
-        shift_now, range_now = _trim_at(policy, distances)
+        shift_now, range_now = _trims_in_force(policy, distances)
         shift = [s + r["down_m"] for s, r in zip(shift_now, measured, strict=True)]
         ranges = None
         if range_trim:
