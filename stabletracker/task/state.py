@@ -46,4 +46,6 @@ class StepResult(NamedTuple):
     # Realistic perception only: what the drone believed after the step, before any reset
     # (the delivered frame, the estimate and its covariance; evaluation records them).
     perceived: perc.Perceived | None = None
+    # The next state before any reset (what ``final_obs`` observes; the asymmetric critic reads it).
+    final_state: TaskState | None = None
 

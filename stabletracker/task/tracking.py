@@ -309,7 +309,7 @@ class TrackingTask:
         base_obs, obs = obs, hist.with_history(obs, history)
 
         if not auto_reset:
-            return StepResult(nxt, obs, reward, terms, terminated, truncated, obs, seen)
+            return StepResult(nxt, obs, reward, terms, terminated, truncated, obs, seen, nxt)
         done = terminated | truncated
         tgt = self.target_state(time_s)  # the new paths' after a re-draw
         start = starts.random_start(c, self.generator, self.dtype)
@@ -342,7 +342,7 @@ class TrackingTask:
             history_r = torch.where(done.reshape(-1, 1, 1), restarted, history)
             reset_state = reset_state._replace(history=history_r)
             new_obs = hist.with_history(new_obs, history_r)
-        return StepResult(reset_state, new_obs, reward, terms, terminated, truncated, obs, seen)
+        return StepResult(reset_state, new_obs, reward, terms, terminated, truncated, obs, seen, nxt)
 
     def _outcome_eager(
         self, quad: QuadState, action: Tensor, prev_action: Tensor, tgt_pos_w: Tensor, tgt_vel_w: Tensor,

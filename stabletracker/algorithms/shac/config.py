@@ -44,6 +44,9 @@ class SHACConfig:
     critic_minibatches: int = 4
     target_polyak: float = 0.2  # target <- (1 - polyak) target + polyak critic, once per window
     use_critic: bool = True  # False: plain BPTT over the window (ablation)
+    # True: an asymmetric critic, which also sees what only the simulator knows (the true target,
+    # the drawn vehicle, wind and sensor: task/privileged.py); the actor is unchanged.
+    privileged_critic: bool = False
     gradient_decay: float = 1.0  # per-step state-gradient factor (DiffPhysDrone); 1 = off
     max_bad_updates: int = 20  # consecutive non-finite updates before stopping
     # Skip an actor update whose gradient norm exceeds this many times its running mean (EMA over

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import copy
 import math
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,14 +22,16 @@ from torch import Tensor
 from stabletracker import records
 from stabletracker.algorithms.common import distributed as ddp
 from stabletracker.algorithms.common.checkpoint import save_atomic
-from stabletracker.algorithms.common.networks import Critic, GaussianActor
+from stabletracker.algorithms.common.networks import Critic, GaussianActor, RunningNorm
 from stabletracker.algorithms.common.policy import save_policy
 from stabletracker.algorithms.shac.config import SHACConfig
+from stabletracker.algorithms.shac.legacy import listed_task_state
 from stabletracker.algorithms.shac.returns import td_lambda_targets
 from stabletracker.config import to_dict
 from stabletracker.dynamics import QuadState
 from stabletracker.errors import NonFiniteError
 from stabletracker.task import ACT_DIM, TaskState, TrackingTask
+from stabletracker.task.privileged import critic_dim, critic_observation
 from stabletracker.task.reward import RewardTerms
 
 
@@ -64,6 +65,7 @@ class Window:
     termination) and whether the return is cut there; and the window's end state."""
 
     obs: list[Tensor] = field(default_factory=list)  # (N, obs_dim) each
+    critic_in: list[Tensor] = field(default_factory=list)  # (N, critic input) each: ``obs`` unless privileged
     rew: list[Tensor] = field(default_factory=list)  # (N,)
     val: list[Tensor] = field(default_factory=list)  # (N,)
     cut: list[Tensor] = field(default_factory=list)  # (N,) bool: episode end or window end
@@ -95,7 +97,10 @@ class SHAC:
             self.actor = GaussianActor(
                 cfg.task.obs_dim, ACT_DIM, cfg.actor_hidden, cfg.init_std, hover, cfg.layer_norm
             ).to(self.device)
-            self.critic = Critic(cfg.task.obs_dim, cfg.critic_hidden, cfg.layer_norm).to(self.device)
+            critic_in = critic_dim(cfg.task) if cfg.privileged_critic else cfg.task.obs_dim
+            self.critic = Critic(critic_in, cfg.critic_hidden, cfg.layer_norm).to(self.device)
+        # The critic's normaliser: the actor's (SHAC's), or its own over the privileged input.
+        self.critic_norm = RunningNorm(critic_in).to(self.device) if cfg.privileged_critic else self.actor.norm
         if cfg.final_std > 0:  # scheduled, not learned (_set_lr)
             self.actor.log_std.requires_grad_(False)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
@@ -112,6 +117,8 @@ class SHAC:
         self.shuffle_gen = torch.Generator(device=self.device).manual_seed(seed_r + 2)
         self.state, self.obs = self.task.reset()
         self.actor.norm.update(self.obs)
+        if cfg.privileged_critic:
+            self.critic_norm.update(self._critic_in(self.state, self.obs))
         self.global_steps = 0
         self.bad_updates = 0
         self.grad_norm_mean = 0.0  # EMA of accepted actor gradient norms (spike rejection)
@@ -153,7 +160,7 @@ class SHAC:
             action = self.actor.sample(obs, self.policy_gen)
             res = task.step(state, action)
             next_v = (
-                self.target_critic(self.actor.norm(res.final_obs))
+                self.target_critic(self.critic_norm(self._critic_in(res.final_state, res.final_obs)))
                 if cfg.use_critic
                 else torch.zeros(n, device=self.device)
             )
@@ -167,6 +174,8 @@ class SHAC:
             rew_acc = torch.where(cut, torch.zeros_like(rew_acc), rew_acc)
             discount = torch.where(cut, torch.ones_like(discount), discount * gamma)
             buf.obs.append(obs.detach())
+            with torch.no_grad():
+                buf.critic_in.append(self._critic_in(state, obs))
             buf.rew.append(res.reward.detach())
             buf.val.append(next_v.detach())
             buf.cut.append(cut)
@@ -183,7 +192,7 @@ class SHAC:
         lr = self._set_lr()
         loss, buf = self.rollout_loss()
         state, obs = buf.state, buf.last_obs
-        obs_buf, rew_buf, val_buf, cut_buf = buf.obs, buf.rew, buf.val, buf.cut
+        rew_buf, val_buf, cut_buf = buf.rew, buf.val, buf.cut
         terms_sum, done_count = buf.terms, buf.done
 
         self.actor_opt.zero_grad(set_to_none=True)
@@ -204,13 +213,15 @@ class SHAC:
             self.bad_updates = 0
         self.state, self.obs = task.cut(state), obs.detach()
 
-        obs_all = torch.stack(obs_buf)
+        obs_all, critic_all = torch.stack(buf.obs), torch.stack(buf.critic_in)
         critic_loss = (
-            self._update_critic(obs_all, torch.stack(rew_buf), torch.stack(val_buf), torch.stack(cut_buf))
+            self._update_critic(critic_all, torch.stack(rew_buf), torch.stack(val_buf), torch.stack(cut_buf))
             if cfg.use_critic
             else 0.0
         )
         self.actor.norm.update(obs_all)
+        if cfg.privileged_critic:
+            self.critic_norm.update(critic_all)
         self.global_steps += cfg.horizon * n * ddp.world_size()
         mean_terms = (terms_sum / cfg.horizon).tolist()
         out = {
@@ -226,6 +237,11 @@ class SHAC:
         }
         out.update({f"reward/{k}": v for k, v in zip(RewardTerms._fields, mean_terms, strict=True)})
         return out
+
+    def _critic_in(self, state: TaskState, obs: Tensor) -> Tensor:
+        """The critic's input for ``state`` observed as ``obs``: ``obs`` itself, or with
+        ``privileged_critic`` what only the simulator knows appended (task/privileged.py)."""
+        return critic_observation(self.task, state, obs) if self.cfg.privileged_critic else obs
 
     def _is_spike(self, grad_norm: float) -> bool:
         """Spike rejection (``grad_spike_factor``): True to skip this update. Same on every rank
@@ -247,7 +263,7 @@ class SHAC:
         cfg = self.cfg
         with torch.no_grad():
             targets = td_lambda_targets(rew, next_v, cut, cfg.gamma, cfg.td_lambda).reshape(-1)
-            x = self.actor.norm(obs).reshape(-1, obs.shape[-1])
+            x = self.critic_norm(obs).reshape(-1, obs.shape[-1])
         total, count = 0.0, 0
         batch = max(1, x.shape[0] // cfg.critic_minibatches)
         for _ in range(cfg.critic_iterations):
@@ -278,6 +294,7 @@ class SHAC:
             "actor": self.actor.state_dict(),
             "critic": self.critic.state_dict(),
             "target_critic": self.target_critic.state_dict(),
+            **({"critic_norm": self.critic_norm.state_dict()} if self.cfg.privileged_critic else {}),
             "actor_opt": self.actor_opt.state_dict(),
             "critic_opt": self.critic_opt.state_dict(),
             "generators": {
@@ -314,6 +331,8 @@ class SHAC:
         self.actor.load_state_dict(data["actor"])
         self.critic.load_state_dict(data["critic"])
         self.target_critic.load_state_dict(data["target_critic"])
+        if self.cfg.privileged_critic:
+            self.critic_norm.load_state_dict(data["critic_norm"])
         self.actor_opt.load_state_dict(data["actor_opt"])
         self.critic_opt.load_state_dict(data["critic_opt"])
         g = data["generators"]
@@ -322,7 +341,7 @@ class SHAC:
         self.shuffle_gen.set_state(g["shuffle"])
         torch.set_rng_state(g["torch"])
         ts, c = data["task_state"], data["counters"]
-        self.state = records.from_tree(TaskState, ts if isinstance(ts["quad"], dict) else _listed_task_state(ts, c))
+        self.state = records.from_tree(TaskState, ts if isinstance(ts["quad"], dict) else listed_task_state(ts, c))
         self.task.agent_keys = self.state.noise_key
         self.obs = data["obs"]
         t = dict(data["target"])
@@ -347,39 +366,3 @@ class SHAC:
             self.cfg.task,
             {**meta, "global_steps": self.global_steps},
         )
-
-
-
-def _listed_task_state(ts: dict[str, Any], counters: dict[str, Any]) -> dict[str, Any]:
-    """A checkpoint written before the state was saved as a tree (its records as tensor lists,
-    in field order) as the tree :func:`stabletracker.records.from_tree` reads, so older runs resume."""
-    from stabletracker.task.perception import PerceptionState
-    from stabletracker.task.randomisation import AgentWorld
-
-    # A field with a default (PerceptionState.draw) came after this layout and is absent from it.
-    def tree(cls: type, flat: list[Any]) -> dict[str, Any]:
-        out, rest = {}, list(flat)
-        hints = typing.get_type_hints(cls)
-        for name in _listed_fields(cls):
-            sub = records.record_type(hints[name])
-            if sub is None:
-                out[name] = rest.pop(0)
-            else:
-                n = _leaf_count(sub)
-                out[name], rest = tree(sub, rest[:n]), rest[n:]
-        return out
-
-    def _listed_fields(cls: type) -> list[str]:
-        return [name for name in cls._fields if name not in cls._field_defaults]
-
-    def _leaf_count(cls: type) -> int:
-        hints = typing.get_type_hints(cls)
-        return sum(_leaf_count(sub) if (sub := records.record_type(hints[name])) else 1 for name in _listed_fields(cls))
-
-    old = dict(ts)
-    old["quad"] = tree(QuadState, ts["quad"])
-    # The oldest checkpoints kept the re-draw counter on the task.
-    old["redraw_step"] = int(ts.get("redraw_step", counters.get("steps_since_redraw", 0)))
-    for name, cls in (("perception", PerceptionState), ("world", AgentWorld)):
-        old[name] = None if ts.get(name) is None else tree(cls, ts[name])
-    return old
