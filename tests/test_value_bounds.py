@@ -42,6 +42,13 @@ TRAIN_OVERRIDES = {  # override: what the one line says
 }
 
 
+def test_a_range_trim_of_a_policy_that_observes_no_distance_is_refused(tmp_path):
+    # the tiny preset observes no d: trained for the whole budget, the range trim would be skipped
+    with pytest.raises(ConfigError, match="trim_range=true needs task.obs_distance=true and a task.distance_range_m"):
+        plan_training("shac", "tiny", tmp_path / "run", 0, "train", None, ["trim=true", "trim_range=true"])
+    assert not (tmp_path / "run").exists()
+
+
 @pytest.mark.parametrize("item", sorted(TRAIN_OVERRIDES))
 def test_a_train_override_out_of_range_is_refused_before_training(tmp_path, item):
     with pytest.raises(ConfigError) as info:

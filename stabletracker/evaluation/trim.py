@@ -96,6 +96,17 @@ def _trims_in_force(policy: LearnedPolicy, distances: tuple[float, ...]) -> tupl
     return actor.trim_shift(obs).tolist(), actor.trim_range(obs).tolist()
 
 
+def _trained_range(policy: LearnedPolicy, src: str | Path, range_trim: bool) -> Any:
+    """The range of d the policy was trained over, or None; a range trim asked for a policy that
+    cannot take one is an error (only a policy that observes d, trained over a range of it, can
+    be asked for another d), before anything is flown or written."""
+    trained_d = policy.task.get("distance_range_m") if policy.obs_keys["obs_distance"] else None
+    if range_trim and trained_d is None:
+        raise StableTrackerError(f"trim --range: {src} does not observe the desired distance over a trained range "
+                                 "of it (task.obs_distance and distance_range_m); only its vertical trim applies")
+    return trained_d
+
+
 def trim_policy(src: str | Path, dst: str | Path, seed: int = 0, range_trim: bool = False) -> dict[str, Any]:
     """Calibrate the trim of the policy file ``src`` and write the trimmed file to ``dst`` (may be
     ``src``; written atomically). Returns the record: the offsets measured before, the trim, the
@@ -112,9 +123,7 @@ def trim_policy(src: str | Path, dst: str | Path, seed: int = 0, range_trim: boo
     t0 = time.perf_counter()
     data = {k: v for k, v in load_checkpoint(src, expect_kind="policy").items() if k != "format_version"}
     policy = LearnedPolicy.load(src)
-    # Only a policy that observes d and was trained over a range of it can be asked for another d.
-    trained_d = policy.task.get("distance_range_m") if policy.obs_keys["obs_distance"] else None
-    range_trim = range_trim and trained_d is not None
+    trained_d = _trained_range(policy, src, range_trim)
     record: dict[str, Any] = {"trim": None}
     for n in range(2 if range_trim else 1):
         offsets = measure_offsets(policy, seed)
@@ -145,6 +154,7 @@ def trim_run(run_dir: str | Path, seed: int = 0, range_trim: bool = False) -> di
     policy = run_dir / "policy.pt"
     if not policy.is_file():
         raise StableTrackerError(f"trim: no policy.pt in {run_dir} (train the run first)")
+    _trained_range(LearnedPolicy.load(policy), policy, range_trim)  # refused before the copy below
     if "trim" not in load_checkpoint(policy, expect_kind="policy"):  # the trainer's own (a resume rewrites it)
         copy_atomic(policy, run_dir / UNTRIMMED)
     record = trim_policy(policy, policy, seed, range_trim)

@@ -146,6 +146,15 @@ def test_the_trim_command(tiny_run: Path, tmp_path: Path, capsys) -> None:
     assert capsys.readouterr().err.strip() == f"error: policy not found: {tmp_path / 'missing.pt'}"
     assert main(["trim", str(tiny_run), "--output", str(tmp_path / "x.pt")]) == 2
     assert "trimmed in place" in capsys.readouterr().err
+    # The range trim of a policy that does not observe d was silently skipped; now refused before
+    # anything is flown or written (the tiny preset observes no d).
+    before = (tiny_run / "policy.pt").read_bytes()
+    for args in ([str(src), "--output", str(tmp_path / "r.pt")], [str(tiny_run)]):
+        assert main(["trim", *args, "--range"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("error: trim --range: ") and "does not observe the desired distance" in err
+        assert "\n" not in err
+    assert not (tmp_path / "r.pt").exists() and (tiny_run / "policy.pt").read_bytes() == before
 
 
 def test_distances_never_in_view_are_left_out_of_the_trim(tiny_run: Path, tmp_path: Path, monkeypatch) -> None:

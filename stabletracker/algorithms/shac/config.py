@@ -80,6 +80,9 @@ class SHACConfig:
             raise ConfigError("critic_minibatches must be >= 1 and critic_iterations >= 0")
         if self.trim_range and not self.trim:  # the range trim is calibrated in the vertical trim's pass
             raise ConfigError("trim_range=true needs trim=true (the range trim runs with the vertical trim)")
+        if self.trim_range and not (self.task.obs_distance and self.task.distance_range_m is not None):
+            # the range trim asks for another d: only a policy that observes d, trained over a range of it
+            raise ConfigError("trim_range=true needs task.obs_distance=true and a task.distance_range_m")
         self._check_optimiser()
         for name in ("checkpoint_every_steps", "test_every_steps", "test_steps", "max_bad_updates"):
             if getattr(self, name) < 1:
