@@ -104,7 +104,8 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
          "stabletracker/algorithms/common/checkpoint.py"],
         ["tests/test_sweep.py", "tests/algorithms/test_run_folder.py", "tests/algorithms/test_run_folder_safety.py",
          "tests/algorithms/test_ctrl_c.py", "tests/test_atomic.py", "tests/test_sweep_gaps.py",
-         "tests/test_sweep_gaps_trial.py", "tests/test_sweep_gaps_ray.py"],
+         "tests/test_sweep_gaps_trial.py", "tests/test_sweep_gaps_ray.py", "tests/algorithms/test_runs_gaps_folder.py",
+         "tests/algorithms/test_runs_gaps_session.py", "tests/algorithms/test_runs_gaps_checkpoint.py"],
     ),
     "rollout": (
         ["stabletracker/evaluation/rollout.py", "stabletracker/baselines/planner/cost.py",

@@ -121,6 +121,8 @@ class RunFolder:
         recorded = saved.pop("algo", None)
         if algo is not None and recorded != algo:
             raise StableTrackerError(f"{self.path} is not a '{algo}' run")
+        if algo is None and recorded is not None:  # SHAC records none; an SB3 run was read as SHAC's config
+            raise StableTrackerError(f"{self.path} is a '{recorded}' run: resume it with --algo {recorded}")
         if not isinstance(saved.get("seed"), int):
             raise ConfigError(f"{self.path / 'config.yaml'}: lacks the run's seed (key 'seed', a whole number)")
         trained = self.load_checkpoint().get("config")
