@@ -175,7 +175,7 @@ class SHAC:
             discount = torch.where(cut, torch.ones_like(discount), discount * gamma)
             buf.obs.append(obs.detach())
             with torch.no_grad():
-                buf.critic_in.append(self._critic_in(state, obs))
+                buf.critic_in.append(self._critic_in(state, obs).detach())  # (no_grad leaves obs's graph on it)
             buf.rew.append(res.reward.detach())
             buf.val.append(next_v.detach())
             buf.cut.append(cut)
