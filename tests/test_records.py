@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from stabletracker import records
-from stabletracker.algorithms.shac.trainer import _listed_task_state
+from stabletracker.algorithms.shac.legacy import listed_task_state
 from stabletracker.task import TaskConfig, TaskState, TrackingTask
 from stabletracker.task.perception import PerceptionConfig
 from stabletracker.task.randomisation import RandomisationConfig
@@ -56,7 +56,7 @@ def test_the_listed_checkpoint_layout_of_older_versions_loads_as_the_same_state(
         "noise_step": state.noise_step, "perception": records.tensors(state.perception),
         "world": records.tensors(state.world), "history": state.history,
     }  # fmt: skip
-    back = records.from_tree(TaskState, _listed_task_state(listed, {"steps_since_redraw": 7}))
+    back = records.from_tree(TaskState, listed_task_state(listed, {"steps_since_redraw": 7}))
     assert _equal(back, state) and back.redraw_step == 7
 
 
