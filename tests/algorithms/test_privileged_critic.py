@@ -57,6 +57,7 @@ def test_the_critic_is_fed_the_privileged_input_of_each_state_acted_on_and_befor
         assert final_in.requires_grad  # the terminal value's gradient reaches the state
         expected_v = algo.target_critic(algo.critic_norm(final_in)).detach()
         cut_by_crash = buf.val[t] == 0
+        assert (~cut_by_crash).any()  # the comparison below is not over no agent
         torch.testing.assert_close(buf.val[t][~cut_by_crash], expected_v[~cut_by_crash])
     # Episodes of 4 steps in an 8-step window: after the 4th step every agent restarted, and the
     # terminal input there is of the flown state, not of the restarted one the 5th step acts in.

@@ -65,7 +65,7 @@ class Window:
     termination) and whether the return is cut there; and the window's end state."""
 
     obs: list[Tensor] = field(default_factory=list)  # (N, obs_dim) each
-    critic_in: list[Tensor] = field(default_factory=list)  # (N, critic input) each: ``obs`` unless privileged
+    critic_in: list[Tensor] = field(default_factory=list)  # (N, critic input) each; privileged critic only
     rew: list[Tensor] = field(default_factory=list)  # (N,)
     val: list[Tensor] = field(default_factory=list)  # (N,)
     cut: list[Tensor] = field(default_factory=list)  # (N,) bool: episode end or window end
@@ -174,8 +174,9 @@ class SHAC:
             rew_acc = torch.where(cut, torch.zeros_like(rew_acc), rew_acc)
             discount = torch.where(cut, torch.ones_like(discount), discount * gamma)
             buf.obs.append(obs.detach())
-            with torch.no_grad():
-                buf.critic_in.append(self._critic_in(state, obs).detach())  # (no_grad leaves obs's graph on it)
+            if cfg.privileged_critic:  # else the critic regresses on ``obs`` itself
+                with torch.no_grad():
+                    buf.critic_in.append(critic_observation(task, state, obs))
             buf.rew.append(res.reward.detach())
             buf.val.append(next_v.detach())
             buf.cut.append(cut)
@@ -213,7 +214,8 @@ class SHAC:
             self.bad_updates = 0
         self.state, self.obs = task.cut(state), obs.detach()
 
-        obs_all, critic_all = torch.stack(buf.obs), torch.stack(buf.critic_in)
+        obs_all = torch.stack(buf.obs)
+        critic_all = torch.stack(buf.critic_in) if cfg.privileged_critic else obs_all
         critic_loss = (
             self._update_critic(critic_all, torch.stack(rew_buf), torch.stack(val_buf), torch.stack(cut_buf))
             if cfg.use_critic
