@@ -89,6 +89,9 @@ class TaskConfig:
     # The policy's memory (task/history.py): its last k commands and own-state observations,
     # appended to the observation (10 numbers per step); 0: none (the paper's memoryless input).
     obs_history_steps: int = 0
+    # The history as values only: BPTT does not run back through the rows it holds (the window
+    # already carries each command's effect through the motion); the flown input is the same.
+    obs_history_detached: bool = False
     # Fraction of the random training scenes that manoeuvre like a drone (targets/agile.py:
     # stops, reversals, sharp turns at up to 10 m/s^2) instead of following a smooth loop.
     agile_fraction: float = 0.0
@@ -128,6 +131,8 @@ class TaskConfig:
             raise ConfigError(f"obs_history_steps must be a whole number in [0, {hist.MAX_HISTORY_STEPS}], got {k}")
         if k and not self.obs_distance:  # the history follows d and the range error (task/history.py)
             raise ConfigError("obs_history_steps > 0 needs obs_distance=true")
+        if self.obs_history_detached and not k:
+            raise ConfigError("obs_history_detached=true needs obs_history_steps > 0 (there is no history to detach)")
         if not 0.0 <= self.agile_fraction <= 1.0:
             raise ConfigError(f"agile_fraction must lie in [0, 1], got {self.agile_fraction}")
 

@@ -32,16 +32,21 @@ def own_state(obs: Tensor) -> Tensor:
     return torch.cat([obs[:, a:b] for a, b in OWN_SLICES], dim=-1)
 
 
-def fresh(obs: Tensor, hover_action: Tensor, steps: int) -> Tensor:
+def fresh(obs: Tensor, hover_action: Tensor, steps: int, detached: bool = False) -> Tensor:
     """(N, steps, 10) history of agents that start now: every row the current own state and the
-    hover command (what a drone at rest has been doing)."""
+    hover command (what a drone at rest has been doing); ``detached``: values only (no gradient)."""
+    if detached:
+        obs = obs.detach()
     row = torch.cat((own_state(obs), hover_action.to(obs.dtype).expand(obs.shape[0], -1)), dim=-1)
     return row.unsqueeze(1).expand(-1, steps, -1).clone()
 
 
-def push(history: Tensor, obs: Tensor, action: Tensor) -> Tensor:
+def push(history: Tensor, obs: Tensor, action: Tensor, detached: bool = False) -> Tensor:
     """(N, k, 10) history after a step: the new row (own state of the new ``obs``, the ``action``
-    just sent) in front, the oldest row dropped (out of place: differentiable)."""
+    just sent) in front, the oldest row dropped (out of place: differentiable, unless ``detached``:
+    then the row holds values only and BPTT does not run back through the history)."""
+    if detached:
+        obs, action = obs.detach(), action.detach()
     row = torch.cat((own_state(obs), action.to(obs.dtype)), dim=-1).unsqueeze(1)
     return torch.cat((row, history[:, :-1]), dim=1)
 

@@ -194,7 +194,7 @@ class TrackingTask:
         """A fresh state with its history begun, and its observation."""
         obs = self.observe(state)
         if self.cfg.obs_history_steps:
-            history = hist.fresh(obs, self.quad.hover_action, self.cfg.obs_history_steps)
+            history = hist.fresh(obs, self.quad.hover_action, self.cfg.obs_history_steps, self.cfg.obs_history_detached)
             state = state._replace(history=history)
             obs = hist.with_history(obs, history)
         return state, obs
@@ -301,7 +301,7 @@ class TrackingTask:
         if seen is not None and pstate is not None:  # what the drone believes replaces the privileged observation
             believed = task_observation(c, seen.quad, seen.tgt_pos_w, seen.tgt_vel_w, None, distance_m)
             obs = torch.where(pstate.active.unsqueeze(-1), believed, obs)
-        history = None if state.history is None else hist.push(state.history, obs, action)
+        history = None if state.history is None else hist.push(state.history, obs, action, c.obs_history_detached)
         nxt = TaskState(
             quad, time_s, action, episode_step, distance_m, state.noise_key, noise_step, redraw_step, pstate,
             world, history,
@@ -338,7 +338,7 @@ class TrackingTask:
             believed = self._believed_obs(reset_state, p_r)
             new_obs = torch.where((done & p_r.active).unsqueeze(-1), believed, new_obs)
         if history is not None:  # restarted agents begin a history of their new start
-            restarted = hist.fresh(new_obs, self.quad.hover_action, self.cfg.obs_history_steps)
+            restarted = hist.fresh(new_obs, self.quad.hover_action, c.obs_history_steps, c.obs_history_detached)
             history_r = torch.where(done.reshape(-1, 1, 1), restarted, history)
             reset_state = reset_state._replace(history=history_r)
             new_obs = hist.with_history(new_obs, history_r)

@@ -66,3 +66,39 @@ def test_history_needs_the_distance_layout() -> None:
         TaskConfig(obs_history_steps=2)
     with pytest.raises(ConfigError, match="obs_history_steps"):
         TaskConfig(obs_distance=True, obs_history_steps=99)
+
+
+def test_a_detached_history_holds_the_same_values_and_no_gradient() -> None:
+    """``obs_history_detached``: the observation is the same number for number, but BPTT does not run
+    back through the rows (neither the command just sent nor the own state it led to)."""
+    flows, rows = {}, {}
+    for detached in (False, True):
+        task = _task(obs_history_detached=detached)
+        state, _ = task.reset()
+        a = (task.quad.hover_action + torch.tensor([0.2, 0.1, 0.0, 0.05], dtype=torch.float64)).expand(4, 4)
+        a = a.clone().requires_grad_(True)
+        res = task.step(state, a, auto_reset=False)
+        res = task.step(res.state, task.quad.hover_action.expand(4, 4), auto_reset=False)
+        rows[detached] = res.obs[:, 18:].detach()
+        # Rows 0 and 1: the own state after the push (through the motion) and the push itself.
+        flows[detached] = res.obs[:, 18:].requires_grad
+        if res.obs[:, 18:].requires_grad:
+            (g,) = torch.autograd.grad(res.obs[:, 18:].sum(), a, allow_unused=True)
+            flows[detached] = g is not None and bool(g.abs().sum() > 0)
+    assert torch.equal(rows[False], rows[True])
+    assert flows[False] and not flows[True]
+    # The current observation still carries the gradient through the motion.
+    task = _task(obs_history_detached=True)
+    state, _ = task.reset()
+    a = task.quad.hover_action.expand(4, 4).clone().requires_grad_(True)
+    res = task.step(state, a, auto_reset=False)
+    assert res.obs[:, :18].requires_grad
+
+
+def test_a_detached_history_needs_a_history() -> None:
+    import pytest
+
+    from stabletracker.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="obs_history_detached=true needs obs_history_steps > 0"):
+        TaskConfig(obs_distance=True, obs_history_detached=True)
