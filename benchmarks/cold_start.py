@@ -2,9 +2,11 @@
 
 ``python benchmarks/cold_start.py [--preset quick] [--total-steps N] [--eager]`` runs
 ``stabletracker train --preset P --seed 0`` twice in fresh processes, the first with
-``TORCHINDUCTOR_CACHE_DIR`` pointed at an empty folder (what a user's first training pays:
-torch.compile lowers and builds every compiled region), the second with that folder as the
-first left it (torch's FX-graph and AOT-autograd caches: what every later training pays). It
+``TMPDIR`` and ``TORCHINDUCTOR_CACHE_DIR`` pointed at empty folders (what a user's first training
+on a fresh machine pays: torch.compile lowers and builds every compiled region, and inductor
+precompiles its C++ header, which it keeps under ``$TMPDIR/torchinductor_$USER`` whatever
+``TORCHINDUCTOR_CACHE_DIR`` says), the second with those folders as the first left them
+(torch's FX-graph and AOT-autograd caches: what every later training pays). It
 prints both wall times, their difference (the first run's compile overhead) and this machine's
 dense matmul GFLOP/s (machines differ ~10x); with ``--eager`` also a third run with
 ``compile_dynamics=false`` (nothing compiled). A figure only when nothing else runs on the machine.
@@ -24,7 +26,8 @@ from stabletracker.bench import matmul_gflops
 
 
 def timed_train(out: Path, cache: Path, preset: str, extra: list[str]) -> float:
-    env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": str(cache)}
+    (cache / "tmp").mkdir(parents=True, exist_ok=True)
+    env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": str(cache / "inductor"), "TMPDIR": str(cache / "tmp")}
     cmd = [sys.executable, "-m", "stabletracker", "train", "--preset", preset, "--seed", "0", "--out", str(out),
            "--quiet", *extra]  # fmt: skip
     t0 = time.perf_counter()

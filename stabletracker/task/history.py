@@ -32,11 +32,10 @@ def own_state(obs: Tensor) -> Tensor:
     return torch.cat([obs[:, a:b] for a, b in OWN_SLICES], dim=-1)
 
 
-def fresh(obs: Tensor, hover_action: Tensor, steps: int, detached: bool = False) -> Tensor:
+def fresh(obs: Tensor, hover_action: Tensor, steps: int) -> Tensor:
     """(N, steps, 10) history of agents that start now: every row the current own state and the
-    hover command (what a drone at rest has been doing); ``detached``: values only (no gradient)."""
-    if detached:
-        obs = obs.detach()
+    hover command (what a drone at rest has been doing). A start depends on no command, so a
+    fresh history carries no gradient to one, detached or not."""
     row = torch.cat((own_state(obs), hover_action.to(obs.dtype).expand(obs.shape[0], -1)), dim=-1)
     return row.unsqueeze(1).expand(-1, steps, -1).clone()
 

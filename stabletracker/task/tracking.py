@@ -194,7 +194,7 @@ class TrackingTask:
         """A fresh state with its history begun, and its observation."""
         obs = self.observe(state)
         if self.cfg.obs_history_steps:
-            history = hist.fresh(obs, self.quad.hover_action, self.cfg.obs_history_steps, self.cfg.obs_history_detached)
+            history = hist.fresh(obs, self.quad.hover_action, self.cfg.obs_history_steps)
             state = state._replace(history=history)
             obs = hist.with_history(obs, history)
         return state, obs
@@ -338,7 +338,7 @@ class TrackingTask:
             believed = self._believed_obs(reset_state, p_r)
             new_obs = torch.where((done & p_r.active).unsqueeze(-1), believed, new_obs)
         if history is not None:  # restarted agents begin a history of their new start
-            restarted = hist.fresh(new_obs, self.quad.hover_action, c.obs_history_steps, c.obs_history_detached)
+            restarted = hist.fresh(new_obs, self.quad.hover_action, c.obs_history_steps)
             history_r = torch.where(done.reshape(-1, 1, 1), restarted, history)
             reset_state = reset_state._replace(history=history_r)
             new_obs = hist.with_history(new_obs, history_r)
