@@ -107,12 +107,24 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
          "tests/test_sweep_gaps_trial.py", "tests/test_sweep_gaps_ray.py", "tests/algorithms/test_runs_gaps_folder.py",
          "tests/algorithms/test_runs_gaps_session.py", "tests/algorithms/test_runs_gaps_checkpoint.py"],
     ),
+    # The evaluation loop, and the planner in two parts: in one group (3,574 mutants) every
+    # surviving numeric mutant re-flew the planner's line runs. The numeric modules are judged by
+    # their unit tests alone (closed forms, finite differences, Wolfe conditions); what only a
+    # flight would catch counts as surviving there, and the planner's policy keeps the flights.
     "rollout": (
-        ["stabletracker/evaluation/rollout.py", "stabletracker/baselines/planner/cost.py",
-         "stabletracker/baselines/planner/minco.py", "stabletracker/baselines/planner/optimizer.py",
-         "stabletracker/baselines/planner/policy.py", "stabletracker/baselines/planner/prediction.py"],
-        ["tests/evaluation/test_rollout.py", "tests/evaluation/test_robust.py", "tests/baselines/test_planner.py",
-         "tests/baselines/test_follower.py"],
+        ["stabletracker/evaluation/rollout.py"],
+        ["tests/evaluation/test_rollout.py", "tests/evaluation/test_robust.py"],
+    ),
+    "planner": (
+        ["stabletracker/baselines/planner/cost.py", "stabletracker/baselines/planner/minco.py",
+         "stabletracker/baselines/planner/optimizer.py", "stabletracker/baselines/planner/prediction.py"],
+        ["tests/baselines/test_planner.py",
+         "--deselect=tests/baselines/test_planner.py::test_keeps_a_constant_velocity_target_inside_the_band",
+         "--deselect=tests/baselines/test_planner.py::test_flies_at_the_planned_height_above_the_target"],
+    ),
+    "planner-policy": (
+        ["stabletracker/baselines/planner/policy.py"],
+        ["tests/baselines/test_planner.py", "tests/baselines/test_follower.py"],
     ),
 }
 
