@@ -46,7 +46,8 @@ def test_a_checkpoint_holding_an_arbitrary_object_is_refused(tmp_path: Path, mon
     monkeypatch.setenv("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", force_unsafe)
     path = tmp_path / "checkpoint.pt"
     torch.save({"format_version": 1, "kind": "training", "where": PurePosixPath("/x")}, path)
-    assert _refusal(path) == f"{path}: not a readable checkpoint (a damaged PyTorch file: UnpicklingError)"
+    assert _refusal(path) == (f"{path}: not a readable checkpoint (a PyTorch file holding objects other than "
+                              "tensors and plain data, which the safe load refuses)")  # fmt: skip
 
 
 # ---------------------------------------------------------------------- what an unreadable file looks like

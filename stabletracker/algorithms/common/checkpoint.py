@@ -54,7 +54,9 @@ def describe_file(path: Path, exc: Exception) -> str:
         return "an empty file"
     if path.suffix.lower() == ".onnx":
         return "an ONNX model; give the policy.pt it was exported from"
-    if head.startswith(b"PK"):  # torch's zip format, damaged (e.g. truncated)
+    if head.startswith(b"PK"):  # torch's zip format: intact but refused, or damaged (e.g. truncated)
+        if str(exc).startswith("Weights only load failed"):  # torch's words for what its safe load refused
+            return "a PyTorch file holding objects other than tensors and plain data, which the safe load refuses"
         return f"a damaged PyTorch file: {type(exc).__name__}"
     if all(32 <= b < 127 or b in b"\t\r\n" for b in head):
         return "a text file, not a PyTorch file"
