@@ -98,7 +98,8 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
          "tests/algorithms/test_policyfile_gaps.py", "tests/algorithms/test_networks_gaps.py",
          "tests/algorithms/test_networks_gaps_trim.py", "tests/task/test_networks_gaps_history.py"],
     ),
-    "trim": (["stabletracker/evaluation/trim.py"], ["tests/evaluation/test_trim.py"]),
+    "trim": (["stabletracker/evaluation/trim.py"],
+             ["tests/evaluation/test_trim.py", "tests/evaluation/test_trim_gaps_print.py"]),
     "runs": (
         ["stabletracker/sweep.py", "stabletracker/algorithms/run_folder.py", "stabletracker/algorithms/session.py",
          "stabletracker/algorithms/common/checkpoint.py"],
