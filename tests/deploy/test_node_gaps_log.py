@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_node_gaps import ACTION, OBS, FakeController  # a fixed observation and action
 
 from stabletracker.deploy.log import FlightLog, read_log
 from stabletracker.deploy.node import FlyConfig, FlyNode
@@ -13,27 +14,6 @@ from stabletracker.deploy.policy import PolicyController
 from stabletracker.deploy.samples import TargetSample, VehicleSample
 
 SHIPPED = str(Path(__file__).resolve().parents[2] / "checkpoints" / "shac_quick")  # as conftest.py
-OBS = (np.arange(18) / 8).astype(np.float32)
-ACTION = np.array([0.5, -0.25, 0.125, 0.0], np.float32)
-
-
-class FakeThrustMap:
-    def setpoint(self, action):
-        return 0.5 + float(action[0]) / 4, np.asarray(action[1:], np.float64) * 2
-
-
-class FakeController:
-    """What the node uses of a PolicyController: a fixed observation and action."""
-
-    ctrl_dt_s, thrust_map = 0.03, FakeThrustMap()
-
-    def step(self, vehicle, target, target_vel):
-        return OBS.copy(), ACTION.copy()
-
-    def reset_memory(self):
-        pass
-
-
 class Link:
     def __init__(self) -> None:
         self.sent: list[tuple] = []
@@ -70,7 +50,7 @@ def test_each_cycle_and_event_is_logged_as_flown(tmp_path) -> None:
     clock, lines = Ticking(), []
     link = Link()
     log = FlightLog(tmp_path / "fly.jsonl")
-    n = FlyNode(FakeController(), link, FlyConfig(prestream_s=0.0, lockstep=True, offboard=True), log,
+    n = FlyNode(FakeController(dt_s=0.03), link, FlyConfig(prestream_s=0.0, lockstep=True, offboard=True), log,
                 clock=clock, say=lines.append)  # fmt: skip
     n.handle(TargetSample(clock.t, 0.0, np.array([3.0, 0.0, -1.0]), np.zeros(3)))
     n.handle(vehicle(1_500_000, clock.t))
