@@ -119,7 +119,8 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
     "planner": (
         ["stabletracker/baselines/planner/cost.py", "stabletracker/baselines/planner/minco.py",
          "stabletracker/baselines/planner/optimizer.py", "stabletracker/baselines/planner/prediction.py"],
-        ["tests/baselines/test_planner.py",
+        ["tests/baselines/test_planner.py", "tests/baselines/test_planner_gaps_numeric.py",
+         "tests/baselines/test_planner_gaps_linesearch.py", "tests/baselines/test_planner_gaps_lbfgs.py",
          "--deselect=tests/baselines/test_planner.py::test_keeps_a_constant_velocity_target_inside_the_band",
          "--deselect=tests/baselines/test_planner.py::test_flies_at_the_planned_height_above_the_target"],
     ),
