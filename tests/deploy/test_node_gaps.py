@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from test_node import Clock  # a settable clock at 100 s
 
 from stabletracker.deploy.node import FlyConfig, FlyNode, FlyReport
 from stabletracker.deploy.samples import TargetSample, VehicleSample
@@ -34,14 +35,6 @@ class FakeController:
 
     def reset_memory(self):
         self.resets += 1
-
-
-class Clock:
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
 
 
 class ScriptLink:

@@ -176,7 +176,7 @@ class SHAC:
             buf.obs.append(obs.detach())
             if cfg.privileged_critic:  # else the critic regresses on ``obs`` itself
                 with torch.no_grad():
-                    buf.critic_in.append(critic_observation(task, state, obs))
+                    buf.critic_in.append(self._critic_in(state, obs))
             buf.rew.append(res.reward.detach())
             buf.val.append(next_v.detach())
             buf.cut.append(cut)
