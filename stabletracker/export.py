@@ -1,8 +1,10 @@
 """Export a trained policy for onboard use: ONNX with the observation normaliser inside.
 
 The exported graph maps the raw 16-number observation (paper order, SI units) to the
-deterministic CTBR action in [-1, 1]^4, batch dimension dynamic. ``export_onnx`` checks the
-onnxruntime output against torch before it returns.
+deterministic CTBR action in [-1, 1]^4, batch dimension dynamic. A recurrent actor's graph also
+takes its hidden state ``memory`` (batch, memory_dim; zeros to begin, as every reset in training)
+and returns the next one, ``next_memory``, which the caller feeds back at the next step.
+``export_onnx`` checks the onnxruntime output against torch before it returns.
 """
 
 from __future__ import annotations
@@ -23,7 +25,10 @@ ONNX_OPSET = 17
 def export_onnx(checkpoint: str | Path, onnx_path: str | Path, check_atol: float = 1e-5) -> float:
     """Write ``onnx_path``; returns the max |onnxruntime - torch| on random observations."""
     actor = LearnedPolicy.load(checkpoint).actor.eval()
-    export_module(actor, {"obs": np.zeros((1, obs_dim_of(actor)), np.float32)}, ["action"], onnx_path, batch=True)
+    example = {"obs": np.zeros((1, obs_dim_of(actor)), np.float32)}
+    if actor.memory_dim:
+        example["memory"] = np.zeros((1, actor.memory_dim), np.float32)
+    export_module(actor, example, ["action", *(["next_memory"] if actor.memory_dim else [])], onnx_path, batch=True)
     err = max_abs_difference(actor, Path(onnx_path))
     if not err <= check_atol:
         raise StableTrackerError(f"ONNX output differs from torch by {err:.2e} (> {check_atol:.0e})")
@@ -73,15 +78,26 @@ def _random_obs(n: int, obs_dim: int, seed: int = 0) -> torch.Tensor:
     return obs
 
 
-def max_abs_difference(actor: torch.nn.Module, onnx_path: Path, n: int = 256) -> float:
+def max_abs_difference(actor: torch.nn.Module, onnx_path: Path, n: int = 256, steps: int = 8) -> float:
+    """max |onnxruntime - torch| over ``n`` random observations; for a recurrent actor over
+    ``steps`` steps of a sequence, each graph fed its own returned memory (action and memory)."""
     import onnxruntime as ort
 
     sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
-    obs = _random_obs(n, obs_dim_of(actor))
-    with torch.no_grad():
-        ref = actor(obs).numpy()
-    out = sess.run(None, {"obs": obs.numpy()})[0]
-    return float(np.abs(out - ref).max())
+    if not getattr(actor, "memory_dim", 0):
+        obs = _random_obs(n, obs_dim_of(actor))
+        with torch.no_grad():
+            ref = actor(obs).numpy()
+        return float(np.abs(sess.run(None, {"obs": obs.numpy()})[0] - ref).max())
+    err, mem_torch = 0.0, actor.initial_memory(n)
+    mem_onnx = mem_torch.numpy()
+    for k in range(steps):
+        obs = _random_obs(n, obs_dim_of(actor), seed=k)
+        with torch.no_grad():
+            ref, mem_torch = actor(obs, mem_torch)
+        out, mem_onnx = sess.run(None, {"obs": obs.numpy(), "memory": mem_onnx})
+        err = max(err, float(np.abs(out - ref.numpy()).max()), float(np.abs(mem_onnx - mem_torch.numpy()).max()))
+    return err
 
 
 def inference_latency(
@@ -90,6 +106,8 @@ def inference_latency(
     """Single-observation latency (median, p99, microseconds) in torch and onnxruntime."""
     actor = LearnedPolicy.load(checkpoint).actor.eval()
     obs = _random_obs(1, obs_dim_of(actor))
+    # A recurrent actor's inputs include its hidden state (zeros: the timing does not depend on it).
+    args = (obs, actor.initial_memory(1)) if actor.memory_dim else (obs,)
     results: dict[str, dict[str, float]] = {}
 
     def measure(fn) -> dict[str, float]:
@@ -104,13 +122,13 @@ def inference_latency(
         return {"median_us": float(np.median(arr)), "p99_us": float(np.percentile(arr, 99))}
 
     with torch.inference_mode():
-        results["torch"] = measure(lambda: actor(obs))
+        results["torch"] = measure(lambda: actor(*args))
     if onnx_path is not None:
         import onnxruntime as ort
 
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = 1
         sess = ort.InferenceSession(str(onnx_path), opts, providers=["CPUExecutionProvider"])
-        feed = {"obs": obs.numpy()}
+        feed = {name: x.numpy() for name, x in zip(("obs", "memory"), args, strict=False)}
         results["onnxruntime"] = measure(lambda: sess.run(None, feed))
     return results

@@ -17,6 +17,7 @@ from typing import Any, Protocol
 
 import torch
 
+from stabletracker.algorithms.common.networks import GaussianActor
 from stabletracker.algorithms.run_folder import RunFolder
 from stabletracker.algorithms.session import Session, run_metadata
 from stabletracker.task import TaskConfig, TrackingTask
@@ -26,7 +27,7 @@ HELDOUT_SEED = 987_654_321  # test-mode paths: random loops never used for train
 
 @torch.no_grad()
 def test_mode(
-    actor: torch.nn.Module, task_cfg: TaskConfig, steps: int, device: torch.device
+    actor: GaussianActor, task_cfg: TaskConfig, steps: int, device: torch.device
 ) -> dict[str, float]:
     """Deterministic policy on held-out random loops (same loops and starts every time), from
     level starts whatever the training task's ``start_tilt_max_deg``: this is the tracking
@@ -39,10 +40,14 @@ def test_mode(
         cfg, generator=torch.Generator(device=device).manual_seed(HELDOUT_SEED), device=device
     )
     state, obs = task.reset()
+    memory = actor.initial_memory(task.num_agents)  # a recurrent actor's hidden state
     rew, eh, ev, ed, lost = [], [], [], [], []
     for _ in range(steps):
-        res = task.step(state, actor(obs))
+        action, memory = actor.act(obs, memory)
+        res = task.step(state, action)
         state, obs = res.state, res.obs
+        done = (res.terminated | res.truncated).unsqueeze(-1)  # a crashed agent restarts: so does its memory
+        memory = torch.where(done, actor.initial_memory(task.num_agents), memory)
         e_h, e_v, e_d, lo = task.metrics(state)
         rew.append(res.reward), eh.append(e_h.abs()), ev.append(e_v.abs()), ed.append(e_d.abs())
         lost.append(lo.float())

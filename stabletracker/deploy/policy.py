@@ -53,34 +53,44 @@ def target_row(target: TargetSample, target_vel_ned_mps: np.ndarray) -> np.ndarr
 class CycleGraph(torch.nn.Module):
     """One vehicle's observation and the actor's action, as one module (traceable, ONNX-exportable).
 
-    Inputs: ``state`` (1, 13), ``target`` (1, 6), ``distance`` (1,) m; for a policy with memory
-    also ``history`` (1, k, 10), ``last_action`` (1, 4) and ``fresh`` (1,) (> 0: begin the history
-    from this state, as a reset in training does). Outputs the observation (1, obs_dim), the
-    deterministic action (1, 4) and, with memory, the history the observation carries (the next
-    cycle's input)."""
+    Inputs: ``state`` (1, 13), ``target`` (1, 6), ``distance`` (1,) m; for a policy with a
+    history also ``history`` (1, k, 10), ``last_action`` (1, 4) and ``fresh`` (1,) (> 0: begin the
+    history from this state, as a reset in training does); for a recurrent actor ``memory``
+    (1, memory_dim), its hidden state (zeros: begun afresh). Outputs the observation (1, obs_dim),
+    the deterministic action (1, 4) and then the next cycle's inputs: the history the observation
+    carries, the actor's next memory (each where the policy has it)."""
 
     def __init__(self, obs_keys: dict, hover_action: Tensor, actor: torch.nn.Module) -> None:
         super().__init__()
         self.use_distance = bool(obs_keys.get("obs_distance"))
         self.attitude = obs_keys.get("obs_attitude", "world")
         self.history_steps = int(obs_keys.get("obs_history_steps", 0))
+        self.memory_dim = int(getattr(actor, "memory_dim", 0))
         self.register_buffer("hover_action", hover_action.reshape(1, -1).float())
         self.actor = actor
 
-    def forward(self, state: Tensor, target: Tensor, distance: Tensor, history: Tensor | None = None,
-                last_action: Tensor | None = None, fresh: Tensor | None = None):  # fmt: skip
+    def forward(self, state: Tensor, target: Tensor, distance: Tensor, *carried_in: Tensor):
+        # ``carried_in``: history, last_action, fresh (with a history), then memory (with one);
+        # positional, so that a trace and an ONNX graph take exactly the inputs the policy has.
+        history, last_action, fresh = carried_in[:3] if self.history_steps else (None, None, None)
+        memory = carried_in[-1] if self.memory_dim else None
         zeros3 = torch.zeros(1, 3)  # rotor thrusts, command queue and drag: the observation never reads them
         quad = QuadState(state[:, 0:3], state[:, 3:7], state[:, 7:10], state[:, 10:13], torch.zeros(1, 4),
                          torch.zeros(1, 0, 4), zeros3, zeros3)  # fmt: skip
         obs = observation(quad, target[:, :3], target[:, 3:], None, distance if self.use_distance else None,
                           self.attitude)  # fmt: skip
-        if not self.history_steps:
-            return obs, self.actor(obs)
-        assert history is not None and last_action is not None and fresh is not None
-        begun = hist.fresh(obs, self.hover_action, self.history_steps)
-        history = torch.where(fresh.reshape(1, 1, 1) > 0, begun, hist.push(history, obs, last_action))
-        obs = hist.with_history(obs, history)
-        return obs, self.actor(obs), history
+        carried: tuple[Tensor, ...] = ()
+        if self.history_steps:
+            assert history is not None and last_action is not None and fresh is not None
+            begun = hist.fresh(obs, self.hover_action, self.history_steps)
+            history = torch.where(fresh.reshape(1, 1, 1) > 0, begun, hist.push(history, obs, last_action))
+            obs = hist.with_history(obs, history)
+            carried = (history,)
+        if not self.memory_dim:
+            return (obs, self.actor(obs), *carried)
+        assert memory is not None
+        action, memory = self.actor(obs, memory)
+        return (obs, action, *carried, memory)
 
 
 def _trace(module: torch.nn.Module, example: tuple[Tensor, ...]) -> torch.nn.Module:
@@ -123,6 +133,8 @@ class PolicyController:
         self.history_steps = self.graph.history_steps
         self._history: Tensor | None = None
         self._last_action: Tensor | None = None
+        self.memory_dim = self.graph.memory_dim  # a recurrent actor's hidden state, kept between cycles
+        self._memory: Tensor | None = None
         self._distance = np.array([distance_m], dtype=np.float32)
         self.runtime = runtime
         example = self._graph_inputs(np.zeros((1, STATE_DIM), np.float32), np.zeros((1, TARGET_DIM), np.float32))
@@ -141,6 +153,9 @@ class PolicyController:
             feed["history"] = np.zeros((1, k, hist.ROW_DIM), np.float32) if fresh else self._history.numpy()
             feed["last_action"] = np.zeros((1, 4), np.float32) if fresh else self._last_action.numpy()
             feed["fresh"] = np.array([1.0 if fresh else 0.0], np.float32)
+        if self.memory_dim:  # the actor's hidden state: zeros to begin (as every reset in training)
+            start = self._memory is None
+            feed["memory"] = np.zeros((1, self.memory_dim), np.float32) if start else self._memory.numpy()
         return feed
 
     def _onnx_session(self, graph: CycleGraph, example: dict[str, np.ndarray]):
@@ -152,7 +167,8 @@ class PolicyController:
 
         self._onnx_dir = tempfile.TemporaryDirectory(prefix="stabletracker_fly_")
         path = Path(self._onnx_dir.name) / "cycle.onnx"
-        outputs = ["obs", "action", "next_history"] if self.history_steps else ["obs", "action"]
+        outputs = ["obs", "action", *(["next_history"] if self.history_steps else []),
+                   *(["next_memory"] if self.memory_dim else [])]  # fmt: skip
         self._onnx_inputs = export_module(graph, example, outputs, path)  # what each cycle may feed
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = opts.inter_op_num_threads = 1
@@ -174,9 +190,11 @@ class PolicyController:
                 out = list(self._graph(*(torch.from_numpy(v) for v in feed.values())))
         if self.history_steps:
             self._history, self._last_action = out[2], out[1]
+        if self.memory_dim:
+            self._memory = out[-1]
         return out[0][0].numpy(), out[1][0].numpy()
 
     def reset_memory(self) -> None:
-        """Forget the history: the next observation begins it as a reset in training does (on
-        engage: what happened before the policy flew is not its own past)."""
-        self._history, self._last_action = None, None
+        """Forget the history and the actor's hidden state: the next observation begins them as a
+        reset in training does (on engage: what happened before the policy flew is not its own past)."""
+        self._history, self._last_action, self._memory = None, None, None

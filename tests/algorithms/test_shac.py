@@ -289,7 +289,9 @@ def test_test_mode_starts_level_whatever_the_training_starts() -> None:
     from stabletracker.algorithms.runner import test_mode
 
     torch.manual_seed(0)
-    actor = torch.nn.Sequential(torch.nn.Linear(16, 4), torch.nn.Tanh())
+    from stabletracker.algorithms.common.networks import GaussianActor
+
+    actor = GaussianActor(16, 4, (8,))
     cfg = preset("tiny").task
     level = test_mode(actor, cfg, 20, torch.device("cpu"))
     banked = test_mode(actor, dataclasses.replace(cfg, start_tilt_max_deg=90.0), 20, torch.device("cpu"))

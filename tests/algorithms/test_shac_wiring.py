@@ -72,6 +72,7 @@ def _shac_on(task: ScriptedTask, x0: torch.Tensor, value: float, **cfg) -> SHAC:
     algo = SHAC(dataclasses.replace(preset("tiny"), **cfg), seed=0)
     algo.task = task
     algo.state, algo.obs = _toy_state(x0), torch.zeros(task.num_agents, OBS_DIM)
+    algo.memory = algo.actor.initial_memory(task.num_agents)  # the actor's per agent: of this task's agents
     algo.target_critic = ConstantCritic(value)
     return algo
 

@@ -173,20 +173,92 @@ class GaussianActor(nn.Module):
             parts.append(obs[..., z + 1 :])
         return torch.cat(parts, -1)
 
+    # Numbers of the actor's memory between steps (a recurrent actor's hidden state): none here.
+    memory_dim = 0
+
+    def initial_memory(self, n: int) -> Tensor:
+        """(n, memory_dim) the memory of agents that start now (zeros: what a reset restores)."""
+        return self.action_bias.new_zeros(n, self.memory_dim)
+
     def mean_pre_tanh(self, obs: Tensor) -> Tensor:
         if self.trim_shift_m.numel():
             obs = self._trimmed(obs)
         return self.net(self.norm(obs)) + self.action_bias
 
+    def mean_step(self, obs: Tensor, memory: Tensor) -> tuple[Tensor, Tensor]:
+        """(pre-tanh mean (N, act_dim), memory after this step (N, memory_dim)) for ``obs`` seen
+        with ``memory``: the one call every caller that carries memory makes (memoryless: the
+        memory passes through unchanged)."""
+        return self.mean_pre_tanh(obs), memory
+
     def forward(self, obs: Tensor) -> Tensor:
         """Deterministic (mean) action in [-1, 1]: what evaluation and export use."""
-        return torch.tanh(self.mean_pre_tanh(obs))
+        return self.squash(self.mean_pre_tanh(obs))
+
+    def act(self, obs: Tensor, memory: Tensor) -> tuple[Tensor, Tensor]:
+        """(deterministic action, next memory): :meth:`forward` for an actor with memory."""
+        mu, memory = self.mean_step(obs, memory)
+        return self.squash(mu), memory
+
+    def squash(self, mu: Tensor) -> Tensor:
+        """The output map of the deterministic action (tanh; ClippedMeanActor clips)."""
+        return torch.tanh(mu)
 
     def sample(self, obs: Tensor, generator: torch.Generator | None = None) -> Tensor:
         """Reparameterised sample tanh(mu + sigma eps): differentiable w.r.t. the parameters."""
-        mu = self.mean_pre_tanh(obs)
+        return self.sample_step(obs, self.action_bias.new_zeros(obs.shape[0], 0), generator)[0]
+
+    def sample_step(
+        self, obs: Tensor, memory: Tensor, generator: torch.Generator | None = None
+    ) -> tuple[Tensor, Tensor]:
+        """(reparameterised sample tanh(mu + sigma eps), next memory): what training acts with."""
+        mu, memory = self.mean_step(obs, memory)
         eps = torch.randn(mu.shape, generator=generator, device=mu.device, dtype=mu.dtype)
-        return torch.tanh(mu + self.log_std.clamp(-5.0, 0.5).exp() * eps)
+        return torch.tanh(mu + self.log_std.clamp(-5.0, 0.5).exp() * eps), memory
+
+
+class RecurrentActor(GaussianActor):
+    """The Gaussian actor with a GRU memory (as RAPTOR's policy, Eschmann et al. 2025;
+    docs/sources.md): at each step a GRU cell reads the normalised observation into its hidden
+    state h (``memory_dim`` numbers), and the MLP maps [normalised observation, h] to the mean.
+    From how its own motion answered its commands the state can hold what one observation cannot
+    show: the delay, the motor lag, the thrust per command. BPTT runs through h inside a window;
+    the trainer zeroes it at every reset and cuts its graph between windows (shac/trainer.py).
+
+    Called as ``actor(obs, memory) -> (action, next memory)`` (so that the ONNX graph takes and
+    returns the hidden state); the trim acts on the observation before both, as for its parent."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden: tuple[int, ...],
+        memory_dim: int,
+        init_std: float = 0.2,
+        action_bias: Tensor | None = None,
+        layer_norm: bool = True,
+    ) -> None:
+        super().__init__(obs_dim + memory_dim, act_dim, hidden, init_std, action_bias, layer_norm)
+        self.norm = RunningNorm(obs_dim)  # of the observation alone: h is already of order 1
+        self.memory_dim = memory_dim
+        self.gru = nn.GRUCell(obs_dim, memory_dim)
+
+    def mean_pre_tanh(self, obs: Tensor) -> Tensor:
+        raise TypeError("a recurrent actor needs its memory: call mean_step(obs, memory)")
+
+    def sample(self, obs: Tensor, generator: torch.Generator | None = None) -> Tensor:
+        raise TypeError("a recurrent actor needs its memory: call sample_step(obs, memory)")
+
+    def mean_step(self, obs: Tensor, memory: Tensor) -> tuple[Tensor, Tensor]:
+        if self.trim_shift_m.numel():
+            obs = self._trimmed(obs)
+        x = self.norm(obs)
+        memory = self.gru(x, memory.to(x.dtype))
+        return self.net(torch.cat((x, memory), -1)) + self.action_bias, memory
+
+    def forward(self, obs: Tensor, memory: Tensor) -> tuple[Tensor, Tensor]:  # type: ignore[override]
+        """(deterministic action in [-1, 1], next memory): what evaluation, export and fly use."""
+        return self.act(obs, memory)
 
 
 class Critic(nn.Module):

@@ -10,7 +10,7 @@ import torch
 from torch import Tensor
 
 from stabletracker.algorithms.common.checkpoint import load_checkpoint, save_atomic
-from stabletracker.algorithms.common.networks import GaussianActor
+from stabletracker.algorithms.common.networks import GaussianActor, RecurrentActor
 from stabletracker.config import from_dict, to_dict
 from stabletracker.dynamics import Airframe
 from stabletracker.errors import ConfigError, StableTrackerError
@@ -21,8 +21,8 @@ class ClippedMeanActor(GaussianActor):
     """Deterministic action = the Gaussian mean clipped to [-1, 1] instead of squashed by tanh:
     what an unsquashed Gaussian policy (SB3's PPO) executes. Same weights layout as its parent."""
 
-    def forward(self, obs: Tensor) -> Tensor:
-        return self.mean_pre_tanh(obs).clamp(-1.0, 1.0)
+    def squash(self, mu: Tensor) -> Tensor:
+        return mu.clamp(-1.0, 1.0)
 
 
 SQUASH_ACTORS: dict[str, type[GaussianActor]] = {"tanh": GaussianActor, "clip": ClippedMeanActor}
@@ -49,6 +49,7 @@ def save_policy(
             "obs_dim": task_cfg.obs_dim,
             "act_dim": ACT_DIM,
             "squash": squash,
+            **({"memory_dim": actor.memory_dim} if actor.memory_dim else {}),  # a GRU actor's hidden size
             "state_dict": {k: v.detach().cpu() for k, v in actor.state_dict().items()},
             **({"trim": trim_record(actor)} if actor.trim_shift_m.numel() else {}),
             "task": to_dict(task_cfg),
@@ -107,11 +108,14 @@ def actor_from_policy_file(data: dict[str, Any]) -> GaussianActor:
     squash = data.get("squash", "tanh")  # files written before the key existed are tanh
     if squash not in SQUASH_ACTORS:
         raise StableTrackerError(f"unknown policy output '{squash}' (known: {', '.join(SQUASH_ACTORS)})")
+    memory_dim = data.get("memory_dim", 0)  # files without the key: memoryless
+    if memory_dim and squash != "tanh":
+        raise StableTrackerError(f"a recurrent policy has a tanh output, this file says '{squash}'")
     try:
-        actor = SQUASH_ACTORS[squash](
-            data["obs_dim"], data["act_dim"], tuple(data["hidden"]), layer_norm=data["layer_norm"]
-        )
-    except (KeyError, TypeError, ValueError) as exc:  # a hand-made or foreign dict
+        shape = (data["obs_dim"], data["act_dim"], tuple(data["hidden"]))
+        actor = (RecurrentActor(*shape, int(memory_dim), layer_norm=data["layer_norm"]) if memory_dim
+                 else SQUASH_ACTORS[squash](*shape, layer_norm=data["layer_norm"]))  # fmt: skip
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:  # a hand-made or foreign dict
         raise StableTrackerError(f"policy file lacks or has a malformed network field ({exc!r})") from None
     try:
         actor.load_state_dict(data["state_dict"])
@@ -157,6 +161,7 @@ class LearnedPolicy:
         self.obs_keys = {k: self.task.get(k, d) for k, d in OBSERVATION_KEYS.items()}
         # True when the file's stored airframe matched what its name resolves to at load time.
         self.same_airframe = False
+        self.memory: Tensor | None = None  # a recurrent actor's hidden state, one row per run (reset)
 
     # The evaluator pads the batch to whole blocks of this many runs (evaluation/rollout.py): a
     # multiple of every CPU vector width in floats (8 AVX2, 16 AVX-512), so results do not
@@ -186,8 +191,10 @@ class LearnedPolicy:
         policy.same_airframe = same_airframe
         return policy
 
-    def reset(self, task: TrackingTask, state: TaskState) -> None:  # noqa: ARG002 - stateless
-        return None
+    def reset(self, task: TrackingTask, state: TaskState) -> None:  # noqa: ARG002
+        """Begin every run afresh: a recurrent actor's memory back to its start (zeros)."""
+        n = max(state.prev_action.shape[0], BATCH_INVARIANT_ROWS)  # the padded rows carry memory too
+        self.memory = self.actor.initial_memory(n).to(state.prev_action.device)
 
     @torch.no_grad()
     def act(self, task: TrackingTask, state: TaskState, obs: Tensor) -> Tensor:  # noqa: ARG002
@@ -195,4 +202,9 @@ class LearnedPolicy:
         n = x.shape[0]
         if n < BATCH_INVARIANT_ROWS:  # see the constant: pad with zero rows, keep the real ones
             x = torch.cat((x, x.new_zeros(BATCH_INVARIANT_ROWS - n, x.shape[1])))
-        return self.actor(x)[:n].to(obs.dtype)
+        if not self.actor.memory_dim:
+            return self.actor(x)[:n].to(obs.dtype)
+        if self.memory is None or self.memory.shape[0] != x.shape[0]:
+            raise StableTrackerError("a recurrent policy acts only after reset() for this batch")
+        action, self.memory = self.actor.act(x, self.memory)
+        return action[:n].to(obs.dtype)

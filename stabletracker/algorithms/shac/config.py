@@ -14,6 +14,8 @@ from stabletracker.task.presets import quick_task
 from stabletracker.task.randomisation import RandomisationConfig
 from stabletracker.task.sensing import SensorConfig
 
+MAX_MEMORY_DIM = 1024  # GRU units: past this a typo, not a recipe
+
 
 @dataclass(frozen=True)
 class SHACConfig:
@@ -26,6 +28,10 @@ class SHACConfig:
     gamma: float = 0.99
     td_lambda: float = 0.95
     actor_hidden: tuple[int, ...] = (512, 512, 512)
+    # > 0: a recurrent actor, a GRU of this many hidden units before the MLP (networks.py,
+    # RecurrentActor), its state carried through each BPTT window and zeroed at every reset.
+    # 0: the memoryless MLP actor (the paper's).
+    actor_memory_dim: int = 0
     critic_hidden: tuple[int, ...] = (512, 512, 512)
     layer_norm: bool = True
     init_std: float = 0.2  # initial policy std (pre-tanh)
@@ -83,6 +89,9 @@ class SHACConfig:
         if self.trim_range and not (self.task.obs_distance and self.task.distance_range_m is not None):
             # the range trim asks for another d: only a policy that observes d, trained over a range of it
             raise ConfigError("trim_range=true needs task.obs_distance=true and a task.distance_range_m")
+        if not 0 <= self.actor_memory_dim <= MAX_MEMORY_DIM:
+            raise ConfigError(f"actor_memory_dim must lie in [0, {MAX_MEMORY_DIM}] (0: no memory), "
+                              f"got {self.actor_memory_dim}")  # fmt: skip
         self._check_optimiser()
         for name in ("checkpoint_every_steps", "test_every_steps", "test_steps", "max_bad_updates"):
             if getattr(self, name) < 1:

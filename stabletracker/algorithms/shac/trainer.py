@@ -22,7 +22,7 @@ from torch import Tensor
 from stabletracker import records
 from stabletracker.algorithms.common import distributed as ddp
 from stabletracker.algorithms.common.checkpoint import save_atomic
-from stabletracker.algorithms.common.networks import Critic, GaussianActor, RunningNorm
+from stabletracker.algorithms.common.networks import Critic, GaussianActor, RecurrentActor, RunningNorm
 from stabletracker.algorithms.common.policy import save_policy
 from stabletracker.algorithms.shac.config import SHACConfig
 from stabletracker.algorithms.shac.legacy import listed_task_state
@@ -73,6 +73,7 @@ class Window:
     done: int = 0  # episode ends in the window
     state: TaskState | None = None  # after the last step (graph live)
     last_obs: Tensor | None = None
+    memory: Tensor | None = None  # the actor's memory after the last step (graph live)
 
 
 class SHAC:
@@ -94,8 +95,11 @@ class SHAC:
         # caller's global random state.
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
-            self.actor = GaussianActor(
-                cfg.task.obs_dim, ACT_DIM, cfg.actor_hidden, cfg.init_std, hover, cfg.layer_norm
+            self.actor = (
+                RecurrentActor(cfg.task.obs_dim, ACT_DIM, cfg.actor_hidden, cfg.actor_memory_dim, cfg.init_std,
+                               hover, cfg.layer_norm)  # fmt: skip
+                if cfg.actor_memory_dim
+                else GaussianActor(cfg.task.obs_dim, ACT_DIM, cfg.actor_hidden, cfg.init_std, hover, cfg.layer_norm)
             ).to(self.device)
             critic_in = critic_dim(cfg.task) if cfg.privileged_critic else cfg.task.obs_dim
             self.critic = Critic(critic_in, cfg.critic_hidden, cfg.layer_norm).to(self.device)
@@ -116,6 +120,8 @@ class SHAC:
         self.policy_gen = torch.Generator(device=self.device).manual_seed(seed_r + 1)
         self.shuffle_gen = torch.Generator(device=self.device).manual_seed(seed_r + 2)
         self.state, self.obs = self.task.reset()
+        # The actor's memory per agent (a recurrent actor's hidden state; (N, 0) without one).
+        self.memory = self.actor.initial_memory(self.task.num_agents)
         self.actor.norm.update(self.obs)
         if cfg.privileged_critic:
             self.critic_norm.update(self._critic_in(self.state, self.obs))
@@ -152,12 +158,13 @@ class SHAC:
         cfg, task, n = self.cfg, self.task, self.task.num_agents
         gamma = cfg.gamma
         state, obs = grad_leaves(task.cut(self.state)), self.obs.detach()
+        memory = self.memory.detach()  # the window's graph begins here, as the state's does
         rew_acc = torch.zeros(n, device=self.device)
         discount = torch.ones(n, device=self.device)
         loss = torch.zeros((), device=self.device)
         buf = Window()
         for t in range(cfg.horizon):
-            action = self.actor.sample(obs, self.policy_gen)
+            action, memory = self.actor.sample_step(obs, memory, self.policy_gen)
             res = task.step(state, action)
             next_v = (
                 self.target_critic(self.critic_norm(self._critic_in(res.final_state, res.final_obs)))
@@ -184,7 +191,9 @@ class SHAC:
             buf.terms = term_means if buf.terms is None else buf.terms + term_means
             buf.done += int(done.sum())
             state, obs = _decay_gradient(res.state, cfg.gradient_decay), res.obs
-        buf.state, buf.last_obs = state, obs
+            # An agent that restarted begins its memory afresh: nothing of the last episode is its past.
+            memory = torch.where(done.unsqueeze(-1), self.actor.initial_memory(n), memory)
+        buf.state, buf.last_obs, buf.memory = state, obs, memory
         return loss / (cfg.horizon * n), buf
 
     def window(self) -> dict[str, float]:
@@ -213,6 +222,7 @@ class SHAC:
             self.actor_opt.step()
             self.bad_updates = 0
         self.state, self.obs = task.cut(state), obs.detach()
+        self.memory = buf.memory.detach()
 
         obs_all = torch.stack(buf.obs)
         critic_all = torch.stack(buf.critic_in) if cfg.privileged_critic else obs_all
@@ -308,6 +318,7 @@ class SHAC:
             # Every field of the state record, nested records as dicts (stabletracker/records.py).
             "task_state": records.to_tree(self.state),
             "obs": self.obs,
+            **({"memory": self.memory} if self.actor.memory_dim else {}),
             "target": {
                 "pos_w": tgt.pos_w,
                 "vel_w": tgt.vel_w,
@@ -346,6 +357,8 @@ class SHAC:
         self.state = records.from_tree(TaskState, ts if isinstance(ts["quad"], dict) else listed_task_state(ts, c))
         self.task.agent_keys = self.state.noise_key
         self.obs = data["obs"]
+        if self.actor.memory_dim:
+            self.memory = data["memory"]
         t = dict(data["target"])
         t["names"] = tuple(t["names"])
         self.task.target = SampledTrajectory(**t)
