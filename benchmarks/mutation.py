@@ -114,7 +114,8 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
     # flight would catch counts as surviving there, and the planner's policy keeps the flights.
     "rollout": (
         ["stabletracker/evaluation/rollout.py"],
-        ["tests/evaluation/test_rollout.py", "tests/evaluation/test_robust.py"],
+        ["tests/evaluation/test_rollout.py", "tests/evaluation/test_robust.py",
+         "tests/evaluation/test_rollout_gaps.py", "tests/evaluation/test_rollout_gaps_world.py"],
     ),
     "planner": (
         ["stabletracker/baselines/planner/cost.py", "stabletracker/baselines/planner/minco.py",

@@ -128,24 +128,29 @@ RISE_FRACTION = 0.9  # rise time: the range has covered 90 % of a change of d
 SETTLE_BAND_FRACTION = 0.1  # settling time: the range stays within 10 % of the change of d
 
 
-def distance_responses(e_d_m: np.ndarray, desired_m: np.ndarray,
-                       dt_s: float) -> list[list[dict[str, float | None]]]:  # fmt: skip
+def distance_responses(e_d_m: np.ndarray, desired_m: np.ndarray, dt_s: float,
+                       start_m: np.ndarray | None = None) -> list[list[dict[str, float | None]]]:  # fmt: skip
     """Response of the range to each change of the desired distance, per run.
 
     ``e_d_m`` and ``desired_m`` are (B, T), sample k at time (k + 1) dt (after control step k);
-    the range is ``e_d + desired``. For a change from d0 to d1 at sample k: ``rise_s``, time from
+    the range is ``e_d + desired``. ``start_m`` (B,): the distance each run started at (a
+    schedule entry at t = 0 is a change from it; None: the first sample's, no change at 0).
+    For a change from d0 to d1 at sample k: ``rise_s``, time from
     the change until the range first covers 90 % of d1 - d0; ``settle_s``, time until it enters
     the band |range - d1| <= 0.1 |d1 - d0| for good (up to the next change or the end). None when
     never reached (JSON null: a result, not a number gone wrong; NaN is no JSON).
     """
     out: list[list[dict[str, float | None]]] = []
-    for e_d, d in zip(np.asarray(e_d_m), np.asarray(desired_m), strict=True):
+    desired_m = np.asarray(desired_m)
+    starts = desired_m[:, 0] if start_m is None else np.asarray(start_m, dtype=np.float64)
+    for e_d, d, d_start in zip(np.asarray(e_d_m), desired_m, starts, strict=True):
         rng = e_d + d
-        changes = np.flatnonzero(np.diff(d) != 0) + 1
+        before = np.concatenate(([d_start], d[:-1]))  # the desired distance before each sample's step
+        changes = np.flatnonzero(d != before)
         ends = [*changes[1:], len(d)] if changes.size else []
         rows = []
         for k, end in zip(changes, ends, strict=True):
-            d0, d1 = float(d[k - 1]), float(d[k])
+            d0, d1 = float(before[k]), float(d[k])
             seg = rng[k:end]
             progress = (seg - d0) / (d1 - d0)
             rise = np.flatnonzero(progress >= RISE_FRACTION)

@@ -89,7 +89,8 @@ class EvalResult:
     def summary(self, window_s: float = 0.5) -> list[dict]:
         t = lambda x: torch.as_tensor(x)  # noqa: E731
         s = summarize(t(self.e_h), t(self.e_v), t(self.e_d), t(self.lost), self.dt_s, window_s)
-        responses = distance_responses(self.e_d, self.desired_distance_m, self.dt_s)
+        start_m = np.array([spec.distance_m for spec in self.specs], dtype=np.float64)
+        responses = distance_responses(self.e_d, self.desired_distance_m, self.dt_s, start_m)
         runs = []
         for i, spec in enumerate(self.specs):
             runs.append(

@@ -231,7 +231,9 @@ def evaluate(
     bar = Progress(f"eval {policy.name} ({len(specs)} runs)", steps) if progress else None
     with torch.no_grad():
         for k in range(steps):
-            if k and not torch.equal(desired[k], desired[k - 1]):  # a scheduled change: observed next
+            # A scheduled change (at t = 0 too: a step from the start distance) is in force from
+            # its step and observed at the next, as a change of d in flight would be.
+            if not torch.equal(desired[k], desired[k - 1] if k else state.distance_m):
                 state = state._replace(distance_m=desired[k])
             action = policy.act(task, state, obs)
             res = task.step(state, action, auto_reset=False)

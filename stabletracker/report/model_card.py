@@ -107,7 +107,9 @@ def model_card(name: str, policy_file: dict[str, Any], config: dict[str, Any], s
     lines = [
         f"# Model card: {name}",
         "",
-        f"- algorithm: {policy_file['algo']}, actor {'x'.join(map(str, policy_file['hidden']))} ELU"
+        f"- algorithm: {policy_file['algo']}, actor "
+        f"{'GRU ' + str(policy_file['memory_dim']) + ' units, then ' if policy_file.get('memory_dim') else ''}"
+        f"{'x'.join(map(str, policy_file['hidden']))} ELU"
         f"{' + LayerNorm' if policy_file['layer_norm'] else ''}, "
         f"{'tanh-squashed' if policy_file.get('squash', 'tanh') == 'tanh' else 'clipped'} CTBR output",
         f"- produced by: `{meta.get('command', '?')}`",

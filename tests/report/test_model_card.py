@@ -137,3 +137,18 @@ def test_the_card_states_the_range_trim_when_the_policy_has_one() -> None:
     ranged = {**policy, "trim": {**vertical, "range_m": [0.0, -0.25, 0.0, 0.3, 0.0]}}
     assert "range trim (`trim --range`): the observed desired distance is moved by +0.000 m at 1 m, -0.250 m at 2 m" \
         in card(ranged)
+
+
+def test_the_card_names_a_recurrent_actors_memory(run_dir: Path, tmp_path: Path, cli) -> None:
+    import torch
+
+    data = torch.load(run_dir / "policy.pt", weights_only=True)
+    assert "memory_dim" not in data
+    code, _, err = cli(["ship", str(run_dir), "--out", str(tmp_path / "mlp")])
+    assert code == 0, err
+    assert "- algorithm: shac, actor 256x256 ELU + LayerNorm" in (tmp_path / "mlp" / "MODEL_CARD.md").read_text()
+    torch.save({**data, "memory_dim": 32}, run_dir / "policy.pt")  # the card reads the file's record
+    code, _, err = cli(["ship", str(run_dir), "--out", str(tmp_path / "gru")])
+    assert code == 0, err
+    card = (tmp_path / "gru" / "MODEL_CARD.md").read_text()
+    assert "- algorithm: shac, actor GRU 32 units, then 256x256 ELU + LayerNorm" in card
