@@ -103,20 +103,28 @@ def mlp_forward_flops(dims: tuple[int, ...]) -> float:
     return float(sum(2 * a * b for a, b in zip(dims[:-1], dims[1:], strict=True)))
 
 
-def actor_flops_per_agent_step(hidden: tuple[int, ...], obs_dim: int = 16, act_dim: int = 4) -> float:
-    """Forward + backward FLOPs of the actor MLP per agent-step: backward ~ 2x forward."""
-    return 3 * mlp_forward_flops((obs_dim, *hidden, act_dim))
+def actor_flops_per_agent_step(hidden: tuple[int, ...], obs_dim: int = 16, act_dim: int = 4,
+                               memory_dim: int = 0) -> float:  # fmt: skip
+    """Forward + backward FLOPs of the actor per agent-step: backward ~ 2x forward. A recurrent
+    actor (``memory_dim`` GRU units) adds its cell's three gates on [observation, h] and feeds h
+    to the MLP too."""
+    gru = 2 * 3 * memory_dim * (obs_dim + memory_dim)
+    return 3 * (mlp_forward_flops((obs_dim + memory_dim, *hidden, act_dim)) + gru)
 
 
 def network_flops_per_agent_step(cfg, act_dim: int = 4) -> float:
     """All matmul FLOPs one SHAC agent-step costs: the actor forward + backward, the target
     critic on the live next observation (forward + input gradient, ~2x forward) and the critic
     regression (``critic_iterations`` forward + backward passes over every sample); the
-    observation width is the config's task's (16, or 18 distance-conditioned)."""
+    observation width is the config's task's (16, or 18 distance-conditioned), the critic's input
+    the privileged one with ``privileged_critic``."""
+    from stabletracker.task.privileged import critic_dim
+
     obs_dim = cfg.task.obs_dim
-    total = actor_flops_per_agent_step(cfg.actor_hidden, obs_dim, act_dim)
+    total = actor_flops_per_agent_step(cfg.actor_hidden, obs_dim, act_dim, cfg.actor_memory_dim)
     if cfg.use_critic:
-        critic = mlp_forward_flops((obs_dim, *cfg.critic_hidden, 1))
+        critic_in = critic_dim(cfg.task) if cfg.privileged_critic else obs_dim
+        critic = mlp_forward_flops((critic_in, *cfg.critic_hidden, 1))
         total += 2 * critic + cfg.critic_iterations * 3 * critic
     return total
 
@@ -138,10 +146,14 @@ def _window_phases(algo) -> dict[str, float]:
     algo.actor_opt.zero_grad(set_to_none=True)
     out["backward"] = _timed(loss.backward)
     obs, rew, val, cut = (torch.stack(getattr(buf, k)) for k in ("obs", "rew", "val", "cut"))
-    out["critic"] = _timed(lambda: algo._update_critic(obs, rew, val, cut)) if algo.cfg.use_critic else 0.0
+    critic_in = torch.stack(buf.critic_in) if algo.cfg.privileged_critic else obs
+    out["critic"] = _timed(lambda: algo._update_critic(critic_in, rew, val, cut)) if algo.cfg.use_critic else 0.0
 
     def actor_only() -> None:
-        total = sum(algo.actor.sample(o, algo.policy_gen).sum() for o in obs)
+        total, memory = 0.0, algo.actor.initial_memory(obs.shape[1])
+        for o in obs:  # a recurrent actor's memory carried, as in the window
+            action, memory = algo.actor.sample_step(o, memory, algo.policy_gen)
+            total = total + action.sum()
         total.backward()
 
     out["actor_alone"] = _timed(actor_only)
@@ -167,13 +179,14 @@ def run_training_benchmark(presets: Iterable[str] = ("quick", "paper"), windows:
             algo.window()
         window_s = (time.perf_counter() - t0) / windows
         sps = cfg.steps_per_window / window_s
-        bound = gflops * 1e9 / actor_flops_per_agent_step(cfg.actor_hidden, cfg.task.obs_dim)
+        bound = gflops * 1e9 / actor_flops_per_agent_step(cfg.actor_hidden, cfg.task.obs_dim, 4, cfg.actor_memory_dim)
         net_bound = gflops * 1e9 / network_flops_per_agent_step(cfg)
         phases = _window_phases(algo)
         row = {"preset": name, "agent_steps_per_s": sps, "actor_bound": bound, "network_bound": net_bound}
         rows.append({**row, "window_s": window_s, **{f"{k}_s": v for k, v in phases.items()}})
         print(
             f"{name:>6}: {sps:9.0f} agent-steps/s ({cfg.task.num_agents} agents, actor "
+            f"{f'GRU {cfg.actor_memory_dim} + ' if cfg.actor_memory_dim else ''}"
             f"{'x'.join(map(str, cfg.actor_hidden))}); actor-matmul bound {bound:9.0f} -> "
             f"{100 * sps / bound:4.1f} % of it; bound of all networks (actor + critics) "
             f"{net_bound:9.0f} -> {100 * sps / net_bound:4.1f} %",

@@ -39,3 +39,12 @@ def test_training_benchmark_reports_each_phase(capsys):
     out = capsys.readouterr().out
     assert "tiny:" in out and "critic regression" in out and "the actor alone" in out
 
+
+
+def test_a_recurrent_actors_flops_count_its_gru_cell_by_hand() -> None:
+    from stabletracker.bench import actor_flops_per_agent_step
+
+    # GRU of 3 units on 2 inputs: 3 gates x 3 x (2 + 3) multiply-adds = 45, 90 FLOPs; the MLP
+    # (2 + 3) -> 8 -> 1: 2 (5 x 8 + 8 x 1) = 96; forward + backward = 3 x (96 + 90).
+    assert actor_flops_per_agent_step((8,), 2, 1, memory_dim=3) == 3 * (96 + 90)
+    assert actor_flops_per_agent_step((8,), 2, 1) == 3 * 2 * (2 * 8 + 8 * 1)

@@ -1,7 +1,7 @@
-seed: 1
-command: 'stabletracker train --preset robust --seed 1 --out runs/sweep_robust5/s1
-  [in: stabletracker sweep --preset robust --seeds 0-9 --jobs 2 --threads 1 --out
-  runs/sweep_robust5]'
+seed: 2
+command: 'stabletracker train --preset robust --seed 2 --out runs/sweep_gru/s2 actor_memory_dim=32
+  privileged_critic=True [in: stabletracker sweep --preset robust --seeds 1-7,9 --jobs
+  2 --threads 1 actor_memory_dim=32 privileged_critic=true --out runs/sweep_gru]'
 airframe_record:
   name: visfly
   parameters:
@@ -82,6 +82,7 @@ task:
     image_slow_speed_mps: 1.5
     image_fast_speed_mps: 2.5
     relative_velocity: 0.02
+    relative_velocity_slow: 0.0
     ground: 1.0
     ground_margin_m: 0.5
     ground_lookahead_s: 0.5
@@ -167,6 +168,7 @@ task:
     - 0.15
     harsh_fraction: 0.0
   obs_history_steps: 0
+  obs_history_detached: false
   agile_fraction: 0.25
   agile:
     speed_max_mps: 5.0
@@ -195,6 +197,7 @@ td_lambda: 0.95
 actor_hidden:
 - 256
 - 256
+actor_memory_dim: 32
 critic_hidden:
 - 256
 - 256
@@ -214,6 +217,7 @@ critic_iterations: 2
 critic_minibatches: 4
 target_polyak: 0.2
 use_critic: true
+privileged_critic: true
 gradient_decay: 1.0
 max_bad_updates: 20
 grad_spike_factor: 0.0

@@ -173,9 +173,9 @@ def _robust() -> SHACConfig:
     # its own sensor (latency 0-3 steps, 1-4 px, range noise 2-10 %, dropout 0-15 %). The delay
     # range past 2 steps and the per-agent sensor were chosen on held-out loops (robust_validation,
     # seed 0, the six-condition rule below: 21.9 % against 26.3 % for delay 0-2 and one sensor).
-    # No memory in the input (obs_history_steps 0): on held-out loops (robust_validation, seed 0,
-    # six conditions) the last 3 steps in the input gave a summed 3 m/s lost fraction of 29.0 %
-    # against 26.3 % without, and 6 steps 251 % (docs/robustness.md, "Memory").
+    # No history rows in the input (obs_history_steps 0): on held-out loops (robust_validation,
+    # seed 0, six conditions) the last 3 steps in the input gave a summed 3 m/s lost fraction of
+    # 29.0 % against 26.3 % without, and 6 steps 251 % (docs/robustness.md, "Memory").
     # The ground barrier (reward.ground 1 per m, 0.5 m margin, 0.5 s look-ahead): the combined
     # case's long losses were crashes (a late, weak drone overshooting into a tight turn and
     # diving into the ground), which no gradient sees. On robust_validation, six-condition sum:
@@ -188,13 +188,21 @@ def _robust() -> SHACConfig:
     # trim, changes nothing in training. On the relative-velocity candidate (seeds 0 and 8) it
     # took slow |e_d| on validation_bar from 0.32 / 0.28 m to 0.08 m at 4.5 m and from 0.36 / 0.38
     # to 0.24 / 0.26 m at 1.5 m (docs/robustness.md, "The range at 4.5 m").
+    # Memory: a recurrent actor (a GRU of 32 units before the MLP, actor_memory_dim) with the
+    # asymmetric critic (privileged_critic). Alone, the critic stopped the orbit around slow
+    # targets on 9 of 10 seeds but cost sensor robustness; the GRU alone trained as well as no
+    # memory but still orbited (seed 0); together, on held-out loops (validation_bar,
+    # robust_validation; seeds 0 and 8), neither orbits and the six-condition sum fell on both
+    # seeds (2.4 -> 2.1 %, 5.3 -> 4.2 %) (docs/robustness.md, "A recurrent actor"). The history
+    # rows (obs_history_steps) failed 4 of 5 times on the same loops.
     base = _quick()
     task = dataclasses.replace(
         base.task, randomisation=ROBUST_RANDOMISATION, agile_fraction=0.25,
         perception=PerceptionConfig(sensor=SensorConfig(kind="realistic")), perception_fraction=0.3,
         reward=dataclasses.replace(base.task.reward, ground=1.0),
     )  # fmt: skip
-    return dataclasses.replace(base, task=task, total_steps=6_000_000, trim_range=True)
+    return dataclasses.replace(base, task=task, total_steps=6_000_000, trim_range=True, actor_memory_dim=32,
+                               privileged_critic=True)  # fmt: skip
 
 
 def _paper() -> SHACConfig:
