@@ -165,3 +165,29 @@ def test_evaluation_carries_the_memory_and_a_run_is_the_same_alone_or_batched(tm
 def test_a_memory_size_out_of_range_is_refused(memory_dim: int) -> None:
     with pytest.raises(ConfigError, match="actor_memory_dim must lie in"):
         dataclasses.replace(preset("tiny"), actor_memory_dim=memory_dim)
+
+
+def test_test_mode_restarts_the_memory_of_an_agent_that_crashed(monkeypatch) -> None:
+    from stabletracker.algorithms import runner
+
+    # Near-zero thrust: every agent falls and crashes (terminated), and test mode restarts it.
+    actor = RecurrentActor(16, ACT_DIM, (8,), 3, action_bias=torch.tensor([-0.99, 0.0, 0.0, 0.0]))
+    seen, dones = [], []
+    real_act = actor.act
+
+    def act(obs, memory):
+        seen.append(memory.clone())
+        return real_act(obs, memory)
+
+    class Recording(runner.TrackingTask):
+        def step(self, state, action, *a, **k):
+            res = super().step(state, action, *a, **k)
+            dones.append(res.terminated | res.truncated)
+            return res
+
+    monkeypatch.setattr(actor, "act", act)
+    monkeypatch.setattr(runner, "TrackingTask", Recording)
+    runner.test_mode(actor, preset("tiny").task, 60, torch.device("cpu"))
+    assert any(bool(d.any()) for d in dones) and not all(bool(d.all()) for d in dones)
+    for t in range(len(dones) - 1):
+        assert torch.equal((seen[t + 1] == 0).all(-1), dones[t]), t

@@ -66,3 +66,24 @@ def test_the_controller_carries_the_hidden_state_and_restarts_it_on_reset(gru_po
         carried, _ = actor(torch.from_numpy(obs).reshape(1, -1), memory)
     assert np.abs(action - fresh[0].numpy()).max() <= 1e-5
     assert np.abs(action - carried[0].numpy()).max() > 1e-4  # the restart is visible in the action
+
+
+@pytest.mark.parametrize("runtime", ["torch", "onnx"])
+def test_history_rows_and_a_hidden_state_together(tmp_path: Path, runtime: str) -> None:
+    # Both memories at once: the graph's inputs in order (history, last action, fresh, memory).
+    cfg = TaskConfig(obs_distance=True, obs_attitude="heading", obs_history_steps=2)
+    torch.manual_seed(4)
+    actor = RecurrentActor(cfg.obs_dim, ACT_DIM, (16,), 5, action_bias=torch.tensor([-1 / 3, 0, 0, 0]))
+    with torch.no_grad():
+        actor.norm.update(torch.randn(300, cfg.obs_dim) * 2)
+        actor.net[-1].weight.normal_(0, 0.3)
+    save_policy(tmp_path / "both.pt", actor, "shac", (16,), True, cfg)
+    ctl = PolicyController(str(tmp_path / "both.pt"), runtime=runtime)
+    memory = actor.initial_memory(1)
+    for k in range(4):
+        obs, action = ctl.step(_vehicle(k), TARGET, np.zeros(3))
+        assert obs.shape == (cfg.obs_dim,)
+        with torch.no_grad():
+            ref, memory = actor(torch.from_numpy(obs).reshape(1, -1), memory)
+        assert np.abs(action - ref[0].numpy()).max() <= 1e-5
+    assert ctl._history is not None and ctl._history.shape == (1, 2, 10)
