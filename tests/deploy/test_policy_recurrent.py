@@ -19,14 +19,20 @@ from tests.deploy.test_policy_memory import TARGET, _vehicle
 CFG = TaskConfig(obs_distance=True, obs_attitude="heading")
 
 
+def _saved(path: Path, cfg: TaskConfig, hidden: int, memory_dim: int, seed: int) -> RecurrentActor:
+    """A recurrent actor whose output depends on its input (the head's weights not near zero), saved."""
+    torch.manual_seed(seed)
+    actor = RecurrentActor(cfg.obs_dim, ACT_DIM, (hidden,), memory_dim, action_bias=torch.tensor([-1 / 3, 0, 0, 0]))
+    with torch.no_grad():
+        actor.norm.update(torch.randn(500, cfg.obs_dim) * 2)
+        actor.net[-1].weight.normal_(0, 0.3)
+    save_policy(path, actor, "shac", (hidden,), True, cfg)
+    return actor
+
+
 @pytest.fixture()
 def gru_policy(tmp_path: Path) -> Path:
-    torch.manual_seed(3)
-    actor = RecurrentActor(CFG.obs_dim, ACT_DIM, (32,), 8, action_bias=torch.tensor([-1 / 3, 0, 0, 0]))
-    with torch.no_grad():
-        actor.norm.update(torch.randn(500, CFG.obs_dim) * 2)
-        actor.net[-1].weight.normal_(0, 0.3)
-    save_policy(tmp_path / "gru.pt", actor, "shac", (32,), True, CFG)
+    _saved(tmp_path / "gru.pt", CFG, 32, 8, seed=3)
     return tmp_path / "gru.pt"
 
 
@@ -72,12 +78,7 @@ def test_the_controller_carries_the_hidden_state_and_restarts_it_on_reset(gru_po
 def test_history_rows_and_a_hidden_state_together(tmp_path: Path, runtime: str) -> None:
     # Both memories at once: the graph's inputs in order (history, last action, fresh, memory).
     cfg = TaskConfig(obs_distance=True, obs_attitude="heading", obs_history_steps=2)
-    torch.manual_seed(4)
-    actor = RecurrentActor(cfg.obs_dim, ACT_DIM, (16,), 5, action_bias=torch.tensor([-1 / 3, 0, 0, 0]))
-    with torch.no_grad():
-        actor.norm.update(torch.randn(300, cfg.obs_dim) * 2)
-        actor.net[-1].weight.normal_(0, 0.3)
-    save_policy(tmp_path / "both.pt", actor, "shac", (16,), True, cfg)
+    actor = _saved(tmp_path / "both.pt", cfg, 16, 5, seed=4)
     ctl = PolicyController(str(tmp_path / "both.pt"), runtime=runtime)
     memory = actor.initial_memory(1)
     for k in range(4):
