@@ -179,7 +179,8 @@ def run_training_benchmark(presets: Iterable[str] = ("quick", "paper"), windows:
             algo.window()
         window_s = (time.perf_counter() - t0) / windows
         sps = cfg.steps_per_window / window_s
-        bound = gflops * 1e9 / actor_flops_per_agent_step(cfg.actor_hidden, cfg.task.obs_dim, 4, cfg.actor_memory_dim)
+        actor_flops = actor_flops_per_agent_step(cfg.actor_hidden, cfg.task.obs_dim, memory_dim=cfg.actor_memory_dim)
+        bound = gflops * 1e9 / actor_flops
         net_bound = gflops * 1e9 / network_flops_per_agent_step(cfg)
         phases = _window_phases(algo)
         row = {"preset": name, "agent_steps_per_s": sps, "actor_bound": bound, "network_bound": net_bound}

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from stabletracker.algorithms.common.networks import GaussianActor
 from stabletracker.algorithms.common.policy import LearnedPolicy
 from stabletracker.errors import StableTrackerError
 
@@ -78,13 +79,13 @@ def _random_obs(n: int, obs_dim: int, seed: int = 0) -> torch.Tensor:
     return obs
 
 
-def max_abs_difference(actor: torch.nn.Module, onnx_path: Path, n: int = 256, steps: int = 8) -> float:
+def max_abs_difference(actor: GaussianActor, onnx_path: Path, n: int = 256, steps: int = 8) -> float:
     """max |onnxruntime - torch| over ``n`` random observations; for a recurrent actor over
     ``steps`` steps of a sequence, each graph fed its own returned memory (action and memory)."""
     import onnxruntime as ort
 
     sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
-    if not getattr(actor, "memory_dim", 0):
+    if not actor.memory_dim:
         obs = _random_obs(n, obs_dim_of(actor))
         with torch.no_grad():
             ref = actor(obs).numpy()

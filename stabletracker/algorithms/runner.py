@@ -46,8 +46,7 @@ def test_mode(
         action, memory = actor.act(obs, memory)
         res = task.step(state, action)
         state, obs = res.state, res.obs
-        done = (res.terminated | res.truncated).unsqueeze(-1)  # a crashed agent restarts: so does its memory
-        memory = torch.where(done, actor.initial_memory(task.num_agents), memory)
+        memory = actor.restart_memory(memory, res.terminated | res.truncated)  # a crashed agent restarts
         e_h, e_v, e_d, lo = task.metrics(state)
         rew.append(res.reward), eh.append(e_h.abs()), ev.append(e_v.abs()), ed.append(e_d.abs())
         lost.append(lo.float())

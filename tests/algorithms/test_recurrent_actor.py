@@ -50,7 +50,8 @@ def test_one_step_is_a_gru_on_the_normalised_observation_then_the_mlp_on_both() 
     torch.testing.assert_close(h_out, h)
     torch.testing.assert_close(mu, actor.net(torch.cat((x, h), -1)) + actor.action_bias)
     action, h_again = actor(obs, memory)
-    torch.testing.assert_close(action, torch.tanh(mu)) and torch.testing.assert_close(h_again, h)
+    torch.testing.assert_close(action, torch.tanh(mu))
+    torch.testing.assert_close(h_again, h)
     assert not torch.allclose(actor(obs, torch.zeros(7, 5))[0], action)  # the memory changes the action
     with pytest.raises(TypeError, match="needs its memory"):
         actor.mean_pre_tanh(obs)

@@ -144,7 +144,7 @@ def test_scheduled_distances_are_in_force_from_their_control_step() -> None:
 
 def test_a_schedule_entry_at_the_start_gives_one_distance_for_the_whole_run() -> None:
     """A single change at t = 0 is in force from the first step on: the d in force never changes
-    during the run. (Which d that is: see the xfail test below.)"""
+    during the run. (Which d that is: the test below.)"""
     spec = RunSpec("circle", 1.0, 3.0, 0.0, 0.3, distance_schedule=((0.0, 2.0),))
     d = evaluate(FollowerPolicy(), [spec]).desired_distance_m[0]
     assert np.all(d == d[0]), d

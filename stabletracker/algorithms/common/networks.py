@@ -180,6 +180,11 @@ class GaussianActor(nn.Module):
         """(n, memory_dim) the memory of agents that start now (zeros: what a reset restores)."""
         return self.action_bias.new_zeros(n, self.memory_dim)
 
+    def restart_memory(self, memory: Tensor, restarted: Tensor) -> Tensor:
+        """``memory`` with the rows of the agents that ``restarted`` (N,) bool set back to their
+        start (out of place, so a window's graph stays valid); memoryless: unchanged, no work."""
+        return memory
+
     def mean_pre_tanh(self, obs: Tensor) -> Tensor:
         if self.trim_shift_m.numel():
             obs = self._trimmed(obs)
@@ -206,7 +211,7 @@ class GaussianActor(nn.Module):
 
     def sample(self, obs: Tensor, generator: torch.Generator | None = None) -> Tensor:
         """Reparameterised sample tanh(mu + sigma eps): differentiable w.r.t. the parameters."""
-        return self.sample_step(obs, self.action_bias.new_zeros(obs.shape[0], 0), generator)[0]
+        return self.sample_step(obs, self.initial_memory(obs.shape[0]), generator)[0]
 
     def sample_step(
         self, obs: Tensor, memory: Tensor, generator: torch.Generator | None = None
@@ -249,6 +254,9 @@ class RecurrentActor(GaussianActor):
     def sample(self, obs: Tensor, generator: torch.Generator | None = None) -> Tensor:
         raise TypeError("a recurrent actor needs its memory: call sample_step(obs, memory)")
 
+    def restart_memory(self, memory: Tensor, restarted: Tensor) -> Tensor:
+        return memory.masked_fill(restarted.unsqueeze(-1), 0.0)  # initial_memory's zeros
+
     def mean_step(self, obs: Tensor, memory: Tensor) -> tuple[Tensor, Tensor]:
         if self.trim_shift_m.numel():
             obs = self._trimmed(obs)
@@ -259,6 +267,14 @@ class RecurrentActor(GaussianActor):
     def forward(self, obs: Tensor, memory: Tensor) -> tuple[Tensor, Tensor]:  # type: ignore[override]
         """(deterministic action in [-1, 1], next memory): what evaluation, export and fly use."""
         return self.act(obs, memory)
+
+
+def make_actor(obs_dim: int, act_dim: int, hidden: tuple[int, ...], memory_dim: int = 0, **kwargs) -> GaussianActor:
+    """The memoryless Gaussian actor, or with ``memory_dim`` > 0 the recurrent one (``kwargs``:
+    init_std, action_bias, layer_norm): the one place that chooses between them."""
+    if memory_dim:
+        return RecurrentActor(obs_dim, act_dim, hidden, memory_dim, **kwargs)
+    return GaussianActor(obs_dim, act_dim, hidden, **kwargs)
 
 
 class Critic(nn.Module):

@@ -10,7 +10,7 @@ import torch
 from torch import Tensor
 
 from stabletracker.algorithms.common.checkpoint import load_checkpoint, save_atomic
-from stabletracker.algorithms.common.networks import GaussianActor, RecurrentActor
+from stabletracker.algorithms.common.networks import GaussianActor, make_actor
 from stabletracker.config import from_dict, to_dict
 from stabletracker.dynamics import Airframe
 from stabletracker.errors import ConfigError, StableTrackerError
@@ -113,8 +113,8 @@ def actor_from_policy_file(data: dict[str, Any]) -> GaussianActor:
         raise StableTrackerError(f"a recurrent policy has a tanh output, this file says '{squash}'")
     try:
         shape = (data["obs_dim"], data["act_dim"], tuple(data["hidden"]))
-        actor = (RecurrentActor(*shape, int(memory_dim), layer_norm=data["layer_norm"]) if memory_dim
-                 else SQUASH_ACTORS[squash](*shape, layer_norm=data["layer_norm"]))  # fmt: skip
+        actor = (SQUASH_ACTORS[squash](*shape, layer_norm=data["layer_norm"]) if squash != "tanh"
+                 else make_actor(*shape, int(memory_dim), layer_norm=data["layer_norm"]))  # fmt: skip
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:  # a hand-made or foreign dict
         raise StableTrackerError(f"policy file lacks or has a malformed network field ({exc!r})") from None
     try:

@@ -22,7 +22,7 @@ from torch import Tensor
 from stabletracker import records
 from stabletracker.algorithms.common import distributed as ddp
 from stabletracker.algorithms.common.checkpoint import save_atomic
-from stabletracker.algorithms.common.networks import Critic, GaussianActor, RecurrentActor, RunningNorm
+from stabletracker.algorithms.common.networks import Critic, RunningNorm, make_actor
 from stabletracker.algorithms.common.policy import save_policy
 from stabletracker.algorithms.shac.config import SHACConfig
 from stabletracker.algorithms.shac.legacy import listed_task_state
@@ -95,12 +95,10 @@ class SHAC:
         # caller's global random state.
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
-            self.actor = (
-                RecurrentActor(cfg.task.obs_dim, ACT_DIM, cfg.actor_hidden, cfg.actor_memory_dim, cfg.init_std,
-                               hover, cfg.layer_norm)  # fmt: skip
-                if cfg.actor_memory_dim
-                else GaussianActor(cfg.task.obs_dim, ACT_DIM, cfg.actor_hidden, cfg.init_std, hover, cfg.layer_norm)
-            ).to(self.device)
+            self.actor = make_actor(
+                cfg.task.obs_dim, ACT_DIM, cfg.actor_hidden, cfg.actor_memory_dim,
+                init_std=cfg.init_std, action_bias=hover, layer_norm=cfg.layer_norm,
+            ).to(self.device)  # fmt: skip
             critic_in = critic_dim(cfg.task) if cfg.privileged_critic else cfg.task.obs_dim
             self.critic = Critic(critic_in, cfg.critic_hidden, cfg.layer_norm).to(self.device)
         # The critic's normaliser: the actor's (SHAC's), or its own over the privileged input.
@@ -192,7 +190,7 @@ class SHAC:
             buf.done += int(done.sum())
             state, obs = _decay_gradient(res.state, cfg.gradient_decay), res.obs
             # An agent that restarted begins its memory afresh: nothing of the last episode is its past.
-            memory = torch.where(done.unsqueeze(-1), self.actor.initial_memory(n), memory)
+            memory = self.actor.restart_memory(memory, done)
         buf.state, buf.last_obs, buf.memory = state, obs, memory
         return loss / (cfg.horizon * n), buf
 
