@@ -80,7 +80,8 @@ def _is_cycle(rec: Any) -> bool:
     numbers = [rec.get(k) for k in ("t_s", "thrust", "latency_ms")]
     action = rec.get("action")
     return all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in numbers) and \
-        isinstance(action, list) and len(action) == 4 and all(isinstance(x, (int, float)) for x in action)  # fmt: skip
+        isinstance(action, list) and len(action) == 4 and \
+        all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in action)  # fmt: skip
 
 
 def summarize_log(path: str | Path) -> dict[str, Any]:

@@ -240,12 +240,13 @@ class FlyNode:
             return
         odom_age_ms = (now - self.vehicle.recv_s) * 1e3
         if odom_age_ms > c.stale_odometry_ms:
-            self.stop(f"vehicle state stale ({odom_age_ms:.0f} ms > {c.stale_odometry_ms:g} ms)", c.failsafe,
+            # One decimal: an age just past the limit must not read as equal to it ("250 ms > 250 ms").
+            self.stop(f"vehicle state stale ({odom_age_ms:.1f} ms > {c.stale_odometry_ms:g} ms)", c.failsafe,
                       "stale_state")  # fmt: skip
             return
         target_age_ms = (now - self.target.recv_s) * 1e3
         if target_age_ms > c.stale_target_ms:
-            self.stop(f"target lost ({target_age_ms:.0f} ms > {c.stale_target_ms:g} ms)", "hold", "stale_target")
+            self.stop(f"target lost ({target_age_ms:.1f} ms > {c.stale_target_ms:g} ms)", "hold", "stale_target")
 
     def stop(self, reason: str, safe_command: str, kind: str) -> None:
         """No rate setpoint after this; one safe command, logged; ``kind`` of :data:`EXIT_CODES`.

@@ -86,6 +86,7 @@ def test_summary_skips_stage_values_that_are_not_numbers(tmp_path):
         ('{"t_s": true, "thrust": 0.5, "latency_ms": 1, "action": [0, 0, 0, 0]}', "a cycle or an event"),  # a bool
         ('{"t_s": 0, "thrust": 0.5, "latency_ms": "1", "action": [0, 0, 0, 0]}', "a cycle or an event"),
         ('{"t_s": 0, "thrust": 0.5, "latency_ms": 1, "action": [0, 0, "a", 0]}', "a cycle or an event"),
+        ('{"t_s": 0, "thrust": 0.5, "latency_ms": 1, "action": [0, true, 0, 0]}', "a cycle or an event"),  # a bool
         ('{"t_s": 0, "thrust": 0.5, "latency_ms": 1, "action": "abcd"}', "a cycle or an event"),
         ('{"event": 3}', "a cycle or an event"),
         ("[1, 2]", "a cycle or an event"),

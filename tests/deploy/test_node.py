@@ -103,7 +103,7 @@ def test_stale_odometry_stops_rates_and_sends_the_failsafe(controller, failsafe)
     n.handle(vehicle(0.3, clock.t))  # a late state after the stop changes nothing
     assert link.sent[-1] == ("command", failsafe) and link.after_stop(failsafe) == []
     assert n.safe_command == failsafe and "vehicle state stale" in n.stop_reason and n.report().exit_code == 3
-    assert n.lines[-1] == f"fly: STOP: vehicle state stale (250 ms > 200 ms); rate setpoints stopped, sent " \
+    assert n.lines[-1] == f"fly: STOP: vehicle state stale (250.0 ms > 200 ms); rate setpoints stopped, sent " \
         f"{failsafe.upper()}"
 
 

@@ -173,7 +173,7 @@ def test_run_waits_for_samples_in_short_polls_so_a_silent_vehicle_is_caught_at_o
     n, link, clock = node([[target(100.0), vehicle(100.0)]], stale_odometry_ms=200)
     report = n.run()
     assert set(link.timeouts) == {0.002}
-    assert report.exit_code == 3 and report.stop_reason == "vehicle state stale (202 ms > 200 ms)"
+    assert report.exit_code == 3 and report.stop_reason == "vehicle state stale (202.0 ms > 200 ms)"
     assert link.stamps() == [0] and link.commands() == ["hold"]
 
 
@@ -198,7 +198,7 @@ def test_run_returns_the_report_of_a_stop_inside_a_poll() -> None:
     n, link, _ = node([[target(99.0), vehicle(100.0), vehicle(100.0, 30_000)]])
     report = n.run()
     assert isinstance(report, FlyReport)
-    assert report.exit_code == 5 and report.stop_reason == "target lost (1000 ms > 500 ms)"
+    assert report.exit_code == 5 and report.stop_reason == "target lost (1000.0 ms > 500 ms)"
     assert link.sent == [("command", "hold")] and report.cycles == 0
 
 
@@ -292,7 +292,7 @@ def test_vehicle_state_is_stale_only_when_older_than_the_limit(limit_ms, age_s, 
     n.check_faults(0.0)
     assert (n.phase == "stopped") == stale and link.commands() == (["hold"] if stale else [])
     if stale:
-        assert n.stop_reason == "vehicle state stale (250 ms > 250 ms)" and n.exit_code == 3
+        assert n.stop_reason == "vehicle state stale (250.1 ms > 250 ms)" and n.exit_code == 3
 
 
 @pytest.mark.parametrize(("age_s", "lost"), [(0.4999, False), (0.5, False), (0.5001, True)])
