@@ -160,19 +160,21 @@ class PolicyController:
 
     def _onnx_session(self, graph: CycleGraph, example: dict[str, np.ndarray]):
         """The cycle graph exported to ONNX (checked against torch by the export), one thread.
-        The file lives in a temporary folder removed with the controller."""
+        The file is written to a temporary folder that is removed as soon as the session has
+        read it (the session holds the model in memory): nothing is left behind, even by a
+        process that is killed."""
         import onnxruntime as ort
 
         from stabletracker.export import export_module
 
-        self._onnx_dir = tempfile.TemporaryDirectory(prefix="stabletracker_fly_")
-        path = Path(self._onnx_dir.name) / "cycle.onnx"
         outputs = ["obs", "action", *(["next_history"] if self.history_steps else []),
                    *(["next_memory"] if self.memory_dim else [])]  # fmt: skip
-        self._onnx_inputs = export_module(graph, example, outputs, path)  # what each cycle may feed
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = opts.inter_op_num_threads = 1
-        return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        with tempfile.TemporaryDirectory(prefix="stabletracker_fly_") as folder:
+            path = Path(folder) / "cycle.onnx"
+            self._onnx_inputs = export_module(graph, example, outputs, path)  # what each cycle may feed
+            return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
 
     def step(self, vehicle: VehicleSample, target: TargetSample, target_vel_ned_mps: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip

@@ -1,11 +1,10 @@
 """The fly controller's remaining promises (deploy/policy.py), each by hand values: its one-line
 refusals of a runtime or distance, a distance under 1 m flown, the traced torch graph and the
 trace check's 1e-6 tolerance, the ONNX session (one thread, the CPU, no start-up noise, its
-model in a ``stabletracker_fly_`` folder removed with the controller), the hover command and
+model written to a ``stabletracker_fly_`` folder removed as soon as the session has read it), the hover command and
 airframe check of a policy trained on another vehicle and gravity, and the cycle graph built
 from incomplete observation keys or called without its memory inputs."""
 
-import gc
 import tempfile
 import warnings
 from pathlib import Path
@@ -118,16 +117,27 @@ def test_the_onnx_session_runs_on_one_cpu_thread_and_starts_quietly(distance_pol
     assert ctl._session.get_providers() == ["CPUExecutionProvider"]
 
 
-def test_the_onnx_model_lives_in_a_named_temporary_folder_removed_with_the_controller(distance_policy: str) -> None:
+def test_the_onnx_model_is_written_to_a_named_temporary_folder_removed_once_loaded(distance_policy: str,
+                                                                                   monkeypatch) -> None:
+    folders = []
+    real = tempfile.TemporaryDirectory
+
+    def spy(*args, **kwargs):
+        tmp = real(*args, **kwargs)
+        folders.append((Path(tmp.name), kwargs.get("prefix")))
+        return tmp
+
+    monkeypatch.setattr(tempfile, "TemporaryDirectory", spy)
     ctl = PolicyController(distance_policy, runtime="onnx")
-    folder = Path(ctl._onnx_dir.name)
-    assert folder.parent == Path(tempfile.gettempdir()) and folder.name.startswith("stabletracker_fly_")
-    assert sorted(p.name for p in folder.iterdir()) == ["cycle.onnx"]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ResourceWarning)  # "implicitly cleaning up": the point here
-        del ctl
-        gc.collect()
-    assert not folder.exists()
+    monkeypatch.undo()
+    onnx_folders = [f for f, prefix in folders if prefix == "stabletracker_fly_"]
+    assert len(onnx_folders) == 1
+    folder = onnx_folders[0]
+    assert folder.parent == Path(tempfile.gettempdir())
+    assert not folder.exists()  # gone while the controller lives: the session holds the model
+    ctl.reset_memory()
+    _, action = ctl.step(VEHICLE, TARGET, np.zeros(3))
+    assert np.isfinite(action).all()
 
 
 # --- a policy trained on another vehicle, under another gravity
