@@ -114,8 +114,10 @@ def actor_flops_per_agent_step(hidden: tuple[int, ...], obs_dim: int = 16, act_d
 
 def network_flops_per_agent_step(cfg, act_dim: int = 4) -> float:
     """All matmul FLOPs one SHAC agent-step costs: the actor forward + backward, the target
-    critic on the live next observation (forward + input gradient, ~2x forward) and the critic
-    regression (``critic_iterations`` forward + backward passes over every sample); the
+    critic's values (one forward over every next observation, and forward + input gradient with
+    the graph live on the window's last step's agents, ~1/horizon of them; the truncated agents
+    before it are few and not counted) and the critic regression (``critic_iterations``
+    forward + backward passes over every sample); the
     observation width is the config's task's (16, or 18 distance-conditioned), the critic's input
     the privileged one with ``privileged_critic``."""
     from stabletracker.task.privileged import critic_dim
@@ -125,7 +127,7 @@ def network_flops_per_agent_step(cfg, act_dim: int = 4) -> float:
     if cfg.use_critic:
         critic_in = critic_dim(cfg.task) if cfg.privileged_critic else obs_dim
         critic = mlp_forward_flops((critic_in, *cfg.critic_hidden, 1))
-        total += 2 * critic + cfg.critic_iterations * 3 * critic
+        total += critic * (1 + 2 / cfg.horizon) + cfg.critic_iterations * 3 * critic
     return total
 
 

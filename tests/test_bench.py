@@ -15,11 +15,13 @@ def test_flop_counts_by_hand():
     assert actor_flops_per_agent_step((512, 512, 512)) == 3 * 1_069_056
     cfg = dataclasses.replace(preset("paper"), critic_hidden=(256, 256), critic_iterations=4)
     critic = 2 * (16 * 256 + 256 * 256 + 256)  # 16 -> 256 -> 256 -> 1, 4 regression passes
-    assert network_flops_per_agent_step(cfg) == 3 * 1_069_056 + 2 * critic + 4 * 3 * critic
+    # The target critic: one forward over every next observation, forward + input gradient on
+    # the window's last step's (1 in 32 of the agent-steps).
+    assert network_flops_per_agent_step(cfg) == 3 * 1_069_056 + critic * (1 + 2 / 32) + 4 * 3 * critic
     # The quick preset observes 18 numbers: actor 18 -> 256 -> 256 -> 4 = 2 * (4608 + 65536 + 1024)
-    # = 142,336 forward; critic 18 -> 256 -> 256 -> 1 = 140,800; 2 regression passes.
+    # = 142,336 forward; critic 18 -> 128 -> 128 -> 1 = 2 * (2304 + 16384 + 128) = 37,632; 1 pass.
     quick = preset("quick")
-    assert network_flops_per_agent_step(quick) == 3 * 142_336 + 2 * 140_800 + 2 * 3 * 140_800
+    assert network_flops_per_agent_step(quick) == 3 * 142_336 + 37_632 * (1 + 2 / 32) + 3 * 37_632
     no_critic = dataclasses.replace(preset("tiny"), use_critic=False)
     assert network_flops_per_agent_step(no_critic) == actor_flops_per_agent_step(no_critic.actor_hidden)
 

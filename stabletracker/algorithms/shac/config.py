@@ -132,6 +132,12 @@ def _quick() -> SHACConfig:
     #   learning rate 1e-3: the window costs the simulator's per-step overhead more than its
     #   width, so 4x the agents cost 1.5-2x the window time, and the larger batch allows the
     #   larger learning rate. 4 M agent-steps so that the recipe fits two minutes on a fast CPU.
+    # * A 2 x 128 critic regressed in one pass (was 2 x 256, two passes): the regression had
+    #   become the largest part of the window (0.38 of 0.98 s), and a 2 x 128 pass costs a
+    #   quarter of a 2 x 256 one's matmul FLOPs. On seeds 0-9 against the old critic (sweeps
+    #   with snapshots; docs/training.md, "The critic cut"): 8 of 10 pass the bar either way,
+    #   7 of 10 validation_bar, the first passing snapshot at a median 3.01 M agent-steps either
+    #   way; the window 0.686 s against 1.146 s.
     # * The vertical trim (docs/training.md, "The vertical trim"): after training, the final
     #   policy's steady vertical offset is measured on held-out slow loops and trimmed out of its
     #   input (evaluation/trim.py, ~5 s). The height a policy settles at differs between seeds
@@ -143,8 +149,8 @@ def _quick() -> SHACConfig:
         task=task,
         total_steps=4_000_000,
         actor_hidden=(256, 256),
-        critic_hidden=(256, 256),
-        critic_iterations=2,
+        critic_hidden=(128, 128),
+        critic_iterations=1,
         actor_lr=1e-3,
         critic_lr=1e-3,
         final_std=0.05,
@@ -201,8 +207,10 @@ def _robust() -> SHACConfig:
         perception=PerceptionConfig(sensor=SensorConfig(kind="realistic")), perception_fraction=0.3,
         reward=dataclasses.replace(base.task.reward, ground=1.0),
     )  # fmt: skip
+    # The critic of the quick recipe before its cut (2 x 256, two passes): the robust recipe's
+    # seeds were trained and checked with it, and its larger, privileged input.
     return dataclasses.replace(base, task=task, total_steps=6_000_000, trim_range=True, actor_memory_dim=32,
-                               privileged_critic=True)  # fmt: skip
+                               privileged_critic=True, critic_hidden=(256, 256), critic_iterations=2)  # fmt: skip
 
 
 def _paper() -> SHACConfig:

@@ -161,18 +161,21 @@ class SHAC:
         discount = torch.ones(n, device=self.device)
         loss = torch.zeros((), device=self.device)
         buf = Window()
+        final_in: list[Tensor] = []  # the critic's input at every next state (detached)
+        terminated: list[Tensor] = []
         for t in range(cfg.horizon):
             action, memory = self.actor.sample_step(obs, memory, self.policy_gen)
             res = task.step(state, action)
-            next_v = (
-                self.target_critic(self.critic_norm(self._critic_in(res.final_state, res.final_obs)))
-                if cfg.use_critic
-                else torch.zeros(n, device=self.device)
-            )
-            next_v = torch.where(res.terminated, torch.zeros_like(next_v), next_v)
-            rew_acc = rew_acc + discount * res.reward
             done = res.terminated | res.truncated
             cut = done | torch.full_like(done, t == cfg.horizon - 1)
+            # V'(s_{t+1}) enters the loss only where the return is cut and the episode did not
+            # terminate: every agent at the window's end, the truncated ones before it. Only those
+            # rows run the target critic with the graph live (it ran forward and backward over all
+            # N rows at every step); the values for the critic's targets come from one batched
+            # pass without a graph after the loop (tests/algorithms/test_terminal_value.py).
+            next_in = self._critic_in(res.final_state, res.final_obs)
+            next_v = self._live_terminal_value(next_in, cut & ~res.terminated)
+            rew_acc = rew_acc + discount * res.reward
             loss = (
                 loss - torch.where(cut, rew_acc + gamma * discount * next_v, torch.zeros_like(rew_acc)).sum()
             )
@@ -182,8 +185,9 @@ class SHAC:
             if cfg.privileged_critic:  # else the critic regresses on ``obs`` itself
                 with torch.no_grad():
                     buf.critic_in.append(self._critic_in(state, obs))
+            final_in.append(next_in.detach())
+            terminated.append(res.terminated)
             buf.rew.append(res.reward.detach())
-            buf.val.append(next_v.detach())
             buf.cut.append(cut)
             term_means = torch.stack([x.detach().mean() for x in res.terms])
             buf.terms = term_means if buf.terms is None else buf.terms + term_means
@@ -191,6 +195,7 @@ class SHAC:
             state, obs = _decay_gradient(res.state, cfg.gradient_decay), res.obs
             # An agent that restarted begins its memory afresh: nothing of the last episode is its past.
             memory = self.actor.restart_memory(memory, done)
+        buf.val = list(self._target_values(torch.stack(final_in), torch.stack(terminated)))
         buf.state, buf.last_obs, buf.memory = state, obs, memory
         return loss / (cfg.horizon * n), buf
 
@@ -247,6 +252,25 @@ class SHAC:
         }
         out.update({f"reward/{k}": v for k, v in zip(RewardTerms._fields, mean_terms, strict=True)})
         return out
+
+    def _live_terminal_value(self, next_in: Tensor, needed: Tensor) -> Tensor:
+        """V'(s_{t+1}) with the graph live on the ``needed`` rows, 0 on the others."""
+        zeros = torch.zeros(needed.shape[0], device=self.device)
+        if not self.cfg.use_critic:
+            return zeros
+        rows = needed.nonzero().squeeze(1)
+        if rows.numel() == 0:
+            return zeros
+        return zeros.index_put((rows,), self.target_critic(self.critic_norm(next_in[rows])))
+
+    @torch.no_grad()
+    def _target_values(self, next_in: Tensor, terminated: Tensor) -> Tensor:
+        """(h, N) bootstrap values V'(s_{t+1}) for the critic's TD(lambda) targets, 0 after a
+        termination, in one pass over the window."""
+        if not self.cfg.use_critic:
+            return torch.zeros(terminated.shape, device=self.device)
+        values = self.target_critic(self.critic_norm(next_in.reshape(-1, next_in.shape[-1])))
+        return torch.where(terminated, 0.0, values.reshape(terminated.shape))
 
     def _critic_in(self, state: TaskState, obs: Tensor) -> Tensor:
         """The critic's input for ``state`` observed as ``obs``: ``obs`` itself, or with
