@@ -48,13 +48,16 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
         ["tests/task"],
     ),
     "shac": (
-        ["stabletracker/algorithms/shac/trainer.py", "stabletracker/algorithms/shac/returns.py"],
+        ["stabletracker/algorithms/shac/trainer.py", "stabletracker/algorithms/shac/returns.py",
+         "stabletracker/algorithms/shac/window_start.py"],
         [
             "tests/algorithms/test_shac.py",
             "tests/algorithms/test_shac_wiring.py",
             "tests/algorithms/test_shac_bookkeeping.py",
             "tests/algorithms/test_shac_critic_update.py",
             "tests/algorithms/test_resume_wiring.py",
+            "tests/algorithms/test_terminal_value.py",
+            "tests/algorithms/test_window_start.py",
         ],
     ),
     "evaluation": (

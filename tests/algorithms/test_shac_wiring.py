@@ -26,7 +26,7 @@ OBS_DIM = 16  # the tiny preset's observation
 
 class ToyState(NamedTuple):
     quad: QuadState  # the trainer's gradient decay acts on state.quad
-    prev_action: torch.Tensor  # and its window start on both (trainer.grad_leaves)
+    prev_action: torch.Tensor  # and its window start on both (shac/window_start.grad_leaves)
 
 
 def _toy_state(x: torch.Tensor) -> ToyState:

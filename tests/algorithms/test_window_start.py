@@ -1,5 +1,5 @@
 """A BPTT window starts from a state whose tensors require gradient exactly where the states of
-its later steps do (trainer.grad_leaves): torch.compile guards on ``requires_grad``, so a
+its later steps do (shac/window_start.grad_leaves): torch.compile guards on ``requires_grad``, so a
 mismatch compiles every compiled region of the step twice (benchmarks/cold_start.py)."""
 
 import dataclasses
@@ -7,7 +7,7 @@ import dataclasses
 import pytest
 import torch
 
-from stabletracker.algorithms.shac.trainer import grad_leaves
+from stabletracker.algorithms.shac.window_start import grad_leaves
 from stabletracker.dynamics import QuadState
 from stabletracker.task import TaskConfig, TrackingTask
 

@@ -27,35 +27,12 @@ from stabletracker.algorithms.common.policy import save_policy
 from stabletracker.algorithms.shac.config import SHACConfig
 from stabletracker.algorithms.shac.legacy import listed_task_state
 from stabletracker.algorithms.shac.returns import td_lambda_targets
+from stabletracker.algorithms.shac.window_start import decay_gradient, grad_leaves
 from stabletracker.config import to_dict
-from stabletracker.dynamics import QuadState
 from stabletracker.errors import NonFiniteError
 from stabletracker.task import ACT_DIM, TaskState, TrackingTask
 from stabletracker.task.privileged import critic_dim, critic_observation
 from stabletracker.task.reward import RewardTerms
-
-
-def grad_leaves(state: TaskState) -> TaskState:
-    """The state a BPTT window starts from (already cut) with the tensors that carry gradient in
-    every later step made to require it: the simulated motion, the rotor thrusts, a non-empty
-    command queue (it holds actions) and the last action. Values and the actor's gradient are
-    unchanged; but torch.compile guards on ``requires_grad``, so the window's first step now runs
-    the compiled variant of the other steps, and a training compiles each region once instead of
-    twice (the first run's compile time: benchmarks/cold_start.py)."""
-    leaf = lambda t: t if t.requires_grad else t.requires_grad_()  # noqa: E731
-    q = state.quad
-    quad = q._replace(pos_w=leaf(q.pos_w), quat_wxyz=leaf(q.quat_wxyz), vel_w=leaf(q.vel_w), omega_b=leaf(q.omega_b),
-                      motor_thrust_n=leaf(q.motor_thrust_n),
-                      cmd_queue=leaf(q.cmd_queue) if q.cmd_queue.numel() else q.cmd_queue)  # fmt: skip
-    return state._replace(quad=quad, prev_action=leaf(state.prev_action))
-
-
-def _decay_gradient(state: TaskState, factor: float) -> TaskState:
-    """x = a x + (1 - a) x.detach(): same value, state gradient scaled by a per step."""
-    if factor >= 1.0:
-        return state
-    q = QuadState(*(factor * t + (1.0 - factor) * t.detach() for t in state.quad))
-    return state._replace(quad=q)
 
 
 @dataclass
@@ -192,7 +169,7 @@ class SHAC:
             term_means = torch.stack([x.detach().mean() for x in res.terms])
             buf.terms = term_means if buf.terms is None else buf.terms + term_means
             buf.done += int(done.sum())
-            state, obs = _decay_gradient(res.state, cfg.gradient_decay), res.obs
+            state, obs = decay_gradient(res.state, cfg.gradient_decay), res.obs
             # An agent that restarted begins its memory afresh: nothing of the last episode is its past.
             memory = self.actor.restart_memory(memory, done)
         buf.val = list(self._target_values(torch.stack(final_in), torch.stack(terminated)))
