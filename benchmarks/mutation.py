@@ -58,6 +58,8 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
             "tests/algorithms/test_resume_wiring.py",
             "tests/algorithms/test_terminal_value.py",
             "tests/algorithms/test_window_start.py",
+            "tests/algorithms/test_privileged_critic.py",
+            "tests/algorithms/test_recurrent_actor.py",
         ],
     ),
     "evaluation": (
