@@ -44,17 +44,37 @@ def _both(monkeypatch, **overrides):
     return runs
 
 
-def test_live_rows_only_give_the_dense_loss_gradient_and_values(monkeypatch) -> None:
-    (loss, grads, buf), (loss_ref, grads_ref, buf_ref) = _both(monkeypatch)
+def test_live_rows_only_give_the_dense_loss_and_gradient(monkeypatch) -> None:
+    (loss, grads, buf), (loss_ref, grads_ref, _) = _both(monkeypatch)
     truncated_inside = [bool(c.any()) for c in buf.cut[:-1]]
     assert any(truncated_inside)  # the truncation branch ran
     torch.testing.assert_close(loss, loss_ref)
     assert len(grads) == len(grads_ref) > 0
     for g, g_ref in zip(grads, grads_ref, strict=True):
         torch.testing.assert_close(g, g_ref)
-    for v, v_ref in zip(buf.val, buf_ref.val, strict=True):
-        torch.testing.assert_close(v, v_ref.detach())
+
+
+def test_the_batched_values_are_the_target_critic_at_each_next_state_and_0_after_a_termination() -> None:
+    algo = SHAC(_cfg(), seed=3)
+    flown = []
+    step = algo.task.step
+
+    def step_spy(state, action):
+        res = step(state, action)
+        if len(flown) == 2:  # agent 0 reported terminated at the third step: its value must be 0 there
+            res = res._replace(terminated=res.terminated | (torch.arange(res.terminated.shape[0]) == 0))
+        flown.append((res.final_obs.detach(), res.terminated))
+        return res
+
+    algo.task.step = step_spy
+    _, buf = algo.rollout_loss()
     assert not any(v.requires_grad for v in buf.val)
+    for v, (final_obs, terminated) in zip(buf.val, flown, strict=True):
+        with torch.no_grad():
+            expected = algo.target_critic(algo.critic_norm(final_obs))
+        torch.testing.assert_close(v, torch.where(terminated, torch.zeros_like(expected), expected))
+        assert (v != 0).any()
+    assert any(bool(t.any()) for _, t in flown)  # the zeros were checked somewhere
 
 
 def test_the_same_with_the_privileged_critic_and_a_recurrent_actor(monkeypatch) -> None:

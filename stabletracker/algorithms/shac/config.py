@@ -207,8 +207,8 @@ def _robust() -> SHACConfig:
         perception=PerceptionConfig(sensor=SensorConfig(kind="realistic")), perception_fraction=0.3,
         reward=dataclasses.replace(base.task.reward, ground=1.0),
     )  # fmt: skip
-    # The critic of the quick recipe before its cut (2 x 256, two passes): the robust recipe's
-    # seeds were trained and checked with it, and its larger, privileged input.
+    # The critic of the quick recipe before its cut (2 x 256, two passes), kept: the robust
+    # recipe's ten seeds and checkpoints/shac_robust were trained and checked with it.
     return dataclasses.replace(base, task=task, total_steps=6_000_000, trim_range=True, actor_memory_dim=32,
                                privileged_critic=True, critic_hidden=(256, 256), critic_iterations=2)  # fmt: skip
 

@@ -230,24 +230,26 @@ class SHAC:
         out.update({f"reward/{k}": v for k, v in zip(RewardTerms._fields, mean_terms, strict=True)})
         return out
 
+    def _target_value(self, critic_in: Tensor) -> Tensor:
+        """V'(x) of the target critic for critic inputs (..., dim); 0 without a critic (ablation)."""
+        if not self.cfg.use_critic:
+            return critic_in.new_zeros(critic_in.shape[:-1])
+        return self.target_critic(self.critic_norm(critic_in.reshape(-1, critic_in.shape[-1]))).reshape(
+            critic_in.shape[:-1])
+
     def _live_terminal_value(self, next_in: Tensor, needed: Tensor) -> Tensor:
         """V'(s_{t+1}) with the graph live on the ``needed`` rows, 0 on the others."""
         zeros = torch.zeros(needed.shape[0], device=self.device)
-        if not self.cfg.use_critic:
-            return zeros
         rows = needed.nonzero().squeeze(1)
-        if rows.numel() == 0:
+        if not self.cfg.use_critic or rows.numel() == 0:
             return zeros
-        return zeros.index_put((rows,), self.target_critic(self.critic_norm(next_in[rows])))
+        return zeros.index_put((rows,), self._target_value(next_in[rows]))
 
     @torch.no_grad()
     def _target_values(self, next_in: Tensor, terminated: Tensor) -> Tensor:
         """(h, N) bootstrap values V'(s_{t+1}) for the critic's TD(lambda) targets, 0 after a
         termination, in one pass over the window."""
-        if not self.cfg.use_critic:
-            return torch.zeros(terminated.shape, device=self.device)
-        values = self.target_critic(self.critic_norm(next_in.reshape(-1, next_in.shape[-1])))
-        return torch.where(terminated, 0.0, values.reshape(terminated.shape))
+        return torch.where(terminated, 0.0, self._target_value(next_in))
 
     def _critic_in(self, state: TaskState, obs: Tensor) -> Tensor:
         """The critic's input for ``state`` observed as ``obs``: ``obs`` itself, or with
