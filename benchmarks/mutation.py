@@ -104,7 +104,8 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
          "tests/algorithms/test_networks_gaps_trim.py", "tests/task/test_networks_gaps_history.py"],
     ),
     "trim": (["stabletracker/evaluation/trim.py"],
-             ["tests/evaluation/test_trim.py", "tests/evaluation/test_trim_gaps_print.py"]),
+             ["tests/evaluation/test_trim.py", "tests/evaluation/test_trim_gaps_print.py",
+              "tests/evaluation/test_trim_gaps_measure.py"]),
     "runs": (
         ["stabletracker/sweep.py", "stabletracker/algorithms/run_folder.py", "stabletracker/algorithms/session.py",
          "stabletracker/algorithms/common/checkpoint.py"],
@@ -132,7 +133,8 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
     ),
     "planner-policy": (
         ["stabletracker/baselines/planner/policy.py"],
-        ["tests/baselines/test_planner.py", "tests/baselines/test_follower.py"],
+        ["tests/baselines/test_planner.py", "tests/baselines/test_follower.py",
+         "tests/baselines/test_planner_gaps_policy.py"],
     ),
 }
 
@@ -166,6 +168,18 @@ def _copy_repo(dest: Path) -> None:
             shutil.copy2(src, dest / rel)
 
 
+def mutant_env(base: dict[str, str]) -> dict[str, str]:
+    """The environment mutmut runs in: ``base`` with one intra-op thread per mutant (mutmut forks
+    its test workers, and a child forked from a process whose OpenMP pool is running hangs: every
+    such mutant would end as a false timeout), and the gap tests first in each mutant's run
+    (benchmarks/mutation_order.py: mutmut stops at the first failing test, so a mutant a gap test
+    kills does not wait for a flight's fixture)."""
+    env = {**base, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT / "benchmarks"), base.get("PYTHONPATH")]))
+    env["PYTEST_ADDOPTS"] = " ".join(filter(None, [base.get("PYTEST_ADDOPTS"), "-p mutation_order"]))
+    return env
+
+
 def run_group(name: str, children: int) -> float:
     """Run mutmut on one group in a fresh copy; returns the wall time in s."""
     modules, tests = GROUPS[name]
@@ -174,9 +188,7 @@ def run_group(name: str, children: int) -> float:
     work.mkdir(parents=True)
     _copy_repo(work)
     (work / "pyproject.toml").write_text(_group_pyproject(modules, tests))
-    # One intra-op thread per mutant: mutmut forks its test workers, and a child forked from a
-    # process whose OpenMP pool is running hangs (every such mutant would end as a false timeout).
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    env = mutant_env(os.environ)
     mutmut = Path(sys.executable).with_name("mutmut")
     print(f"[{name}] mutating {', '.join(modules)}; tests: {', '.join(tests)}", flush=True)
     t0 = time.monotonic()

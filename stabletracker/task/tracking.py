@@ -290,12 +290,12 @@ class TrackingTask:
             _isolate_gradients(~finite, action, state.prev_action, *state.quad, *inputs)
         episode_step = state.episode_step + 1
         truncated = (episode_step >= c.episode_steps) & ~terminated
-        redraw_step = state.redraw_step
+        redraw_step, redrawn = state.redraw_step, False
         if c.redraw_every_steps and self._random_targets:
             redraw_step += 1
             if redraw_step >= c.redraw_every_steps:
                 # The one change a step makes to the task: its table of random targets (training only).
-                redraw_step = 0
+                redraw_step, redrawn = 0, True
                 self.target = self._draw_targets()
                 truncated = ~terminated  # every agent starts over on its new path
         if seen is not None and pstate is not None:  # what the drone believes replaces the privileged observation
@@ -311,7 +311,7 @@ class TrackingTask:
         if not auto_reset:
             return StepResult(nxt, obs, reward, terms, terminated, truncated, obs, seen, nxt)
         done = terminated | truncated
-        tgt = self.target_state(time_s)  # the new paths' after a re-draw
+        tgt = self.target_state(time_s) if redrawn else tgt  # restarts begin on the new paths after a re-draw
         start = starts.random_start(c, self.generator, self.dtype)
         drawn = starts.random_distance(c, self.generator, self.dtype)
         distance_r = distance_m if drawn is None else torch.where(done, drawn, distance_m)

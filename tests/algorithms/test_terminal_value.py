@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import pytest
 import torch
 
 from stabletracker.algorithms.shac import SHAC, preset
@@ -54,8 +55,13 @@ def test_live_rows_only_give_the_dense_loss_and_gradient(monkeypatch) -> None:
         torch.testing.assert_close(g, g_ref)
 
 
-def test_the_batched_values_are_the_target_critic_at_each_next_state_and_0_after_a_termination() -> None:
+@pytest.mark.parametrize("block_rows", [4096, 7])  # one block; blocks of 7 rows, the last one short
+def test_the_batched_values_are_the_target_critic_at_each_next_state_and_0_after_a_termination(
+    monkeypatch, block_rows: int
+) -> None:
+    monkeypatch.setattr(trainer_mod, "VALUE_BLOCK_ROWS", block_rows)
     algo = SHAC(_cfg(), seed=3)
+    assert (algo.cfg.horizon * algo.task.num_agents) % 7 != 0
     flown = []
     step = algo.task.step
 

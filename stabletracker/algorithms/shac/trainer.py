@@ -34,6 +34,8 @@ from stabletracker.task import ACT_DIM, TaskState, TrackingTask
 from stabletracker.task.privileged import critic_dim, critic_observation
 from stabletracker.task.reward import RewardTerms
 
+VALUE_BLOCK_ROWS = 4096  # rows per block of the target critic's batched pass (_target_values)
+
 
 @dataclass
 class Window:
@@ -248,8 +250,13 @@ class SHAC:
     @torch.no_grad()
     def _target_values(self, next_in: Tensor, terminated: Tensor) -> Tensor:
         """(h, N) bootstrap values V'(s_{t+1}) for the critic's TD(lambda) targets, 0 after a
-        termination, in one pass over the window."""
-        return torch.where(terminated, 0.0, self._target_value(next_in))
+        termination, in one pass over the window, taken in blocks of rows: each row's value is
+        its own (equal to the unblocked pass bit for bit on this CPU), and a block's layers stay
+        in cache where the window's 32,768 rows did not (the pass took 44 ms in one piece and
+        14 ms in blocks of 4,096, a 2 x 128 critic on this 2-core CPU)."""
+        flat = next_in.reshape(-1, next_in.shape[-1])
+        values = torch.cat([self._target_value(block) for block in flat.split(VALUE_BLOCK_ROWS)])
+        return torch.where(terminated, 0.0, values.reshape(terminated.shape))
 
     def _critic_in(self, state: TaskState, obs: Tensor) -> Tensor:
         """The critic's input for ``state`` observed as ``obs``: ``obs`` itself, or with

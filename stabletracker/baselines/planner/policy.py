@@ -81,6 +81,10 @@ class PlannerConfig:
         k = self.cost.tracking_samples
         if (k - 1) * self.cost.tracking_dt_s > self.horizon_s + 1e-9:
             raise ConfigError("planner tracking samples reach beyond the prediction horizon")
+        # The cost reads prediction k as the target at k * tracking_dt_s (cost.PlanProblem).
+        if abs(self.prediction_dt_s - self.cost.tracking_dt_s) > 1e-9:
+            raise ConfigError(f"planner prediction_dt_s must equal cost.tracking_dt_s (the cost reads prediction k "
+                              f"at k * tracking_dt_s), got {self.prediction_dt_s} and {self.cost.tracking_dt_s}")
 
 
 class Plan(NamedTuple):
