@@ -285,7 +285,7 @@ class TrackingTask:
                 self.perception, c.camera, self.dt_s, pstate, quad, tgt.pos_w, state.noise_key, noise_step,
                 self.believed_camera,
             )
-        if torch.is_grad_enabled():  # hooks act in the backward pass, so registering them now is in time
+        if torch.is_grad_enabled() and not bool(finite.all()):  # backward-pass hooks, for failed agents only
             inputs = records.tensors(state.perception)
             _isolate_gradients(~finite, action, state.prev_action, *state.quad, *inputs)
         episode_step = state.episode_step + 1

@@ -168,7 +168,7 @@ class SHAC:
             terminated.append(res.terminated)
             buf.rew.append(res.reward.detach())
             buf.cut.append(cut)
-            term_means = torch.stack([x.detach().mean() for x in res.terms])
+            term_means = torch.stack(res.terms).detach().mean(-1)
             buf.terms = term_means if buf.terms is None else buf.terms + term_means
             buf.done += int(done.sum())
             state, obs = decay_gradient(res.state, cfg.gradient_decay), res.obs
