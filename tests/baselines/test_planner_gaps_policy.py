@@ -267,11 +267,17 @@ class _SpySolve:
         return self.corrupt(res) if self.corrupt else res
 
 
-def test_a_replan_starts_cold_then_warm_from_the_plan_and_cold_again_far_from_it(tmp_path, monkeypatch) -> None:
-    task, state, obs = _task(tmp_path)
-    spy = _SpySolve(monkeypatch)
-    policy = PlannerPolicy(PlannerConfig(seed_history=True))
+def _planner(tmp_path, monkeypatch, cfg: PlannerConfig | None = None, agents: int = 2, corrupt=None):
+    """A task, a planner reset in it and a spy on the planner's solves."""
+    task, state, _ = _task(tmp_path, agents)
+    spy = _SpySolve(monkeypatch, corrupt)
+    policy = PlannerPolicy(cfg)
     policy.reset(task, state)
+    return task, state, spy, policy
+
+
+def test_a_replan_starts_cold_then_warm_from_the_plan_and_cold_again_far_from_it(tmp_path, monkeypatch) -> None:
+    task, state, spy, policy = _planner(tmp_path, monkeypatch, PlannerConfig(seed_history=True))
     policy._replan(task, state)
     first = spy.calls[0]
     assert torch.equal(first["x0"], cold_guess(first["problem"], policy.cfg))
@@ -304,27 +310,20 @@ def test_a_replan_starts_cold_then_warm_from_the_plan_and_cold_again_far_from_it
 
 
 def test_without_seeding_each_solve_starts_with_empty_curvature(tmp_path, monkeypatch) -> None:
-    task, state, _ = _task(tmp_path)
-    spy = _SpySolve(monkeypatch)
-    policy = PlannerPolicy()
-    policy.reset(task, state)
+    task, state, spy, policy = _planner(tmp_path, monkeypatch)
     policy._replan(task, state)
     policy._replan(task, state._replace(time_s=state.time_s + 0.05))
     assert [c["history"] for c in spy.calls] == [None, None]
 
 
 def test_a_failed_solve_keeps_the_agents_old_plan_and_is_counted(tmp_path, monkeypatch) -> None:
-    task, state, _ = _task(tmp_path)
-
     def corrupt(res: LbfgsResult) -> LbfgsResult:
         f = res.f.clone()
         f[0] = math.nan  # agent 0: non-finite
         # agent 1: not converged and not stalled (hit the iteration limit)
         return res._replace(f=f, converged=torch.tensor([True, False]), stalled=torch.tensor([False, False]))
 
-    spy = _SpySolve(monkeypatch, corrupt)
-    policy = PlannerPolicy()
-    policy.reset(task, state)
+    task, state, spy, policy = _planner(tmp_path, monkeypatch, corrupt=corrupt)
     old = policy._plan
     policy._replan(task, state._replace(time_s=state.time_s + 0.05))
     new, res = policy._plan, spy.calls[0]["res"]
@@ -343,16 +342,12 @@ def test_a_failed_solve_keeps_the_agents_old_plan_and_is_counted(tmp_path, monke
 
 
 def test_a_non_finite_iterate_fails_only_its_agent(tmp_path, monkeypatch) -> None:
-    task, state, _ = _task(tmp_path)
-
     def corrupt(res: LbfgsResult) -> LbfgsResult:
         x = res.x.clone()
         x[0, 0] = math.nan  # agent 0's plan would be NaN (its cost is not)
         return res._replace(x=x)
 
-    spy = _SpySolve(monkeypatch, corrupt)
-    policy = PlannerPolicy()
-    policy.reset(task, state)
+    task, state, spy, policy = _planner(tmp_path, monkeypatch, corrupt=corrupt)
     old = policy._plan
     policy._replan(task, state)
     assert torch.equal(policy._plan.x[0], old.x[0]) and torch.equal(policy._plan.x[1], spy.calls[0]["res"].x[1])
@@ -367,10 +362,8 @@ def test_a_non_finite_iterate_fails_only_its_agent(tmp_path, monkeypatch) -> Non
     (False, False, {"max_iter": 1, "stalled": 0}),
 ])  # fmt: skip
 def test_each_solve_outcome_is_counted_once(tmp_path, monkeypatch, converged, stalled, want) -> None:
-    task, state, _ = _task(tmp_path, agents=1)
-    _SpySolve(monkeypatch, lambda r: r._replace(converged=torch.tensor([converged]), stalled=torch.tensor([stalled])))
-    policy = PlannerPolicy()
-    policy.reset(task, state)
+    outcome = lambda r: r._replace(converged=torch.tensor([converged]), stalled=torch.tensor([stalled]))  # noqa: E731
+    task, state, _, policy = _planner(tmp_path, monkeypatch, agents=1, corrupt=outcome)
     policy._replan(task, state)
     assert policy.counts == {**want, "non_finite": 0}
     policy._replan(task, state._replace(time_s=state.time_s + 0.05))
@@ -378,10 +371,7 @@ def test_each_solve_outcome_is_counted_once(tmp_path, monkeypatch, converged, st
 
 
 def test_a_replan_records_its_latency_iterations_and_evaluations(tmp_path, monkeypatch) -> None:
-    task, state, _ = _task(tmp_path)
-    spy = _SpySolve(monkeypatch)
-    policy = PlannerPolicy()
-    policy.reset(task, state)
+    task, state, spy, policy = _planner(tmp_path, monkeypatch)
     policy._replan(task, state)
     res = spy.calls[0]["res"]
     assert torch.equal(policy.iterations[0], res.iterations) and torch.equal(policy.agent_evaluations[0],
