@@ -34,8 +34,8 @@ test-all: $(STAMP) $(RAY_STAMP)
 test-ray: $(RAY_STAMP)
 	$(BIN)/python -m pytest -q -m ray
 
-# Mutation testing of the core modules with mutmut, one group of modules (and its matching test
-# files) at a time under build/mutation (benchmarks/mutation.py); not part of `make test`.
+# Mutation testing of the whole package with mutmut, one group of modules (and its matching test
+# files) at a time under build/mutation (benchmarks/mutation.py, ~3.5 h here); not part of `make test`.
 # Prints the score per module (docs/testing.md).
 mutation: $(STAMP)
 	$(BIN)/python -m pip install --quiet mutmut==3.10.0
@@ -43,7 +43,7 @@ mutation: $(STAMP)
 
 # One group: make mutation-dynamics, mutation-task, mutation-shac, mutation-evaluation,
 # mutation-deploy, mutation-sensing, mutation-perturb, mutation-policy, mutation-trim, mutation-runs,
-# mutation-rollout.
+# mutation-rollout, mutation-planner, mutation-planner-policy.
 mutation-%: $(STAMP)
 	$(BIN)/python -m pip install --quiet mutmut==3.10.0
 	$(BIN)/python benchmarks/mutation.py $*
