@@ -242,10 +242,10 @@ class SHAC:
     def _live_terminal_value(self, next_in: Tensor, needed: Tensor) -> Tensor:
         """V'(s_{t+1}) with the graph live on the ``needed`` rows, 0 on the others."""
         zeros = torch.zeros(needed.shape[0], device=self.device)
-        rows = needed.nonzero().squeeze(1)
-        if not self.cfg.use_critic or rows.numel() == 0:
+        if not self.cfg.use_critic:  # the ablation: no critic, no rows to find
             return zeros
-        return zeros.index_put((rows,), self._target_value(next_in[rows]))
+        rows = needed.nonzero().squeeze(1)
+        return zeros.index_put((rows,), self._target_value(next_in[rows])) if rows.numel() else zeros
 
     @torch.no_grad()
     def _target_values(self, next_in: Tensor, terminated: Tensor) -> Tensor:
