@@ -41,7 +41,7 @@ mutation: $(STAMP)
 	$(BIN)/python -m pip install --quiet mutmut==3.10.0
 	$(BIN)/python benchmarks/mutation.py
 
-# One group: make mutation-dynamics, mutation-task, mutation-shac, mutation-evaluation,
+# One group: make mutation-dynamics, mutation-warmup, mutation-task, mutation-shac, mutation-evaluation,
 # mutation-deploy, mutation-sensing, mutation-perturb, mutation-policy, mutation-trim, mutation-runs,
 # mutation-rollout, mutation-planner, mutation-planner-policy.
 mutation-%: $(STAMP)

@@ -47,6 +47,7 @@ from stabletracker.dynamics.rotations import (
     rotmat_parts,
 )
 from stabletracker.dynamics.state import AgentPlant, QuadState
+from stabletracker.dynamics.warmup import start_compile_warmup
 
 
 class _Parts(NamedTuple):
@@ -376,6 +377,7 @@ class Quadrotor:
         # pragma: no mutate start
         # (Which implementation runs, not what it computes: compiled and eager results are equal
         # by design, so mutmut's tests cannot tell these mutants apart; docs/testing.md.)
+        start_compile_warmup()  # a first run's one-time caches, built while the caller sets up
         try:
             import torch._dynamo  # noqa: F401
 
