@@ -98,3 +98,76 @@ def test_the_child_builds_what_a_first_compilation_needs(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=240)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip().splitlines()[-1] == "True"
+
+
+def test_the_callers_own_pythonpath_is_kept_after_the_package(fresh, monkeypatch):
+    monkeypatch.setenv("PYTHONPATH", "/opt/mine")
+    warmup.start_compile_warmup()
+    root = str(Path(warmup.__file__).resolve().parents[2])
+    assert _FakePopen.calls[0][1]["env"]["PYTHONPATH"] == root + os.pathsep + "/opt/mine"
+
+
+def test_an_unreadable_cache_layout_counts_as_not_built(fresh, monkeypatch):
+    _build_caches(fresh)
+
+    def broken():
+        raise RuntimeError("another torch")
+
+    monkeypatch.setattr("torch._inductor.runtime.cache_dir_utils.default_cache_dir", broken)
+    assert not warmup.caches_built()
+
+
+class _FakeIsa:
+    def __init__(self, name: str, barrier, probed: list[str], timeout_s: float):
+        self.name, self.barrier, self.probed, self.timeout_s = name, barrier, probed, timeout_s
+
+    def __str__(self) -> str:
+        return self.name
+
+    def __bool__(self) -> bool:
+        self.barrier.wait(timeout=self.timeout_s)  # passes only when every candidate is probed at once
+        self.probed.append(self.name)
+        return True
+
+
+def _fake_child(monkeypatch, supported: list[str], cpu_flags: list[str], n_parallel: int, timeout_s: float = 5.0):
+    import threading
+
+    import torch
+    from torch._inductor import cpu_vec_isa
+
+    probed, niced, compiled = [], [], []
+    monkeypatch.setattr(torch, "set_num_threads", lambda n: niced.append(("threads", n)))
+    barrier = threading.Barrier(n_parallel)
+    isas = [_FakeIsa(n, barrier, probed, timeout_s) for n in supported]
+    monkeypatch.setattr(cpu_vec_isa, "supported_vec_isa_list", isas)
+    monkeypatch.setattr(cpu_vec_isa, "x86_isa_checker", lambda: cpu_flags)
+    monkeypatch.setattr(os, "nice", niced.append)
+
+    def fake_compile(fn, **kwargs):
+        def run(x):
+            compiled.append((kwargs, fn(x)))
+
+        return run
+
+    monkeypatch.setattr(torch, "compile", fake_compile)
+    return probed, niced, compiled
+
+
+def test_the_child_probes_the_cpus_sets_at_once_then_compiles(monkeypatch):
+    import torch
+
+    probed, niced, compiled = _fake_child(monkeypatch, ["avx512 vnni", "avx512", "avx2", "neon"],
+                                          ["avx2", "avx512", "vnni"], n_parallel=3)  # fmt: skip
+    warmup.warm_caches()
+    assert niced == [10, ("threads", 1)]  # nice first, one thread: the caller's set-up comes first
+    assert sorted(probed) == ["avx2", "avx512", "avx512 vnni"]  # not the set this CPU lacks
+    assert len(compiled) == 1 and compiled[0][0] == {"dynamic": False}
+    assert torch.equal(compiled[0][1], torch.full((64,), 3.0))
+
+
+def test_the_child_compiles_even_when_the_probes_fail(monkeypatch):
+    probed, niced, compiled = _fake_child(monkeypatch, ["avx2", "avx512"], ["avx2", "avx512"], n_parallel=3,
+                                          timeout_s=0.2)  # fmt: skip
+    warmup.warm_caches()  # two probes never reach a barrier of three: both raise
+    assert probed == [] and len(compiled) == 1
