@@ -27,3 +27,12 @@ def test_the_history_keeps_the_observations_dtype_whatever_the_commands_dtype() 
     seen = hist.with_history(later, pushed)
     assert seen.dtype == torch.float32 and seen.shape == (2, 18 + 30)
     assert torch.equal(seen[:, :18], later) and torch.equal(seen[:, 18:], pushed.reshape(2, 30))
+
+
+def test_push_keeps_the_graph_unless_asked_to_detach():
+    """The default is differentiable: BPTT runs back through the history rows (``detached`` off)."""
+    obs = torch.randn(2, 18, requires_grad=True)
+    action = torch.randn(2, 4, requires_grad=True)
+    pushed = hist.push(torch.zeros(2, 3, 10), obs, action)
+    pushed.sum().backward()
+    torch.testing.assert_close(action.grad, torch.ones(2, 4))
