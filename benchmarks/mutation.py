@@ -42,7 +42,8 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
         ["stabletracker/dynamics/quadrotor.py", "stabletracker/dynamics/rotations.py"],
         ["tests/dynamics"],
     ),
-    # The compile warm-up: which child starts when (its child's own work runs only in a slow test).
+    # The compile warm-up: when a child starts and what it runs (with stand-ins; the real builds
+    # run only in a slow test).
     "warmup": (["stabletracker/dynamics/warmup.py"], ["tests/dynamics/test_warmup.py"]),
     "task": (
         ["stabletracker/task/reward.py", "stabletracker/task/tracking.py", "stabletracker/task/starts.py",

@@ -54,9 +54,9 @@ def caches_built() -> bool:
     try:
         from torch._inductor.runtime.cache_dir_utils import default_cache_dir
 
-        cache = Path(os.environ.get("TORCHINDUCTOR_CACHE_DIR") or default_cache_dir())
-        headers = Path(default_cache_dir()) / "precompiled_headers"
-        return any(headers.glob("*.gch")) and any((cache / "fxgraph").glob("*"))
+        default = Path(default_cache_dir())  # the header's home, whatever TORCHINDUCTOR_CACHE_DIR says
+        cache = Path(os.environ.get("TORCHINDUCTOR_CACHE_DIR") or default)
+        return any((default / "precompiled_headers").glob("*.gch")) and any((cache / "fxgraph").glob("*"))
     except Exception:  # noqa: BLE001 - another torch: assume nothing is built
         return False
 

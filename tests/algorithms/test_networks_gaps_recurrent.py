@@ -10,7 +10,11 @@ import pytest
 import torch
 from torch import nn
 
+from stabletracker.algorithms.common.checkpoint import load_checkpoint
 from stabletracker.algorithms.common.networks import GaussianActor, RecurrentActor, make_actor
+from stabletracker.algorithms.common.policy import ClippedMeanActor, LearnedPolicy, actor_from_policy_file, save_policy
+from stabletracker.errors import StableTrackerError
+from stabletracker.task import TaskConfig
 from stabletracker.task.config import OBS_DESIRED_DISTANCE
 
 
@@ -69,18 +73,11 @@ def test_make_actor_chooses_by_memory_and_passes_every_argument():
 
 
 def _saved(tmp_path, actor, layer_norm: bool, squash: str = "tanh"):
-    from stabletracker.algorithms.common.checkpoint import load_checkpoint
-    from stabletracker.algorithms.common.policy import save_policy
-    from stabletracker.task import TaskConfig
-
     save_policy(tmp_path / "p.pt", actor, "shac", (8,), layer_norm, TaskConfig(), squash=squash)
     return load_checkpoint(tmp_path / "p.pt")
 
 
 def test_a_recurrent_file_with_another_output_map_is_refused_by_name(tmp_path):
-    from stabletracker.algorithms.common.policy import actor_from_policy_file
-    from stabletracker.errors import StableTrackerError
-
     data = {**_saved(tmp_path, RecurrentActor(16, 4, (8,), 3), True), "squash": "clip"}
     with pytest.raises(StableTrackerError, match=r"^a recurrent policy has a tanh output, this file says 'clip'$"):
         actor_from_policy_file(data)
@@ -88,8 +85,6 @@ def test_a_recurrent_file_with_another_output_map_is_refused_by_name(tmp_path):
 
 @pytest.mark.parametrize("layer_norm", [True, False])
 def test_the_files_layer_norm_is_built_for_clipped_and_recurrent_actors(tmp_path, layer_norm):
-    from stabletracker.algorithms.common.policy import ClippedMeanActor, actor_from_policy_file
-
     for actor, squash in ((ClippedMeanActor(16, 4, (8,), layer_norm=layer_norm), "clip"),
                           (RecurrentActor(16, 4, (8,), 3, layer_norm=layer_norm), "tanh")):  # fmt: skip
         loaded = actor_from_policy_file(_saved(tmp_path, actor, layer_norm, squash))
@@ -97,9 +92,6 @@ def test_the_files_layer_norm_is_built_for_clipped_and_recurrent_actors(tmp_path
 
 
 def test_a_recurrent_policy_refuses_to_act_before_its_reset():
-    from stabletracker.algorithms.common.policy import LearnedPolicy
-    from stabletracker.errors import StableTrackerError
-
     policy = LearnedPolicy(RecurrentActor(16, 4, (8,), 3), "gru")
     with pytest.raises(StableTrackerError, match=r"^a recurrent policy acts only after reset\(\) for this batch$"):
         policy.act(None, None, torch.zeros(2, 16))
