@@ -164,11 +164,19 @@ def _holdout_variants() -> np.ndarray:
     return np.array(out, dtype=np.float32)  # float32 halves the cost of the comparison
 
 
-def holdout_distance(xy: np.ndarray) -> float:
+@functools.lru_cache(maxsize=1)
+def _holdout_squared_radii() -> np.ndarray:
+    """(V, n) squared distance of each point of :func:`_holdout_variants` from the centre."""
+    return (_holdout_variants() ** 2).sum(axis=2)
+
+
+def holdout_distance(xy: np.ndarray, exact_below: float = _BOUND_SKIP) -> float:
     """Smallest symmetric Hausdorff distance between the normalised outline of ``xy`` (M, 2)
     and the normalised B / D outlines over mirror images and rotations (5 deg steps).
 
-    Values above 0.3 may be returned as a lower bound instead of the exact distance."""
+    Exact when it is below ``exact_below``; a value at or above it may be returned as a lower
+    bound instead (it is then still at or above ``exact_below``, so a check ``>= exact_below``
+    decides as the exact distance would). Values above 0.3 may be a lower bound in any case."""
     refs = _holdout_variants()
     cand = normalised_outline(xy).astype(np.float32)
     # Both outlines are centred, so the Hausdorff distance is at least the difference of their
@@ -177,14 +185,27 @@ def holdout_distance(xy: np.ndarray) -> float:
     bound = np.maximum(np.abs(r_refs.max(axis=1) - r_cand.max()), np.abs(r_refs.min(axis=1) - r_cand.min()))
     if bound.min() > _BOUND_SKIP:
         return float(bound.min())
-    # squared distances (V, n, n) via |a|^2 + |b|^2 - 2 a.b: one matmul instead of a cdist
-    d2 = (
-        (cand**2).sum(axis=1)[None, :, None]
-        + (refs**2).sum(axis=2)[:, None, :]
-        - 2.0 * (refs.reshape(-1, 2) @ cand.T).reshape(refs.shape[0], -1, len(cand)).transpose(0, 2, 1)
-    )
-    both = np.maximum(d2.min(axis=2).max(axis=1), d2.min(axis=1).max(axis=1))
-    return float(np.sqrt(max(both.min(), 0.0)))
+    # Squared distances d2[v, j, i] between reference point j of variant v and candidate point i,
+    # as |a|^2 + |b|^2 - 2 a.b (a matmul instead of a cdist). Each a.b is one element of a float32
+    # matmul, whose value does not depend on the matrix it is part of (tests/targets pin this),
+    # so the subsets below hold the very numbers of the whole (V, n, n).
+    n_refs, n_points = refs.shape[:2]
+    r2, c2 = _holdout_squared_radii(), (cand**2).sum(axis=1)
+    # A lower bound per variant from every 16th point on each side (a directed distance over a
+    # subset of points is at most the whole one): variants already at or above exact_below are
+    # left out of the full comparison, which then runs for ~1 % of them (918 draws, 2026-12-25).
+    step = len(cand) // 4
+    dot_cand = (cand[::step] @ refs.reshape(-1, 2).T).reshape(-1, n_refs, n_points)  # [i, v, j]
+    to_refs = c2[::step, None, None] + r2[None] - 2.0 * dot_cand
+    dot_refs = (refs[:, ::step].reshape(-1, 2) @ cand.T).reshape(n_refs, -1, len(cand))  # [v, j, i]
+    to_cand = c2[None, None, :] + r2[:, ::step, None] - 2.0 * dot_refs
+    lower = np.maximum(to_refs.min(axis=2).max(axis=0), to_cand.min(axis=2).max(axis=1))
+    # The same float32 square root as the result below, compared in float64 like the caller's check.
+    near = np.sqrt(np.maximum(lower, 0.0)).astype(np.float64) < exact_below
+    dot = (refs[near].reshape(-1, 2) @ cand.T).reshape(-1, n_points, len(cand))
+    d2 = c2[None, None, :] + r2[near][:, :, None] - 2.0 * dot
+    both = np.maximum(d2.min(axis=1).max(axis=1), d2.min(axis=2).max(axis=1))
+    return float(np.sqrt(max(np.concatenate([both, lower[~near]]).min(), 0.0)))
 
 
 def _draw(rand: torch.Generator, cfg: RandomPathConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -256,7 +277,9 @@ def _acceptable(loop: SplineLoop, cfg: RandomPathConfig) -> bool:
         return False
     if polyline_self_intersects(loop(u[::2])[:, :2]):
         return False
-    return cfg.holdout_min_distance <= 0.0 or holdout_distance(loop(u)[:, :2]) >= cfg.holdout_min_distance
+    if cfg.holdout_min_distance <= 0.0:
+        return True
+    return holdout_distance(loop(u)[:, :2], cfg.holdout_min_distance) >= cfg.holdout_min_distance
 
 
 def random_closed_splines(
