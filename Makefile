@@ -35,7 +35,7 @@ test-ray: $(RAY_STAMP)
 	$(BIN)/python -m pytest -q -m ray
 
 # Mutation testing of the whole package with mutmut, one group of modules (and its matching test
-# files) at a time under build/mutation (benchmarks/mutation.py, ~3.5 h here); not part of `make test`.
+# files) at a time under build/mutation (benchmarks/mutation.py, 146 min here on 2026-12-25); not part of `make test`.
 # Prints the score per module (docs/testing.md).
 mutation: $(STAMP)
 	$(BIN)/python -m pip install --quiet mutmut==3.10.0
