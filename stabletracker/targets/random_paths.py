@@ -193,7 +193,7 @@ def holdout_distance(xy: np.ndarray, exact_below: float = _BOUND_SKIP) -> float:
     r2, c2 = _holdout_squared_radii(), (cand**2).sum(axis=1)
     # A lower bound per variant from every 16th point on each side (a directed distance over a
     # subset of points is at most the whole one): variants already at or above exact_below are
-    # left out of the full comparison, which then runs for ~1 % of them (918 draws, 2026-12-25).
+    # left out of the full comparison, which then runs for 12 of 288 on average (918 draws, 2026-12-25).
     step = len(cand) // 4
     dot_cand = (cand[::step] @ refs.reshape(-1, 2).T).reshape(-1, n_refs, n_points)  # [i, v, j]
     to_refs = c2[::step, None, None] + r2[None] - 2.0 * dot_cand

@@ -40,9 +40,21 @@ def candidates() -> list[tuple[np.ndarray, float]]:
     return [(xy, holdout_distance(xy, math.inf)) for xy in _candidates(60)]
 
 
+def _hausdorff_float64(xy: np.ndarray) -> float:
+    """The same quantity by brute force in float64: every variant, every point pair, no bound."""
+    refs = random_paths._holdout_variants().astype(np.float64)
+    cand = random_paths.normalised_outline(xy)
+    d = np.linalg.norm(refs[:, :, None, :] - cand[None, None, :, :], axis=-1)  # [v, j, i]
+    return float(np.maximum(d.min(axis=1).max(axis=1), d.min(axis=2).max(axis=1)).min())
+
+
 def test_the_full_comparison_is_the_hausdorff_distance(candidates):
-    # the copies of B and D are recognised, the random loops spread over both sides of 0.15
     full = np.array([d for _, d in candidates])
+    brute = np.array([_hausdorff_float64(xy) for xy, _ in candidates])
+    exact = brute < 0.3  # above 0.3 the radius bound may answer instead (the docstring says so)
+    np.testing.assert_allclose(full[exact], brute[exact], atol=2e-5)
+    assert (full[~exact] <= brute[~exact] + 2e-5).all()
+    # the copies of B and D are recognised, the random loops spread over both sides of 0.15
     assert full[-2:].max() < 0.05  # off the 5 deg grid by 2 and 1 deg
     assert (full[:-2] < 0.15).sum() >= 3 and (full[:-2] >= 0.15).sum() >= 30
 
