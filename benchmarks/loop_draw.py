@@ -5,9 +5,9 @@
 trainer does (``holdout_distance`` compares the full outlines only for the variants of B and D
 whose lower bound is below the check's 0.15), and with every variant compared in full
 (``exact_below=inf``: the comparisons the check made before 2026-12-25, plus the bound's own
-cost). Both give the same loops (the script checks it); it prints the median of each, their ratio and this machine's dense matmul
-GFLOP/s. A training draws its loops at every start and every re-draw of its scenes. A figure
-only when nothing else runs on the machine.
+cost). Both give the same loops (the script checks it); it prints the median of each, their
+ratio and this machine's dense matmul GFLOP/s. A training draws its loops at every start and
+every re-draw of its scenes. A figure only when nothing else runs on the machine.
 """
 
 from __future__ import annotations
