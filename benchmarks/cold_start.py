@@ -1,6 +1,6 @@
 """First-run (empty compile cache) against warm-run wall time of a training recipe (issue: cold start).
 
-``python benchmarks/cold_start.py [--preset quick] [--total-steps N] [--eager]`` runs
+``python benchmarks/cold_start.py [--preset quick] [--total-steps N] [--eager] [--eval]`` runs
 ``stabletracker train --preset P --seed 0`` twice in fresh processes, the first with
 ``TMPDIR`` and ``TORCHINDUCTOR_CACHE_DIR`` pointed at empty folders (what a user's first training
 on a fresh machine pays: torch.compile lowers and builds every compiled region, and inductor
@@ -8,8 +8,11 @@ precompiles its C++ header, which it keeps under ``$TMPDIR/torchinductor_$USER``
 ``TORCHINDUCTOR_CACHE_DIR`` says), the second with those folders as the first left them
 (torch's FX-graph and AOT-autograd caches: what every later training pays). It
 prints both wall times, their difference (the first run's compile overhead) and this machine's
-dense matmul GFLOP/s (machines differ ~10x); with ``--eager`` also a third run with
-``compile_dynamics=false`` (nothing compiled). A figure only when nothing else runs on the machine.
+dense matmul GFLOP/s (machines differ ~10x), and whether the overhead meets the speed issue's
+goal: at most 15 s or 10 % of the warm run, whichever is larger. With ``--eager`` also a third run
+with ``compile_dynamics=false`` (nothing compiled). With ``--eval`` the same pair for
+``stabletracker eval --policy checkpoints/shac_quick --suite quick`` instead (evaluation flies
+eagerly, so its first run should pay nothing). A figure only when nothing else runs on the machine.
 """
 
 from __future__ import annotations
@@ -25,11 +28,16 @@ from pathlib import Path
 from stabletracker.bench import matmul_gflops
 
 
-def timed_train(out: Path, cache: Path, preset: str, extra: list[str]) -> float:
+def timed_train(out: Path, cache: Path, preset: str, extra: list[str], evaluate: bool = False) -> float:
     (cache / "tmp").mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": str(cache / "inductor"), "TMPDIR": str(cache / "tmp")}
-    cmd = [sys.executable, "-m", "stabletracker", "train", "--preset", preset, "--seed", "0", "--out", str(out),
-           "--quiet", *extra]  # fmt: skip
+    if evaluate:
+        policy = Path(__file__).resolve().parents[1] / "checkpoints" / "shac_quick"
+        cmd = [sys.executable, "-m", "stabletracker", "eval", "--policy", str(policy), "--suite", "quick",
+               "--out", str(out)]  # fmt: skip
+    else:
+        cmd = [sys.executable, "-m", "stabletracker", "train", "--preset", preset, "--seed", "0", "--out", str(out),
+               "--quiet", *extra]  # fmt: skip
     t0 = time.perf_counter()
     subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
     return time.perf_counter() - t0
@@ -40,18 +48,24 @@ def main() -> None:
     ap.add_argument("--preset", default="quick")
     ap.add_argument("--total-steps", type=int, help="shorten the recipe (the compile overhead stays)")
     ap.add_argument("--eager", action="store_true", help="also time the recipe with nothing compiled")
+    ap.add_argument("--eval", action="store_true", help="time the quick evaluation suite instead of a training")
     args = ap.parse_args()
     extra = [f"total_steps={args.total_steps}"] if args.total_steps else []
-    print(f"matmul: {matmul_gflops():.0f} GFLOP/s; stabletracker train --preset {args.preset} --seed 0 "
-          f"{' '.join(extra)}".rstrip(), flush=True)  # fmt: skip
+    what = ("stabletracker eval --policy checkpoints/shac_quick --suite quick" if args.eval else
+            f"stabletracker train --preset {args.preset} --seed 0 {' '.join(extra)}".rstrip())  # fmt: skip
+    print(f"matmul: {matmul_gflops():.0f} GFLOP/s; {what}", flush=True)
     with tempfile.TemporaryDirectory(prefix="stabletracker_cold_") as tmp:
         root = Path(tmp)
-        cold = timed_train(root / "cold", root / "cache", args.preset, extra)
+        cold = timed_train(root / "cold", root / "cache", args.preset, extra, args.eval)
         print(f"first run (empty compile cache): {cold:.1f} s", flush=True)
-        warm = timed_train(root / "warm", root / "cache", args.preset, extra)
+        warm = timed_train(root / "warm", root / "cache", args.preset, extra, args.eval)
         print(f"warm run (cache from the first): {warm:.1f} s", flush=True)
-        print(f"first-run compile overhead: {cold - warm:.1f} s ({100 * (cold - warm) / warm:.0f} % of the warm run)")
-        if args.eager:
+        overhead, goal = cold - warm, max(15.0, 0.1 * warm)
+        print(
+            f"first-run compile overhead: {overhead:.1f} s ({100 * overhead / warm:.0f} % of the warm run); "
+            f"goal <= {goal:.1f} s: {'met' if overhead <= goal else 'not met'}"
+        )
+        if args.eager and not args.eval:
             eager = timed_train(root / "eager", root / "cache", args.preset, [*extra, "compile_dynamics=false"])
             print(f"eager run (compile_dynamics=false): {eager:.1f} s", flush=True)
 
