@@ -28,7 +28,7 @@ from pathlib import Path
 from stabletracker.bench import matmul_gflops
 
 
-def timed_train(out: Path, cache: Path, preset: str, extra: list[str], evaluate: bool = False) -> float:
+def timed_run(out: Path, cache: Path, preset: str, extra: list[str], evaluate: bool = False) -> float:
     (cache / "tmp").mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": str(cache / "inductor"), "TMPDIR": str(cache / "tmp")}
     if evaluate:
@@ -56,9 +56,9 @@ def main() -> None:
     print(f"matmul: {matmul_gflops():.0f} GFLOP/s; {what}", flush=True)
     with tempfile.TemporaryDirectory(prefix="stabletracker_cold_") as tmp:
         root = Path(tmp)
-        cold = timed_train(root / "cold", root / "cache", args.preset, extra, args.eval)
+        cold = timed_run(root / "cold", root / "cache", args.preset, extra, args.eval)
         print(f"first run (empty compile cache): {cold:.1f} s", flush=True)
-        warm = timed_train(root / "warm", root / "cache", args.preset, extra, args.eval)
+        warm = timed_run(root / "warm", root / "cache", args.preset, extra, args.eval)
         print(f"warm run (cache from the first): {warm:.1f} s", flush=True)
         overhead, goal = cold - warm, max(15.0, 0.1 * warm)
         print(
@@ -66,7 +66,7 @@ def main() -> None:
             f"goal <= {goal:.1f} s: {'met' if overhead <= goal else 'not met'}"
         )
         if args.eager and not args.eval:
-            eager = timed_train(root / "eager", root / "cache", args.preset, [*extra, "compile_dynamics=false"])
+            eager = timed_run(root / "eager", root / "cache", args.preset, [*extra, "compile_dynamics=false"])
             print(f"eager run (compile_dynamics=false): {eager:.1f} s", flush=True)
 
 
