@@ -28,18 +28,13 @@ from pathlib import Path
 from stabletracker.bench import matmul_gflops
 
 
-def timed_run(out: Path, cache: Path, preset: str, extra: list[str], evaluate: bool = False) -> float:
+def timed_run(command: list[str], out: Path, cache: Path) -> float:
+    """Wall time of ``stabletracker COMMAND --out OUT`` in a fresh process with its caches under ``cache``."""
     (cache / "tmp").mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": str(cache / "inductor"), "TMPDIR": str(cache / "tmp")}
-    if evaluate:
-        policy = Path(__file__).resolve().parents[1] / "checkpoints" / "shac_quick"
-        cmd = [sys.executable, "-m", "stabletracker", "eval", "--policy", str(policy), "--suite", "quick",
-               "--out", str(out)]  # fmt: skip
-    else:
-        cmd = [sys.executable, "-m", "stabletracker", "train", "--preset", preset, "--seed", "0", "--out", str(out),
-               "--quiet", *extra]  # fmt: skip
     t0 = time.perf_counter()
-    subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
+    subprocess.run([sys.executable, "-m", "stabletracker", *command, "--out", str(out)], env=env, check=True,
+                   stdout=subprocess.DEVNULL)  # fmt: skip
     return time.perf_counter() - t0
 
 
@@ -51,14 +46,17 @@ def main() -> None:
     ap.add_argument("--eval", action="store_true", help="time the quick evaluation suite instead of a training")
     args = ap.parse_args()
     extra = [f"total_steps={args.total_steps}"] if args.total_steps else []
-    what = ("stabletracker eval --policy checkpoints/shac_quick --suite quick" if args.eval else
-            f"stabletracker train --preset {args.preset} --seed 0 {' '.join(extra)}".rstrip())  # fmt: skip
-    print(f"matmul: {matmul_gflops():.0f} GFLOP/s; {what}", flush=True)
+    if args.eval:
+        policy = Path(__file__).resolve().parents[1] / "checkpoints" / "shac_quick"
+        command = ["eval", "--policy", str(policy), "--suite", "quick"]
+    else:
+        command = ["train", "--preset", args.preset, "--seed", "0", "--quiet", *extra]
+    print(f"matmul: {matmul_gflops():.0f} GFLOP/s; stabletracker {' '.join(command)}", flush=True)
     with tempfile.TemporaryDirectory(prefix="stabletracker_cold_") as tmp:
         root = Path(tmp)
-        cold = timed_run(root / "cold", root / "cache", args.preset, extra, args.eval)
+        cold = timed_run(command, root / "cold", root / "cache")
         print(f"first run (empty compile cache): {cold:.1f} s", flush=True)
-        warm = timed_run(root / "warm", root / "cache", args.preset, extra, args.eval)
+        warm = timed_run(command, root / "warm", root / "cache")
         print(f"warm run (cache from the first): {warm:.1f} s", flush=True)
         overhead, goal = cold - warm, max(15.0, 0.1 * warm)
         print(
@@ -66,7 +64,7 @@ def main() -> None:
             f"goal <= {goal:.1f} s: {'met' if overhead <= goal else 'not met'}"
         )
         if args.eager and not args.eval:
-            eager = timed_run(root / "eager", root / "cache", args.preset, [*extra, "compile_dynamics=false"])
+            eager = timed_run([*command, "compile_dynamics=false"], root / "eager", root / "cache")
             print(f"eager run (compile_dynamics=false): {eager:.1f} s", flush=True)
 
 
