@@ -234,8 +234,9 @@ class FlyNode:
         if self.vehicle is None or self.target is None:
             if start_s is not None and now - start_s > c.wait_s:
                 missing = "vehicle state" if self.vehicle is None else "target"
-                self.stop(f"no {missing} within {c.wait_s:g} s", c.failsafe if self.vehicle is None else "hold",
-                          "nothing_received")  # fmt: skip
+                # HOLD reaches a vehicle that reported its state but had no target; without a
+                # state there is no vehicle to command (stop() sends nothing then).
+                self.stop(f"no {missing} within {c.wait_s:g} s", "hold", "nothing_received")
                 raise StableTrackerError(f"no {missing} received within {c.wait_s:g} s")
             return
         odom_age_ms = (now - self.vehicle.recv_s) * 1e3

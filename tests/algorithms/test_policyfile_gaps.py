@@ -230,6 +230,7 @@ def test_an_edited_airframe_is_flown_with_a_warning_when_allowed(tmp_path: Path)
     with pytest.warns(UserWarning) as record:
         policy = LearnedPolicy.load(path, allow_airframe_change=True)
     assert [str(w.message) for w in record] == [expected]
+    assert Path(record[0].filename) == Path(__file__)  # the line that called load, not load's own
     assert policy.same_airframe is False
     with pytest.warns(UserWarning) as record:
         assert check_airframe(path, load_checkpoint(path), allow_change=True) is False

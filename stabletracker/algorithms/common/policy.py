@@ -70,11 +70,12 @@ def trim_record(actor: GaussianActor) -> dict[str, list[float]]:
             **({"range_m": actor.trim_range_m.tolist()} if actor.trim_range_m.numel() else {})}  # fmt: skip
 
 
-def check_airframe(path: str | Path, data: dict[str, Any], allow_change: bool = False) -> bool:
+def check_airframe(path: str | Path, data: dict[str, Any], allow_change: bool = False, stacklevel: int = 2) -> bool:
     """Compare the airframe a policy file was trained on with what its name resolves to now.
     Returns True when they are the same vehicle, False for files without the record (written
     by versions without it: nothing to compare). A different vehicle is a ConfigError naming the
-    changed parameters, or with ``allow_change`` a warning (and False)."""
+    changed parameters, or with ``allow_change`` a warning (and False), attributed ``stacklevel``
+    frames up (2: this function's caller)."""
     stored = data.get("airframe")
     if not stored:
         return False
@@ -89,7 +90,7 @@ def check_airframe(path: str | Path, data: dict[str, Any], allow_change: bool = 
     msg = f"{path}: airframe '{name}' has changed since this policy was trained ({changed})"
     if not allow_change:
         raise ConfigError(msg + "; restore it, or pass allow_airframe_change to fly it on the new one")
-    warnings.warn(msg + "; flying it on the new one as asked", stacklevel=2)
+    warnings.warn(msg + "; flying it on the new one as asked", stacklevel=stacklevel)
     return False
 
 
@@ -186,7 +187,7 @@ class LearnedPolicy:
                 f"{path}: trained for obs/act dims {data.get('obs_dim')}/"
                 f"{data.get('act_dim')}, its task gives {obs_dim}/{ACT_DIM}"
             )
-        same_airframe = check_airframe(path, data, allow_airframe_change)
+        same_airframe = check_airframe(path, data, allow_airframe_change, stacklevel=3)  # the caller of load
         policy = cls(actor_from_policy_file(data), f"{data.get('algo', 'policy')}:{Path(path).stem}", data.get("task"))
         policy.same_airframe = same_airframe
         return policy
