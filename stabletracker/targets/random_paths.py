@@ -254,10 +254,12 @@ def _rounded_polygon(vertices: np.ndarray, radius_m: float) -> SplineLoop:
     return SplineLoop(np.column_stack([control, height]), degree=5)
 
 
-def _speed_profile(loop: SplineLoop, speed_mps: np.ndarray, knots_u: np.ndarray | None = None) -> SpeedProfile:
-    """v(s), dv/ds along the arc through the speeds at ``knots_u`` (default: the control points),
-    periodic monotone (PCHIP)."""
-    u_tab, s_tab = arc_length_table(loop)
+def _speed_profile(
+    loop: SplineLoop, table: tuple[np.ndarray, ...], speed_mps: np.ndarray, knots_u: np.ndarray | None = None
+) -> SpeedProfile:
+    """v(s), dv/ds along the arc of ``loop`` (``table``: its :func:`arc_length_table`) through the
+    speeds at ``knots_u`` (default: the control points), periodic monotone (PCHIP)."""
+    u_tab, s_tab = table[:2]
     length_m = float(s_tab[-1])
     knots_u = loop.knots[:-1] if knots_u is None else knots_u
     s_knot = np.interp(knots_u, u_tab, s_tab)
@@ -298,22 +300,20 @@ def random_closed_splines(
         raise ConfigError(f"num_scenes must be >= 1, got {num_scenes}")
     scenes = []
     for index in range(num_scenes):
-        loop, profile = _draw_loop(generator, cfg)
+        loop, speed_mps, knots_u = _draw_loop(generator, cfg)
+        table = arc_length_table(loop)  # once per loop: the speed profile and the tabulation share it
+        profile = _speed_profile(loop, table, speed_mps, knots_u)
         scenes.append(
-            tabulate_loop(
-                loop,
-                profile,
-                dt_s=cfg.dt_s,
-                name=f"random{index}",
-                speed_floor_mps=cfg.speed_floor_mps,
-                dtype=dtype,
-            )  # fmt: skip
+            tabulate_loop(loop, profile, dt_s=cfg.dt_s, name=f"random{index}", speed_floor_mps=cfg.speed_floor_mps,
+                          dtype=dtype, table=table)  # fmt: skip
         )
     return SampledTrajectory.stack(scenes)
 
 
-def _draw_loop(generator: torch.Generator, cfg: RandomPathConfig) -> tuple[SplineLoop, SpeedProfile]:
-    """One acceptable loop and its speed profile, drawn through ``generator``."""
+def _draw_loop(generator: torch.Generator, cfg: RandomPathConfig) -> tuple[SplineLoop, np.ndarray, np.ndarray | None]:
+    """One acceptable loop, drawn through ``generator``, its speeds (m/s) and the curve parameters
+    they belong to (None: its control points). The speed profile is built by the caller, for the
+    accepted loop only."""
     for _ in range(cfg.max_tries):
         points, speed = _draw(generator, cfg)
         corner = False
@@ -327,12 +327,11 @@ def _draw_loop(generator: torch.Generator, cfg: RandomPathConfig) -> tuple[Splin
             r_m = cfg.corner_radius_min_m + (cfg.corner_radius_max_m - cfg.corner_radius_min_m) * frac
             loop = _rounded_polygon(points, r_m)
             # Speeds at evenly spaced curve parameters, as many as there are corners.
-            profile = _speed_profile(loop, speed, np.arange(len(speed)) * loop.period / len(speed))
+            knots_u = np.arange(len(speed)) * loop.period / len(speed)
         else:
-            loop = SplineLoop(points)
-            profile = _speed_profile(loop, speed)
+            loop, knots_u = SplineLoop(points), None
         if _acceptable(loop, cfg):
-            return loop, profile
+            return loop, speed, knots_u
     raise ConfigError(
         f"no acceptable random loop in {cfg.max_tries} draws: widen the radius range "
         "or lower min_turn_radius_m"
@@ -386,5 +385,5 @@ def validation_loop(
     if tight:
         cfg = dataclasses.replace(TIGHT_PATHS, mirror_fraction=float(index % 2))
         seed, prefix = seed + TIGHT_SEED_OFFSET, TIGHT_PREFIX
-    loop, _ = _draw_loop(torch.Generator().manual_seed(seed), cfg)
+    loop, _, _ = _draw_loop(torch.Generator().manual_seed(seed), cfg)
     return tabulate_loop(loop, speed_mps, dt_s=cfg.dt_s, name=f"{prefix}{index}", dtype=dtype)

@@ -80,11 +80,12 @@ class CircleLoop:
         return np.stack([x, y, z], axis=-1)
 
 
-def arc_length_table(curve: ClosedCurve) -> tuple[np.ndarray, np.ndarray]:
-    """Parameter u (M+1,) and arc length s(u) (M+1,) m over one period of ``curve``."""
+def arc_length_table(curve: ClosedCurve) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Parameter u (M+1,), arc length s(u) (M+1,) m and its slope ds/du (M+1,) over one period
+    of ``curve``."""
     u = np.linspace(0.0, curve.period, _DENSE + 1)
-    s_m = cumulative_trapezoid(np.linalg.norm(curve(u, 1), axis=1), u, initial=0.0)
-    return u, s_m
+    ds_du = np.linalg.norm(curve(u, 1), axis=1)
+    return u, cumulative_trapezoid(ds_du, u, initial=0.0), ds_du
 
 
 def invert_monotone(
@@ -92,13 +93,15 @@ def invert_monotone(
     y_tab: np.ndarray,
     slope: Callable[[np.ndarray], np.ndarray],
     y: np.ndarray,
+    slope_tab: np.ndarray | None = None,
 ) -> np.ndarray:
-    """x with y(x) = ``y`` for an increasing table y(x) whose derivative ``slope(x)`` is known.
+    """x with y(x) = ``y`` for an increasing table y(x) whose derivative ``slope(x)`` is known
+    (``slope_tab``: its values at ``x_tab``, when the caller has them already).
 
     A linear inverse alone has slope errors of order h y''/y' (a timing error a finite
     difference would see), so two Newton steps on the cubic Hermite interpolant follow it.
     """
-    hermite = CubicHermiteSpline(x_tab, y_tab, slope(x_tab))
+    hermite = CubicHermiteSpline(x_tab, y_tab, slope(x_tab) if slope_tab is None else slope_tab)
     x = np.interp(y, y_tab, x_tab)
     for _ in range(2):
         x = np.clip(x - (hermite(x) - y) / slope(x), x_tab[0], x_tab[-1])
@@ -114,15 +117,17 @@ def tabulate_loop(
     start_fraction: float = 0.0,
     speed_floor_mps: float = 0.2,
     dtype: torch.dtype = torch.float32,
+    table: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> SampledTrajectory:
-    """Sample a closed curve in time: arc-length parametrised, flown at ``speed`` (m/s or profile).
+    """Sample a closed curve in time: arc-length parametrised, flown at ``speed`` (m/s or profile);
+    ``table``: the curve's :func:`arc_length_table`, when the caller has it already.
 
     Time along the loop is t(s) = integral ds / max(v(s), speed_floor_mps), so a zero speed stays
     finite. Velocity = c'(s) ds/dt, acceleration = c''(s) (ds/dt)^2 + c'(s) d2s/dt2, curvature =
     |c_u x c_uu| / |c_u|^3. The lap time is rounded to a whole number of grid steps by scaling the
     speed uniformly (factor within dt / (2 * lap) of 1), so sample n is sample 0 again.
     """
-    u_tab, s_tab = arc_length_table(curve)
+    u_tab, s_tab, ds_du = arc_length_table(curve) if table is None else table
     length_m = float(s_tab[-1])
     s0_m = (start_fraction % 1.0) * length_m
     if callable(speed):
@@ -137,16 +142,17 @@ def tabulate_loop(
 
     # Time of arrival at each arc position, counted from the start point s0.
     s_dense = s0_m + np.linspace(0.0, length_m, max(4 * _DENSE, 1) + 1)
-    tau_s = cumulative_trapezoid(1.0 / eff(s_dense)[0], s_dense, initial=0.0)
+    dtau_ds = 1.0 / eff(s_dense)[0]
+    tau_s = cumulative_trapezoid(dtau_ds, s_dense, initial=0.0)
     n = max(int(round(tau_s[-1] / dt_s)), 4)
     scale = tau_s[-1] / (n * dt_s)
     t_s = np.arange(n) * dt_s
-    s_k = invert_monotone(s_dense, tau_s, lambda s: 1.0 / eff(s)[0], t_s * scale)
+    s_k = invert_monotone(s_dense, tau_s, lambda s: 1.0 / eff(s)[0], t_s * scale, dtau_ds)
     v_k, dv_k = eff(s_k)
     sdot = scale * v_k
     sddot = scale * dv_k * sdot  # d(sdot)/dt = scale dv/ds ds/dt
     speed_u = lambda u: np.linalg.norm(curve(u, 1), axis=1)  # noqa: E731 (ds/du)
-    u_k = invert_monotone(u_tab, s_tab, speed_u, np.mod(s_k, length_m))
+    u_k = invert_monotone(u_tab, s_tab, speed_u, np.mod(s_k, length_m), ds_du)
     c1, c2 = curve(u_k, 1), curve(u_k, 2)
     g = np.linalg.norm(c1, axis=1, keepdims=True)
     tangent = c1 / g
@@ -327,7 +333,7 @@ def shape_geometry(name: str) -> dict[str, float]:
     curvature_std_inv_m (standard deviation of the curvature along the arc, 1/m).
     """
     curve = shape_curve(name)
-    u_tab, s_tab = arc_length_table(curve)
+    u_tab, s_tab, _ = arc_length_table(curve)
     u = np.interp(np.linspace(0.0, s_tab[-1], 20001)[:-1], s_tab, u_tab)  # ~uniform in s
     c1, c2, xy = curve(u, 1), curve(u, 2), curve(u)[:, :2]
     kappa = np.linalg.norm(np.cross(c1, c2), axis=1) / np.linalg.norm(c1, axis=1) ** 3
