@@ -69,7 +69,6 @@ def _isolate_gradients(bad: Tensor, *inputs: Tensor) -> None:
             t.register_hook(lambda g, mask=mask: torch.where(mask, torch.zeros_like(g), g))
 
 
-
 class TrackingTask:
     """Batched tracking environment. See the module docstring.
 
@@ -377,7 +376,8 @@ class TrackingTask:
         hover = self.quad.hover_action.expand_as(action)
         prev_action = torch.where(done.unsqueeze(-1), hover, action)
         episode_step_r = torch.where(done, torch.zeros_like(episode_step), episode_step)
-        reset_obs = task_observation(self.cfg, quad_r, tgt_pos_w, tgt_vel_w, noise, distance_m)
+        # From fresh, not quad_r: equal on the done rows kept, no gradient path back (a smaller graph).
+        reset_obs = task_observation(self.cfg, fresh, tgt_pos_w, tgt_vel_w, noise, distance_m)
         return quad_r, prev_action, episode_step_r, torch.where(done.unsqueeze(-1), reset_obs, obs)
 
     def _compile_task_math(self) -> None:
