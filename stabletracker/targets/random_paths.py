@@ -255,7 +255,8 @@ def _rounded_polygon(vertices: np.ndarray, radius_m: float) -> SplineLoop:
 
 
 def _speed_profile(
-    loop: SplineLoop, table: tuple[np.ndarray, ...], speed_mps: np.ndarray, knots_u: np.ndarray | None = None
+    loop: SplineLoop, table: tuple[np.ndarray, np.ndarray, np.ndarray], speed_mps: np.ndarray,
+    knots_u: np.ndarray | None = None,
 ) -> SpeedProfile:
     """v(s), dv/ds along the arc of ``loop`` (``table``: its :func:`arc_length_table`) through the
     speeds at ``knots_u`` (default: the control points), periodic monotone (PCHIP)."""
