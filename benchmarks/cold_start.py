@@ -36,10 +36,12 @@ from pathlib import Path
 from stabletracker.bench import matmul_gflops
 
 
-def busy_cpu_s() -> float:
-    """CPU seconds all cores have been busy since boot (``/proc/stat``; NaN where there is none)."""
+def busy_cpu_s(stat: str | None = None) -> float:
+    """CPU seconds all cores have been busy since boot, from the text of ``/proc/stat`` (read when
+    ``stat`` is None; NaN where there is none)."""
     try:
-        fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+        text = Path("/proc/stat").read_text() if stat is None else stat
+        fields = [int(x) for x in text.split("\n", 1)[0].split()[1:]]
     except (OSError, ValueError):
         return math.nan
     # user, nice, system, irq, softirq (not idle, iowait or the time the hypervisor stole)
