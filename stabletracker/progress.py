@@ -1,6 +1,8 @@
 """One progress display for long work (training, evaluation): a tqdm bar in a terminal; in a log
 file (no terminal) a flushed line every 30 s instead, because a bar's carriage returns would sit
-in the line buffer until the end."""
+in the line buffer until the end. The line's ETA is the rate since the first update: that one's
+time holds what happens once (a first training on a machine compiles for ~40 s before its first
+window ends, which would have put hours on the first ETA); until a second update it reads "?"."""
 
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ class Progress:
         self.desc, self.total, self.done, self.unit = desc, total, initial, unit
         self.initial = initial
         self.t0 = self.last = time.perf_counter()
+        self.first: tuple[float, int] | None = None  # (time, done) at the first update
         self.notes: dict[str, str] = {}
         self.bar = None
         if sys.stderr.isatty():
@@ -31,11 +34,15 @@ class Progress:
             self.bar.update(k)
             return
         now = time.perf_counter()
+        if self.first is None and self.done > self.initial:
+            self.first = (now, self.done)
         if now - self.last >= LOG_EVERY_S and self.done > self.initial:
             self.last = now
-            eta = (now - self.t0) / (self.done - self.initial) * (self.total - self.done)
+            assert self.first is not None
+            t1, done1 = self.first
+            eta = f"{(now - t1) / (self.done - done1) * (self.total - self.done):.0f} s" if self.done > done1 else "?"
             notes = "".join(f", {k} {v}" for k, v in self.notes.items())
-            print(f"{self.desc}: {self.done}/{self.total} {self.unit}s, {now - self.t0:.0f} s, ETA {eta:.0f} s{notes}",
+            print(f"{self.desc}: {self.done}/{self.total} {self.unit}s, {now - self.t0:.0f} s, ETA {eta}{notes}",
                   file=sys.stderr, flush=True)  # fmt: skip
 
     def note(self, **values: str) -> None:

@@ -149,7 +149,7 @@ def lines(monkeypatch, capsys):
     def read() -> list[str]:
         out = []
         for ln in capsys.readouterr().err.splitlines():
-            m = re.fullmatch(r"(train: \d+/\d+ steps), \d+ s, ETA -?\d+ s(.*)", ln)
+            m = re.fullmatch(r"(train: \d+/\d+ steps), \d+ s, ETA (?:-?\d+ s|\?)(.*)", ln)
             out.append(m[1] + m[2] if m else ln)  # the elapsed time and ETA dropped
         return out
 
