@@ -40,7 +40,10 @@ class Progress:
             self.last = now
             assert self.first is not None
             t1, done1 = self.first
-            eta = f"{(now - t1) / (self.done - done1) * (self.total - self.done):.0f} s" if self.done > done1 else "?"
+            if self.done >= self.total:
+                eta = "0 s"
+            else:
+                eta = f"{(now - t1) / (self.done - done1) * (self.total - self.done):.0f} s" if self.done > done1 else "?"
             notes = "".join(f", {k} {v}" for k, v in self.notes.items())
             print(f"{self.desc}: {self.done}/{self.total} {self.unit}s, {now - self.t0:.0f} s, ETA {eta}{notes}",
                   file=sys.stderr, flush=True)  # fmt: skip

@@ -54,13 +54,21 @@ class TrainingPlan:
         return self.algo == "shac"
 
     def banner(self) -> str:
-        """One line: what is trained where (SHAC: its budget, agents, scenes and seed)."""
+        """One line: what is trained where (SHAC: its budget, agents, scenes and seed); a second
+        on a machine where torch has compiled nothing yet, so that a first window's long wait
+        is expected."""
+        from stabletracker.dynamics.warmup import caches_built
+
         head = f"training {self.algo} ({self.preset if not self.resume else 'resumed'}) -> {self.run_dir}"
         if self.cfg is None:
             return head
         task = self.cfg.task
-        return (f"{head}: {self.cfg.total_steps:,} agent-steps, {task.num_agents} agents in {task.num_scenes} scenes, "
+        line = (f"{head}: {self.cfg.total_steps:,} agent-steps, {task.num_agents} agents in {task.num_scenes} scenes, "
                 f"seed {self.seed}")  # fmt: skip
+        if self.cfg.compile_dynamics and not caches_built():
+            line += ("\n(a first compilation on this machine: the first window also builds torch's compile caches, "
+                     "tens of seconds more; later trainings reuse them)")  # fmt: skip
+        return line
 
     def run(self, device: str = "cpu", progress: bool = True) -> dict[str, Any]:
         """Train (or resume); returns the run's summary (``summary.json``)."""

@@ -43,3 +43,10 @@ def test_a_resumed_bar_counts_from_where_it_resumed(clock, capsys) -> None:
         "train: 700/1000 steps, 5 s, ETA ?",
         "train: 800/1000 steps, 7 s, ETA 4 s, reward 0.5",
     ]
+
+
+def test_a_finished_bar_has_nothing_left(clock, capsys) -> None:
+    bar = Progress("train", 100)
+    clock[0] = 30.0
+    bar.update(100)  # one update that ends the work: no rate after it, and nothing left either
+    assert capsys.readouterr().err.splitlines() == ["train: 100/100 steps, 30 s, ETA 0 s"]
