@@ -40,10 +40,11 @@ class Progress:
             self.last = now
             assert self.first is not None
             t1, done1 = self.first
-            if self.done >= self.total:
-                eta = "0 s"
+            left = self.total - self.done
+            if left <= 0 or self.done > done1:
+                eta = f"{max(left, 0) * (now - t1) / max(self.done - done1, 1):.0f} s"
             else:
-                eta = f"{(now - t1) / (self.done - done1) * (self.total - self.done):.0f} s" if self.done > done1 else "?"
+                eta = "?"
             notes = "".join(f", {k} {v}" for k, v in self.notes.items())
             print(f"{self.desc}: {self.done}/{self.total} {self.unit}s, {now - self.t0:.0f} s, ETA {eta}{notes}",
                   file=sys.stderr, flush=True)  # fmt: skip
