@@ -14,12 +14,14 @@ time the whole machine was busy meanwhile (all cores, from ``/proc/stat``: every
 the compile workers and the warm-up child too, so it is a figure only alone). The first run's CPU
 time over the core count, less the warm run's wall time, is the least overhead that any schedule
 of the same work could reach (compiling in background processes; eager windows meanwhile only add
-work). With ``--eager`` also a third run
-with ``compile_dynamics=false`` (nothing compiled). With ``--eval`` the same pair for
+work).
+
+``--eager`` adds a third run with ``compile_dynamics=false`` (nothing compiled). ``--eval`` times
 ``stabletracker eval --policy checkpoints/shac_quick --suite quick`` instead (evaluation flies
-eagerly, so its first run should pay nothing). With ``--machine-caches`` the instruction-set probes
-and the C++ header (dynamics/warmup.py: once per machine, whatever is compiled) are built before
-the first run, which then pays for its own graphs only. A figure only when nothing else runs on the machine.
+eagerly, so its first run should pay nothing). ``--machine-caches`` builds the instruction-set
+probes and the C++ header (dynamics/warmup.py: once per machine, whatever is compiled) before the
+first run, which then pays for its own graphs only. A figure only when nothing else runs on the
+machine.
 """
 
 from __future__ import annotations

@@ -41,8 +41,10 @@ class Progress:
             assert self.first is not None
             t1, done1 = self.first
             left = self.total - self.done
-            if left <= 0 or self.done > done1:
-                eta = f"{max(left, 0) * (now - t1) / max(self.done - done1, 1):.0f} s"
+            if left <= 0:
+                eta = "0 s"
+            elif self.done > done1:
+                eta = f"{left * (now - t1) / (self.done - done1):.0f} s"
             else:
                 eta = "?"
             notes = "".join(f", {k} {v}" for k, v in self.notes.items())
